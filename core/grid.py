@@ -1,0 +1,76 @@
+"""Occupancy grids: boundary-condition labels and the mapping between world metres and cells.
+
+Arrays are indexed ``[iy, ix]``. Cell ``(ix, iy)`` covers ``[ox + ix*res, ox + (ix+1)*res)`` along x and the same along
+y, so cell centres sit at ``ox + (ix + 0.5)*res``. The world frame has x right, y up.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+FREE: int = 0
+OBSTACLE: int = 1
+GOAL: int = 2
+
+LABEL_DTYPE = np.int8
+
+
+@dataclass(frozen=True, slots=True)
+class GridSpec:
+    """Geometry of a grid: ``shape = (ny, nx)`` cells of ``resolution`` metres, lower-left corner at ``origin`` (m)."""
+
+    shape: tuple[int, int]
+    resolution: float
+    origin: tuple[float, float] = (0.0, 0.0)
+
+    @property
+    def nx(self) -> int:
+        return self.shape[1]
+
+    @property
+    def ny(self) -> int:
+        return self.shape[0]
+
+    @property
+    def extent(self) -> tuple[float, float, float, float]:
+        """World bounds ``(xmin, xmax, ymin, ymax)`` in metres."""
+        ox, oy = self.origin
+        return (ox, ox + self.nx * self.resolution, oy, oy + self.ny * self.resolution)
+
+    def world_to_cell(self, xy: np.ndarray | tuple[float, float]) -> tuple[int, int]:
+        """The cell ``(ix, iy)`` containing world point ``xy`` (m). It may lie outside the grid; see ``contains_cell``."""
+        x, y = float(xy[0]), float(xy[1])
+        return (
+            int(np.floor((x - self.origin[0]) / self.resolution)),
+            int(np.floor((y - self.origin[1]) / self.resolution)),
+        )
+
+    def world_to_cells(self, xy: np.ndarray) -> np.ndarray:
+        """Vectorised ``world_to_cell``: ``xy`` of shape (..., 2) in metres -> int64 (..., 2) as ``(ix, iy)``."""
+        xy = np.asarray(xy, dtype=np.float64)
+        return np.floor((xy - np.asarray(self.origin)) / self.resolution).astype(np.int64)
+
+    def to_grid_units(self, xy: np.ndarray | tuple[float, float]) -> np.ndarray:
+        """Continuous cell coordinates of world point ``xy``: cell ``(ix, iy)`` spans ``[ix, ix+1) x [iy, iy+1)``."""
+        return (np.asarray(xy, dtype=np.float64) - np.asarray(self.origin)) / self.resolution
+
+    def cell_center(self, ix: int, iy: int) -> np.ndarray:
+        """World position (m) of the centre of cell ``(ix, iy)``, shape (2,)."""
+        return np.array(
+            [self.origin[0] + (ix + 0.5) * self.resolution, self.origin[1] + (iy + 0.5) * self.resolution]
+        )
+
+    def cell_centers(self) -> tuple[np.ndarray, np.ndarray]:
+        """World x and y (m) of every cell centre, each of shape ``(ny, nx)``."""
+        xs = self.origin[0] + (np.arange(self.nx) + 0.5) * self.resolution
+        ys = self.origin[1] + (np.arange(self.ny) + 0.5) * self.resolution
+        return np.meshgrid(xs, ys)
+
+    def contains_cell(self, ix: int, iy: int) -> bool:
+        return 0 <= ix < self.nx and 0 <= iy < self.ny
+
+    def contains_point(self, xy: np.ndarray | tuple[float, float]) -> bool:
+        xmin, xmax, ymin, ymax = self.extent
+        return xmin <= float(xy[0]) < xmax and ymin <= float(xy[1]) < ymax
