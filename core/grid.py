@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 FREE: int = 0
@@ -74,3 +75,30 @@ class GridSpec:
     def contains_point(self, xy: np.ndarray | tuple[float, float]) -> bool:
         xmin, xmax, ymin, ymax = self.extent
         return xmin <= float(xy[0]) < xmax and ymin <= float(xy[1]) < ymax
+
+
+def inflation_kernel(radius_m: float, resolution: float) -> np.ndarray:
+    """Structuring element (uint8, odd square) of the cell offsets whose squares come closer than ``radius_m``.
+
+    Offset ``(dx, dy)`` cells from a cell centre to an obstacle cell's square is at distance
+    ``res * hypot(max(|dx| - 1/2, 0), max(|dy| - 1/2, 0))``, so dilating an obstacle mask with this kernel marks
+    exactly the cells whose centre lies within ``radius_m`` of an obstacle cell.
+    """
+    reach = int(np.ceil(radius_m / resolution + 0.5))
+    d = np.arange(-reach, reach + 1)
+    dx, dy = np.meshgrid(d, d)
+    gap = resolution * np.hypot(np.maximum(np.abs(dx) - 0.5, 0.0), np.maximum(np.abs(dy) - 0.5, 0.0))
+    return (gap < radius_m).astype(np.uint8)
+
+
+def inflate(obstacles: np.ndarray, radius_m: float, resolution: float) -> np.ndarray:
+    """Configuration-space obstacles: cells whose centre lies within ``radius_m`` of an obstacle cell or the border.
+
+    ``obstacles``: bool (ny, nx). Returns bool (ny, nx). The map border counts as a wall, so the band of cells within
+    ``radius_m`` of the outside is marked too.
+    """
+    kernel = inflation_kernel(radius_m, resolution)
+    pad = kernel.shape[0] // 2
+    padded = np.pad(obstacles.astype(np.uint8), pad, constant_values=1)
+    grown = cv2.dilate(padded, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=1)
+    return grown[pad:-pad, pad:-pad].astype(bool) if pad else grown.astype(bool)

@@ -1,0 +1,156 @@
+"""The subject-to composition (Section 7) and its decision tree (Figure 2), evaluated every control cycle.
+
+Figure 2 is not in the text; this is the tree reconstructed from Sections 4 and 7. For ``phi_s <| phi_d`` ("run the
+subordinate s subject to the dominant d") each controller's state is one of
+
+* ``1``  - converged: the robot's cell is one of its goals;
+* ``0*`` - running, not converged;
+* ``-``  - cannot run.
+
+The leaf is the pair (dominant, subordinate):
+
+===========  =====================================================================================================
+leaf         rule
+===========  =====================================================================================================
+``11``       d converged and s converged (within d's goal set): task accomplished, the robot holds still.
+``10*``      d converged; s runs steepest descent on phi_s|d, the subordinate with d's non-goal cells mapped as
+             obstacles (the paper's implementation of <|), so every step stays inside d's goal set.
+``10*-``     as ``10*`` but phi_s|d is at a saddle: the previous command is reused (K*-) to escape it.
+``1-``       d converged but s cannot run (no goal of s inside d's goal set is reachable): hold still.
+``0*0*``     d not converged; a direction of d's equivalence class also descends phi_s: run it (s runs in d's
+             null space). The speed is d's, c sqrt(phi_d).
+``0*-``      d not converged and no direction of its class descends phi_s: d runs steepest descent (K_d*).
+``0*-*``     d at a saddle: the previous command is reused (K_d*-), whatever s says.
+``--``       d cannot run (no goal reachable from the robot): hold still.
+===========  =====================================================================================================
+
+A single objective (visibility only, precision only) uses the leaves ``1``, ``0*``, ``0*-*`` (saddle) and ``-``.
+The Lyapunov function V of a cycle is phi of the controller whose field sets the speed: d, except in the ``10*``
+branch where it is phi_s|d.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from core.control import FieldSample, null_space_direction, sample_field, speed
+from core.grid import GridSpec
+
+
+class Leaf(enum.Enum):
+    """The decision-tree leaves (see the module docstring). Values are the paper's notation."""
+
+    BOTH_CONVERGED = "11"
+    SUBORDINATE_RUNNING = "10*"
+    SUBORDINATE_SADDLE = "10*-"
+    SUBORDINATE_BLOCKED = "1-"
+    BOTH_RUNNING = "0*0*"
+    DOMINANT_ONLY = "0*-"
+    DOMINANT_SADDLE = "0*-*"
+    DOMINANT_BLOCKED = "--"
+    CONVERGED = "1"
+    RUNNING = "0*"
+    BLOCKED = "-"
+    NO_TARGET = "no target"
+
+    @property
+    def moving(self) -> bool:
+        return self in _MOVING
+
+
+_MOVING = {
+    Leaf.SUBORDINATE_RUNNING,
+    Leaf.SUBORDINATE_SADDLE,
+    Leaf.BOTH_RUNNING,
+    Leaf.DOMINANT_ONLY,
+    Leaf.DOMINANT_SADDLE,
+    Leaf.RUNNING,
+}
+
+
+@dataclass(frozen=True, slots=True)
+class SolvedObjective:
+    """An objective's labels (int8 (ny, nx)) and its harmonic solution's ``v = 1 - phi`` (float64 (ny, nx))."""
+
+    name: str
+    labels: np.ndarray
+    v: np.ndarray
+
+    def sample(self, grid: GridSpec, point: tuple[float, float]) -> FieldSample:
+        return sample_field(self.v, self.labels, grid, point)
+
+
+@dataclass(frozen=True, slots=True)
+class Decision:
+    """One evaluation of the tree: the leaf, the world velocity to follow (m/s), the descent direction that the
+    base must respect (unit vector or None), the Lyapunov value V and which field defines it."""
+
+    leaf: Leaf
+    velocity: tuple[float, float]
+    descent: tuple[float, float] | None
+    lyapunov: float
+    running: str
+
+
+def _reuse(previous: tuple[float, float] | None) -> tuple[float, float]:
+    return previous if previous is not None else (0.0, 0.0)
+
+
+def decide(
+    grid: GridSpec,
+    point: tuple[float, float],
+    dominant: SolvedObjective,
+    subordinate: SolvedObjective | None,
+    subordinate_within: SolvedObjective | None,
+    c: float,
+    cone: float,
+    previous_velocity: tuple[float, float] | None,
+) -> Decision:
+    """Evaluate the decision tree at world ``point`` (m).
+
+    ``dominant`` is phi_d; ``subordinate`` phi_s on its own constraints (used for the null-space choice while d runs);
+    ``subordinate_within`` phi_s|d. Both are None for a single objective. ``c`` is the gain of Eq. 3 (m/s),
+    ``cone`` the half-angle (rad) of the equivalence class used, ``previous_velocity`` the last world velocity
+    commanded (for saddle escape).
+    """
+    d = dominant.sample(grid, point)
+    single = subordinate is None
+    if not d.reachable:
+        return Decision(Leaf.BLOCKED if single else Leaf.DOMINANT_BLOCKED, (0.0, 0.0), None, d.phi, dominant.name)
+    if d.at_goal:
+        if single:
+            return Decision(Leaf.CONVERGED, (0.0, 0.0), None, d.phi, dominant.name)
+        assert subordinate_within is not None
+        s = subordinate_within.sample(grid, point)
+        if not s.reachable:
+            return Decision(Leaf.SUBORDINATE_BLOCKED, (0.0, 0.0), None, s.phi, subordinate_within.name)
+        if s.at_goal:
+            return Decision(Leaf.BOTH_CONVERGED, (0.0, 0.0), None, s.phi, subordinate_within.name)
+        if s.saddle:
+            return Decision(
+                Leaf.SUBORDINATE_SADDLE, _reuse(previous_velocity), None, s.phi, subordinate_within.name
+            )
+        e = s.descent
+        assert e is not None
+        k = speed(c, s.phi)
+        return Decision(Leaf.SUBORDINATE_RUNNING, (k * e[0], k * e[1]), e, s.phi, subordinate_within.name)
+    if d.saddle:
+        return Decision(Leaf.DOMINANT_SADDLE, _reuse(previous_velocity), None, d.phi, dominant.name)
+    e_d = d.descent
+    assert e_d is not None
+    k = speed(c, d.phi)
+    if single:
+        return Decision(Leaf.RUNNING, (k * e_d[0], k * e_d[1]), e_d, d.phi, dominant.name)
+    s = subordinate.sample(grid, point)
+    e_s = s.descent
+    e = null_space_direction(e_d, e_s, cone) if e_s is not None else None
+    if e is None:
+        return Decision(Leaf.DOMINANT_ONLY, (k * e_d[0], k * e_d[1]), e_d, d.phi, dominant.name)
+    return Decision(Leaf.BOTH_RUNNING, (k * e[0], k * e[1]), e_d, d.phi, dominant.name)
+
+
+DEFAULT_CONE = math.radians(70.0)

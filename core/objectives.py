@@ -1,0 +1,153 @@
+"""Boundary conditions of the control objectives (Sections 5, 6.1 and 7) as int8 label maps.
+
+Every objective is obstacle avoiding: configuration-space obstacles are OBSTACLE in all of them. Obstacles split into
+*hard* ones (walls and furniture in configuration space, the person's own keep-out disc) and *soft* ones that a task
+constraint adds (invisible cells, the singular band, the clearance disc, another objective's non-goal cells). A
+robot that finds itself inside a soft obstacle (the target moved) must still be able to leave it, so
+``release_robot`` turns the soft region that contains the robot into free space.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from core.grid import FREE, GOAL, LABEL_DTYPE, OBSTACLE, GridSpec
+
+
+@dataclass(frozen=True, slots=True)
+class Objective:
+    """One objective's boundary conditions. ``labels`` int8 (ny, nx); ``soft`` bool (ny, nx): the soft obstacles."""
+
+    name: str
+    labels: np.ndarray
+    soft: np.ndarray
+
+    @property
+    def goals(self) -> np.ndarray:
+        return self.labels == GOAL
+
+    @property
+    def obstacles(self) -> np.ndarray:
+        return self.labels == OBSTACLE
+
+
+def disc_mask(grid: GridSpec, center: tuple[float, float] | np.ndarray, radius: float) -> np.ndarray:
+    """bool (ny, nx): cells whose centre lies within ``radius`` (m) of ``center`` (world m)."""
+    xs, ys = grid.cell_centers()
+    return np.hypot(xs - center[0], ys - center[1]) < radius
+
+
+def line_band_mask(
+    grid: GridSpec, a: tuple[float, float] | np.ndarray, b: tuple[float, float] | np.ndarray, half_width: float
+) -> np.ndarray:
+    """bool (ny, nx): cells whose centre lies within ``half_width`` (m) of the infinite line through ``a`` and ``b``.
+
+    The width is raised to at least half a cell diagonal, so the band has no diagonal gaps a path could slip through.
+    """
+    xs, ys = grid.cell_centers()
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    norm = math.hypot(dx, dy)
+    if norm == 0.0:
+        return np.zeros(grid.shape, dtype=bool)
+    dist = np.abs((xs - a[0]) * dy - (ys - a[1]) * dx) / norm
+    return dist <= max(half_width, grid.resolution * math.sqrt(0.5))
+
+
+def distance_to(mask: np.ndarray, resolution: float) -> np.ndarray:
+    """float32 (ny, nx): Euclidean distance (m) from each cell centre to the nearest cell where ``mask`` is True."""
+    if not mask.any():
+        return np.full(mask.shape, np.inf, dtype=np.float32)
+    src = np.where(mask, 0, 255).astype(np.uint8)
+    return cv2.distanceTransform(src, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * np.float32(resolution)
+
+
+def visibility_objective(
+    cspace: np.ndarray,
+    visible: np.ndarray,
+    keepout: np.ndarray,
+    margin: float,
+    resolution: float,
+    allowed: np.ndarray | None = None,
+) -> Objective:
+    """phi_v's boundary conditions (Section 5).
+
+    ``cspace``, ``visible``, ``keepout`` (the person's disc), ``allowed``: bool (ny, nx). Obstacles: configuration
+    space, the keep-out disc, invisible cells, and cells outside ``allowed`` (a dominant objective's goal set). Goals:
+    visible free cells at least ``margin`` (m) from every invisible free cell, so the robot has room to keep up with
+    the target before it loses sight. The rest is free.
+    """
+    hard = cspace | keepout
+    invisible = ~visible & ~hard
+    soft = invisible.copy()
+    if allowed is not None:
+        soft |= ~allowed & ~hard
+    labels = np.full(cspace.shape, FREE, dtype=LABEL_DTYPE)
+    clear_of_shadow = distance_to(invisible, resolution) >= max(margin, 1e-9)
+    labels[visible & clear_of_shadow & ~hard & ~soft] = GOAL
+    labels[hard | soft] = OBSTACLE
+    return Objective("visibility", labels, soft & ~hard)
+
+
+def precision_objective(
+    kappa: np.ndarray,
+    kappa_valid: np.ndarray,
+    cspace: np.ndarray,
+    keepout: np.ndarray,
+    band: np.ndarray,
+    clearance_disc: np.ndarray,
+    n_goals: int,
+    reachable: np.ndarray | None = None,
+    allowed: np.ndarray | None = None,
+) -> Objective:
+    """phi_p's boundary conditions (Section 6.1).
+
+    Obstacles: configuration space, the person's keep-out disc, the singular ``band``, the ``clearance_disc`` around
+    the target, and cells outside ``allowed``. Goals: the ``n_goals`` cells of lowest kappa among the remaining
+    cells that are ``reachable`` (the robot's own connected region; without it the goals could sit beyond the
+    singular band, where no path leads). Ties break by cell index, so the choice is deterministic.
+    """
+    hard = cspace | keepout
+    soft = (band | clearance_disc | ~kappa_valid) & ~hard
+    if allowed is not None:
+        soft |= ~allowed & ~hard
+    labels = np.full(cspace.shape, FREE, dtype=LABEL_DTYPE)
+    labels[hard | soft] = OBSTACLE
+    candidates = labels == FREE
+    if reachable is not None:
+        candidates &= reachable
+    flat = np.flatnonzero(candidates)
+    if flat.size:
+        order = np.argsort(kappa.ravel()[flat], kind="stable")[:n_goals]
+        labels.ravel()[flat[order]] = GOAL
+    return Objective("precision", labels, soft)
+
+
+def component_of(passable: np.ndarray, cell: tuple[int, int]) -> np.ndarray:
+    """bool (ny, nx): the 4-connected component of ``passable`` containing ``cell = (ix, iy)`` (empty if blocked)."""
+    ix, iy = cell
+    if not (0 <= iy < passable.shape[0] and 0 <= ix < passable.shape[1]) or not passable[iy, ix]:
+        return np.zeros(passable.shape, dtype=bool)
+    _, comp = cv2.connectedComponents(passable.astype(np.uint8), connectivity=4)
+    return comp == comp[iy, ix]
+
+
+def release_robot(objective: Objective, cell: tuple[int, int]) -> Objective:
+    """Free the soft obstacle region that contains the robot's ``cell = (ix, iy)``, and the robot's own cell.
+
+    Without this a robot caught inside a soft obstacle (the target walked so that the robot is now in shadow, on the
+    singular line or inside the clearance disc) would sit at phi = 1 with no gradient to follow.
+    """
+    ix, iy = cell
+    ny, nx = objective.labels.shape
+    if not (0 <= ix < nx and 0 <= iy < ny):
+        return objective
+    labels = objective.labels.copy()
+    if objective.soft[iy, ix]:
+        labels[component_of(objective.soft, cell)] = FREE
+    if labels[iy, ix] == OBSTACLE:
+        labels[iy, ix] = FREE
+    return Objective(objective.name, labels, objective.soft)
