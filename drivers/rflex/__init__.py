@@ -1,0 +1,15 @@
+"""The rFLEX serial stack (RWI ATRV-Mini and kin) and its simulated twin on a pseudo-terminal.
+
+- :mod:`~drivers.rflex.framing`: encode, checksum, the incremental resynchronising decoder (both receive families).
+- :mod:`~drivers.rflex.protocol`: ports, opcodes, packets and command builders.
+- :mod:`~drivers.rflex.odometry`: host-side integration of the cumulative counters.
+- :mod:`~drivers.rflex.config`: robot constants (ATRV-Mini by default).
+- :mod:`~drivers.rflex.driver`: ``RflexRobot``, the :class:`drivers.robot.Robot` over pyserial.
+- :mod:`~drivers.rflex.sim_base`: ``SimRflexBase``, a simulated base on ``os.openpty`` with fault injection.
+"""
+
+from drivers.rflex.config import ATRV_MINI, RflexConfig
+from drivers.rflex.driver import RflexRobot, RflexStats
+from drivers.rflex.sim_base import FaultConfig, SimRflexBase, SimRflexModel
+
+__all__ = ["ATRV_MINI", "FaultConfig", "RflexConfig", "RflexRobot", "RflexStats", "SimRflexBase", "SimRflexModel"]

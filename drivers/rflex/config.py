@@ -1,0 +1,79 @@
+"""Robot constants for an rFLEX base, with the ATRV-Mini values of fact sheet §5 and where each comes from.
+
+Ticks appear only here and inside drivers/rflex; everything at the API is SI (m, rad, s, V).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True, slots=True)
+class RflexConfig:
+    """Constants of one rFLEX robot. Conversion factors must be calibrated per robot (§5.1, §6.6)."""
+
+    # §5.1: V include/ATRVmini_config.h l.11/l.13 and vicos_ATRVMini.cfg l.15-16 ("Modified from Player config").
+    # CARMEN's stock table gives 139654.7 / 49784.5 instead; the UMass robot has a custom drive train.
+    ticks_per_m: float = 194232.294147
+    ticks_per_rad: float = 64501.69726
+    # §4.3: only the translational acceleration is configurable; 0.7 m/s^2 is the ROS nodes' default
+    # (V ATRVmini_node.cc l.81). Sent as m/s^2 x ticks_per_m.
+    trans_acc_mps2: float = 0.7
+    # §4.3: fixed values used by P/C/R/V (P rflex-info.h l.49-51), already in controller units.
+    trans_torque: int = 30000
+    rot_acc_ticks: int = 100000  # STD_ROT_ACC, about 1.55 rad/s^2 with ticks_per_rad above (§5.3)
+    rot_torque: int = 35000
+    # §5.3: no firmware limit is known; these are V ATRVmini_joy.cpp's "turbo" teleop values (l.206-207),
+    # the fastest anyone drove an ATRV-Mini. Commands beyond them are clamped.
+    max_v_mps: float = 1.3
+    max_omega_rps: float = 1.5
+    # §4.4: everyone sends 100000, believed to be microseconds (10 Hz); units unverified.
+    odometry_period_us: int = 100000
+    # §6.4: V discards position steps > 1.2 m per cycle; we bound steps by a speed instead, so a late report after
+    # an outage is not thrown away. Both are far above max_v_mps/max_omega_rps.
+    odometry_max_speed_mps: float = 3.0
+    odometry_max_rate_rps: float = 6.0
+    # §4.6: volts = raw / 100 + offset, offset 1.2 V in the ROS ATRV configs (V ATRVmini_config.h l.63).
+    power_offset_v: float = 1.2
+    # §5.2: ATRV-Mini raw sonar units per metre (1.55 per mm in Pcfg umass_ATRVMini.cfg; 1550 in V).
+    sonar_raw_per_m: float = 1550.0
+    # §5.2: V clamps at raw 3000 (about 1.94 m); CARMEN maps raw 32766 to "no echo" (§4.5).
+    sonar_max_raw: int = 3000
+    sonar_no_echo_raw: int = 32766
+    # §4.5/§5.2: sonar timing for all robots (microseconds).
+    sonar_echo_delay_us: int = 30000
+    sonar_ping_delay_us: int = 0
+    sonar_set_delay_us: int = 0
+    # §5.2: UMass ATRV-Mini, 4 banks x 6 (Pcfg umass_ATRVMini.cfg l.20-27); ViCoS has 2 x 8. Confirm on your robot.
+    sonar_banks: tuple[int, ...] = (6, 6, 6, 6)
+    # §5.3: ATRV-Mini footprint (Pcfg umass_ATRVMini.cfg l.13-14).
+    length_m: float = 0.63
+    width_m: float = 0.54
+
+    @property
+    def rot_acc_rps2(self) -> float:
+        """The fixed rotational acceleration in rad/s^2."""
+        return self.rot_acc_ticks / self.ticks_per_rad
+
+    @property
+    def sonar_ids(self) -> tuple[int, ...]:
+        """Sonar ids, ``16 * bank + transducer`` (§4.5)."""
+        return tuple(16 * bank + t for bank, count in enumerate(self.sonar_banks) for t in range(count))
+
+    @property
+    def sonar_max_range_m(self) -> float:
+        """The largest range reported (m); farther echoes are clamped to it (§4.5)."""
+        return self.sonar_max_raw / self.sonar_raw_per_m
+
+    def __post_init__(self) -> None:
+        for name in ("ticks_per_m", "ticks_per_rad", "trans_acc_mps2", "max_v_mps", "max_omega_rps",
+                     "odometry_max_speed_mps", "odometry_max_rate_rps", "sonar_raw_per_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"RflexConfig.{name} must be a positive number, got {value!r}")
+        if any(not 0 < count <= 16 for count in self.sonar_banks):
+            raise ValueError(f"RflexConfig.sonar_banks must hold 1..16 transducers per bank, got {self.sonar_banks}")
+
+
+ATRV_MINI = RflexConfig()

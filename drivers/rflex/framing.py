@@ -1,0 +1,227 @@
+"""rFLEX packet framing: encoding, the XOR checksum and an incremental, resynchronising decoder.
+
+Wire layout (fact sheet §2.1): ``1B 02 PORT ID OPCODE LEN DATA[LEN] CHECKSUM 1B 03``, LEN + 9 bytes in all, with the
+checksum the XOR of PORT through the last DATA byte (§2.2). No source stuffs bytes on transmit (§2.4.1), but the
+base is believed to escape a literal ``0x1B`` in its output as ``1B 00`` (§2.4.3-4), so the decoder understands both
+receive families at once: the length-driven one (P/C) and the ESC state machine (R/V/U/F).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+
+ESC = 0x1B
+STX = 0x02
+ETX = 0x03
+START = bytes((ESC, STX))
+END = bytes((ESC, ETX))
+OVERHEAD = 9  # §2.1: ESC STX PORT ID OPCODE LEN ... CHECKSUM ESC ETX
+MAX_DATA = 255  # LEN is one byte
+# §3: ports 1 (SYS) to 6 (IR). A candidate frame naming any other port is garbage, which cuts the false accepts the
+# weak 8-bit checksum would let through by a factor of about 40.
+VALID_PORTS = frozenset(range(1, 7))
+IR_PORT = 6  # §2.4.3: the only port with the "ghost byte" quirk
+_MAX_BODY = 4 + MAX_DATA + 1  # PORT ID OPCODE LEN, data, checksum: the part between the start and end markers
+
+
+def checksum(body: bytes | bytearray | memoryview) -> int:
+    """XOR of ``body`` (PORT through the last DATA byte, §2.2); 0 for an empty range."""
+    # int.from_bytes keeps this in C: XOR-folding the bytes of a big integer is the XOR of the bytes.
+    acc = int.from_bytes(body, "little")
+    x = 0
+    while acc:
+        x ^= acc & 0xFFFFFFFFFFFFFFFF
+        acc >>= 64
+    x ^= x >> 32
+    x ^= x >> 16
+    x ^= x >> 8
+    return x & 0xFF
+
+
+@dataclass(frozen=True, slots=True)
+class Frame:
+    """One decoded packet. ``raw`` is the exact wire bytes it was decoded from (not part of equality)."""
+
+    port: int
+    opcode: int
+    data: bytes = b""
+    ident: int = 0
+    raw: bytes = field(default=b"", compare=False, repr=False)
+
+    @property
+    def checksum(self) -> int:
+        """The checksum this frame carries (§2.2)."""
+        return checksum(bytes((self.port, self.ident, self.opcode, len(self.data))) + self.data)
+
+
+def encode(port: int, opcode: int, data: bytes = b"", ident: int = 0, *, escape: bool = False) -> bytes:
+    """The wire bytes of one packet.
+
+    Hosts send verbatim (§2.4.1), which is the default. ``escape=True`` writes every ``0x1B`` between the start and
+    end markers as ``1B 00``, the form the base is believed to emit (§2.4.4); the simulated base uses it.
+    """
+    if not 0 <= port <= 255 or not 0 <= opcode <= 255 or not 0 <= ident <= 255:
+        raise ValueError(f"port/opcode/ident must be bytes, got {port}/{opcode}/{ident}")
+    if len(data) > MAX_DATA:
+        raise ValueError(f"rFLEX DATA is at most {MAX_DATA} bytes, got {len(data)}")
+    body = bytes((port, ident, opcode, len(data))) + bytes(data)
+    body += bytes((checksum(body),))
+    if escape:
+        body = body.replace(b"\x1b", b"\x1b\x00")
+    return START + body + END
+
+
+class Family(Enum):
+    """Which receive rules the decoder applies (§2.4.3)."""
+
+    LENGTH = "length"  # P/C: LEN + 9 bytes, then 1B 03 at the computed end; no un-stuffing
+    ESCAPE = "escape"  # R/V/U/F: 1B 00 -> 1B, 1B 01 dropped, 1B 03 ends the frame
+    AUTO = "auto"  # both: whichever yields a well-formed frame with a good checksum
+
+
+@dataclass(slots=True)
+class DecoderStats:
+    """Running counters of a decoder: bytes fed, frames yielded, bytes in yielded frames, rejected candidates."""
+
+    bytes_in: int = 0
+    frames: int = 0
+    frame_bytes: int = 0
+    rejected: int = 0
+
+    @property
+    def discarded_bytes(self) -> int:
+        """Bytes that were not part of a yielded frame (including any still buffered)."""
+        return self.bytes_in - self.frame_bytes
+
+
+# Outcomes of trying one family at one candidate start.
+_WAIT = "wait"
+_FAIL = "fail"
+
+
+class FrameDecoder:
+    """Incremental decoder: feed it byte chunks as they arrive, it returns the complete, valid frames.
+
+    It hunts for ``1B 02``, accepts a candidate only if its framing is well formed, the port is known (§3) and the
+    checksum matches (§2.2), and otherwise resumes the hunt one byte after the rejected start (§2.5), so garbage
+    before, inside or between frames costs at most the frames it touches. It never raises on input and buffers at
+    most one maximal frame while waiting for the rest of it.
+    """
+
+    def __init__(self, family: Family = Family.AUTO) -> None:
+        self.family = family
+        self.stats = DecoderStats()
+        self._buf = bytearray()
+
+    def reset(self) -> None:
+        """Forget any partial frame (e.g. after the port is reopened)."""
+        self.stats.bytes_in -= len(self._buf)
+        self._buf.clear()
+
+    def feed(self, chunk: bytes | bytearray | memoryview) -> list[Frame]:
+        """Append ``chunk`` and return every frame it completes, in stream order."""
+        buf = self._buf
+        buf += chunk
+        self.stats.bytes_in += len(chunk)
+        out: list[Frame] = []
+        i = 0
+        while True:
+            j = buf.find(START, i)
+            if j < 0:
+                # A trailing ESC may be the first half of the next start marker.
+                i = len(buf) - 1 if buf and buf[-1] == ESC else len(buf)
+                break
+            result = self._try(buf, j)
+            if result is _WAIT:
+                i = j
+                break
+            if result is _FAIL:
+                self.stats.rejected += 1
+                i = j + 1
+                continue
+            frame, end = result
+            out.append(frame)
+            self.stats.frames += 1
+            self.stats.frame_bytes += end - j
+            i = end
+        del buf[:i]
+        return out
+
+    def _try(self, buf: bytearray, j: int):
+        """Decode a frame starting at ``buf[j]`` (a ``1B 02``): (Frame, end index), _WAIT or _FAIL."""
+        by_length = self._try_length(buf, j) if self.family is not Family.ESCAPE else _FAIL
+        if by_length is not _WAIT and by_length is not _FAIL:
+            return by_length
+        by_escape = self._try_escape(buf, j) if self.family is not Family.LENGTH else _FAIL
+        if by_escape is not _WAIT and by_escape is not _FAIL:
+            return by_escape
+        return _WAIT if _WAIT in (by_length, by_escape) else _FAIL
+
+    @staticmethod
+    def _try_length(buf: bytearray, j: int):
+        """§2.4.3 length-driven: LEN + 9 bytes, ``1B 03`` at the computed end, plus P's port-6 ghost byte."""
+        have = len(buf) - j
+        if have < 6:
+            return _WAIT
+        n = buf[j + 5]
+        total = n + OVERHEAD
+        if have < total:
+            return _WAIT
+        port = buf[j + 2]
+        if port not in VALID_PORTS:
+            return _FAIL
+        if buf[j + total - 2] == ESC and buf[j + total - 1] == ETX:
+            body = buf[j + 2 : j + 6 + n]
+            if checksum(body) == buf[j + 6 + n]:
+                return _frame(body, bytes(buf[j : j + total])), j + total
+        if port != IR_PORT:
+            return _FAIL
+        # §2.4.3: an IR frame exactly one byte too long that still ends 1B 03 carries a "ghost byte" at offset 6.
+        if have < total + 1:
+            return _WAIT
+        if buf[j + total - 1] != ESC or buf[j + total] != ETX:
+            return _FAIL
+        body = buf[j + 2 : j + 6] + buf[j + 7 : j + 7 + n]
+        if checksum(body) != buf[j + 7 + n]:
+            return _FAIL
+        return _frame(body, bytes(buf[j : j + total + 1])), j + total + 1
+
+    @staticmethod
+    def _try_escape(buf: bytearray, j: int):
+        """§2.4.3 ESC state machine: ``1B 00`` -> ``1B``, ``1B 01`` dropped, ``1B 03`` ends; anything else fails."""
+        decoded = bytearray()
+        k = j + 2
+        end_of_buf = len(buf)
+        while True:
+            e = buf.find(ESC, k)
+            if e < 0:
+                decoded += buf[k:end_of_buf]
+                return _FAIL if len(decoded) > _MAX_BODY else _WAIT
+            decoded += buf[k:e]
+            if len(decoded) > _MAX_BODY:
+                return _FAIL
+            if e + 1 >= end_of_buf:
+                return _WAIT
+            code = buf[e + 1]
+            k = e + 2
+            if code == 0x00:
+                decoded.append(ESC)
+            elif code == 0x01:
+                continue
+            elif code == ETX:
+                break
+            else:
+                # R loses the byte after an unknown escape; a frame that lost a byte cannot be trusted, and
+                # 1B 02 here is the start of the next frame.
+                return _FAIL
+        if len(decoded) < 5 or decoded[3] != len(decoded) - 5 or decoded[0] not in VALID_PORTS:
+            return _FAIL
+        if checksum(decoded[:-1]) != decoded[-1]:
+            return _FAIL
+        return _frame(decoded[:-1], bytes(buf[j:k])), k
+
+
+def _frame(body: bytes | bytearray, raw: bytes) -> Frame:
+    """A Frame from the checked PORT..DATA body."""
+    return Frame(port=body[0], ident=body[1], opcode=body[2], data=bytes(body[4:]), raw=raw)

@@ -1,0 +1,347 @@
+"""rFLEX ports, opcodes, packets and command builders (fact sheet §3-§4).
+
+Packets are frozen dataclasses in controller units (ticks, raw counts); SI conversion happens in the builders that
+take an :class:`RflexConfig` and in the driver. Every multi-byte field is big-endian (§2.3).
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+from enum import IntEnum
+
+from drivers.rflex.config import RflexConfig
+from drivers.rflex.framing import Frame, encode
+
+
+class Port(IntEnum):
+    """§3 ports."""
+
+    SYS = 1
+    MOT = 2
+    SONAR = 4
+
+
+class SysOp(IntEnum):
+    """§3 SYS opcodes."""
+
+    STATUS = 1
+
+
+class MotOp(IntEnum):
+    """§3 MOT opcodes used here."""
+
+    AXIS_SET_DIR = 7
+    SET_DEFAULTS = 10
+    BRAKE_SET = 11
+    BRAKE_RELEASE = 12
+    SYSTEM_REPORT = 33
+    SYSTEM_REPORT_REQ = 34
+
+
+class SonarOp(IntEnum):
+    """§3 SONAR opcodes used here."""
+
+    RUN = 0
+    REPORT = 2
+
+
+class Axis(IntEnum):
+    """§3: motion axes."""
+
+    TRANSLATION = 0
+    ROTATION = 1
+
+
+SONAR_ID = 4  # §2.1: hosts send ID 0 except sonar commands, which carry 4
+SONAR_ON = 2  # §4.5 mode byte
+BOTH_AXES = (1 << Axis.TRANSLATION) | (1 << Axis.ROTATION)  # §4.4 axis mask 3
+
+_U32 = 0xFFFFFFFF
+
+
+class PacketError(ValueError):
+    """A frame with the right port and opcode but a layout that does not fit the packet (wrong LEN)."""
+
+
+def to_int32(value: int) -> int:
+    """Reinterpret the low 32 bits of ``value`` as two's-complement (§2.3)."""
+    return ((value + 0x80000000) & _U32) - 0x80000000
+
+
+# --- Reports: base -> host -------------------------------------------------------------------------------------
+
+@dataclass(frozen=True, slots=True)
+class MotionReport:
+    """MOT_SYSTEM_REPORT (33), one per axis per period (§4.4). Counters in ticks, signed int32."""
+
+    axis: int
+    position: int  # axis 0: cumulative distance, axis 1: cumulative bearing (ticks)
+    velocity: int = 0  # ticks/s, decoded like the positions; F found it unreliable
+    acceleration: int = 0
+    torque: int = 0
+    timestamp: int = 0  # units unknown (§4.4)
+    rv: int = 0  # unknown (§4.4)
+
+    _LAYOUT = struct.Struct(">IIBiiii")
+
+    def encode(self, ident: int = 0, *, escape: bool = False) -> bytes:
+        data = self._LAYOUT.pack(self.rv & _U32, self.timestamp & _U32, self.axis, to_int32(self.position),
+                                 to_int32(self.velocity), to_int32(self.acceleration), to_int32(self.torque))
+        return encode(Port.MOT, MotOp.SYSTEM_REPORT, data, ident, escape=escape)
+
+    @classmethod
+    def decode(cls, frame: Frame) -> "MotionReport":
+        if len(frame.data) != cls._LAYOUT.size:
+            raise PacketError(f"MOT_SYSTEM_REPORT needs LEN {cls._LAYOUT.size}, got {len(frame.data)}")
+        rv, ts, axis, pos, vel, acc, torque = cls._LAYOUT.unpack(frame.data)
+        return cls(axis=axis, position=pos, velocity=vel, acceleration=acc, torque=torque, timestamp=ts, rv=rv)
+
+
+
+@dataclass(frozen=True, slots=True)
+class SonarReport:
+    """SONAR_REPORT (2): ``readings`` is ((id, raw range), ...) with id = 16 x bank + transducer (§4.5)."""
+
+    readings: tuple[tuple[int, int], ...]
+    timestamp: int = 0
+    retval: int = 0
+
+    def encode(self, ident: int = 0, *, escape: bool = False) -> bytes:
+        data = struct.pack(">II", self.retval & _U32, self.timestamp & _U32)
+        data += b"".join(struct.pack(">BH", sid, raw) for sid, raw in self.readings)
+        return encode(Port.SONAR, SonarOp.REPORT, data, ident, escape=escape)
+
+    @classmethod
+    def decode(cls, frame: Frame) -> "SonarReport":
+        # §4.5: records are 3 bytes (id, range BE); the txt's "/2" is wrong, and C's off-by-one is avoided (§6.10).
+        if len(frame.data) < 8 or (len(frame.data) - 8) % 3:
+            raise PacketError(f"SONAR_REPORT needs LEN 8 + 3k, got {len(frame.data)}")
+        retval, ts = struct.unpack_from(">II", frame.data)
+        readings = tuple(struct.iter_unpack(">BH", frame.data[8:]))
+        return cls(readings=readings, timestamp=ts, retval=retval)
+
+
+@dataclass(frozen=True, slots=True)
+class SystemStatus:
+    """SYS_STATUS (1) reply (§4.6): raw voltage (volts = raw / 100 + offset) and the brake byte."""
+
+    voltage_raw: int
+    brake_on: bool
+    timestamp: int = 0
+
+    def encode(self, ident: int = 0, *, escape: bool = False) -> bytes:
+        data = struct.pack(">IIB", self.timestamp & _U32, self.voltage_raw & _U32, int(self.brake_on))
+        return encode(Port.SYS, SysOp.STATUS, data, ident, escape=escape)
+
+    @classmethod
+    def decode(cls, frame: Frame) -> "SystemStatus":
+        if len(frame.data) < 9:  # §4.6: LEN >= 9
+            raise PacketError(f"SYS_STATUS reply needs LEN >= 9, got {len(frame.data)}")
+        ts, raw, brake = struct.unpack_from(">IIB", frame.data)
+        return cls(voltage_raw=raw, brake_on=bool(brake), timestamp=ts)
+
+    def volts(self, config: RflexConfig) -> float:
+        """Battery voltage (V); 0 when the base reports raw 0, as R/V do (§4.6)."""
+        return 0.0 if self.voltage_raw == 0 else self.voltage_raw / 100.0 + config.power_offset_v
+
+
+Report = MotionReport | SonarReport | SystemStatus
+
+
+def decode_report(frame: Frame) -> Report | None:
+    """The report a base -> host frame carries, or None for packets this driver does not use.
+
+    Raises PacketError for a known packet with a wrong length.
+    """
+    key = (frame.port, frame.opcode)
+    if key == (Port.MOT, MotOp.SYSTEM_REPORT):
+        return MotionReport.decode(frame)
+    if key == (Port.SONAR, SonarOp.REPORT):
+        return SonarReport.decode(frame)
+    if key == (Port.SYS, SysOp.STATUS) and frame.data:
+        return SystemStatus.decode(frame)
+    return None
+
+
+# --- Commands: host -> base ------------------------------------------------------------------------------------
+
+@dataclass(frozen=True, slots=True)
+class AxisVelocity:
+    """MOT_AXIS_SET_DIR (7), LEN 14 (§4.3): velocity magnitude, acceleration, torque, direction (1 = forwards)."""
+
+    axis: int
+    magnitude: int
+    acceleration: int
+    torque: int
+    direction: int
+
+    _LAYOUT = struct.Struct(">BIIIB")
+
+    def encode(self) -> bytes:
+        data = self._LAYOUT.pack(self.axis, self.magnitude, self.acceleration, self.torque, self.direction)
+        return encode(Port.MOT, MotOp.AXIS_SET_DIR, data)
+
+    @classmethod
+    def decode(cls, frame: Frame) -> "AxisVelocity":
+        if len(frame.data) != cls._LAYOUT.size:
+            raise PacketError(f"MOT_AXIS_SET_DIR needs LEN {cls._LAYOUT.size}, got {len(frame.data)}")
+        return cls(*cls._LAYOUT.unpack(frame.data))
+
+    @property
+    def signed_velocity(self) -> int:
+        """The commanded velocity in ticks/s with the direction applied."""
+        return self.magnitude if self.direction else -self.magnitude
+
+
+
+@dataclass(frozen=True, slots=True)
+class OdometryRequest:
+    """MOT_SYSTEM_REPORT_REQ (34), LEN 8 (§4.4): period (believed µs) and axis mask; 0/0 is off."""
+
+    period: int
+    mask: int
+
+    def encode(self) -> bytes:
+        return encode(Port.MOT, MotOp.SYSTEM_REPORT_REQ, struct.pack(">II", self.period, self.mask))
+
+    @classmethod
+    def decode(cls, frame: Frame) -> "OdometryRequest":
+        if len(frame.data) != 8:
+            raise PacketError(f"MOT_SYSTEM_REPORT_REQ needs LEN 8, got {len(frame.data)}")
+        return cls(*struct.unpack(">II", frame.data))
+
+
+@dataclass(frozen=True, slots=True)
+class SonarRun:
+    """SONAR_RUN (0), port 4, ID 4, LEN 13 (§4.5): delays in µs and the mode (2 = on, 0 = off)."""
+
+    echo_delay: int
+    ping_delay: int
+    set_delay: int
+    mode: int
+
+    def encode(self) -> bytes:
+        data = struct.pack(">IIIB", self.echo_delay, self.ping_delay, self.set_delay, self.mode)
+        return encode(Port.SONAR, SonarOp.RUN, data, SONAR_ID)
+
+    @classmethod
+    def decode(cls, frame: Frame) -> "SonarRun":
+        if len(frame.data) != 13:
+            raise PacketError(f"SONAR_RUN needs LEN 13, got {len(frame.data)}")
+        return cls(*struct.unpack(">IIIB", frame.data))
+
+
+def avoid_escape_bytes(magnitude: int) -> int:
+    """§2.4.2 workaround: move a rotational magnitude off values whose byte 2 or byte 0 (BE) is ``0x1B``.
+
+    ``..1Bxx`` becomes ``..1C00`` if xx > 127 else ``..1AFF``; ``1Bxxxxxx`` becomes ``1C000000`` or ``1AFF0000``
+    depending on bits 16-23. The change is at most 256 ticks on the low pair, i.e. < 0.004 rad/s on an ATRV-Mini.
+    """
+    if (magnitude >> 8) & 0xFF == 0x1B:
+        magnitude = (magnitude & 0xFFFF0000) | (0x1C00 if magnitude & 0xFF > 127 else 0x1AFF)
+    if (magnitude >> 24) & 0xFF == 0x1B:
+        magnitude = 0x1C000000 if (magnitude >> 16) & 0xFF > 127 else 0x1AFF0000
+    return magnitude
+
+
+def esc_free(value: int) -> int:
+    """``value`` nudged up until none of its four bytes is ``0x1B``; for constants such as accelerations.
+
+    My inference from §2.4.2/§2.4.4, not a source's practice: the receiver seems to scan for ESC sequences, so a
+    fixed field containing ``1B`` (0.7 m/s^2 x 194232 = 0x0002131B) risks the same misparse as the velocities.
+    A few ticks/s^2 are immaterial for an acceleration.
+    """
+    while 0x1B in value.to_bytes(4, "big"):
+        value += 1
+    return value
+
+
+def _trans_acc(config: RflexConfig) -> int:
+    return esc_free(round(config.trans_acc_mps2 * config.ticks_per_m))
+
+
+def axis_velocity(axis: Axis, velocity_ticks: float, acceleration: int, torque: int) -> AxisVelocity:
+    """One AXIS_SET_DIR packet for a signed velocity (ticks/s).
+
+    The direction comes from the sign of the float *before* any integer conversion (§6.3, "unable to go
+    backwards"); the magnitude is rounded and, on the rotational axis only, moved off 0x1B bytes (§2.4.2).
+    """
+    direction = 0 if velocity_ticks < 0 else 1  # §4.3: 1 if the commanded value >= 0
+    magnitude = min(round(abs(velocity_ticks)), _U32)
+    if axis == Axis.ROTATION:
+        magnitude = avoid_escape_bytes(magnitude)
+    return AxisVelocity(int(axis), magnitude, acceleration, torque, direction)
+
+
+def velocity_commands(v_mps: float, omega_rps: float, config: RflexConfig) -> tuple[bytes, bytes]:
+    """The translation packet, then the rotation packet (the order every driver uses, §4.3).
+
+    ``v_mps`` forward speed (m/s), ``omega_rps`` turn rate (rad/s, counter-clockwise positive); both are clamped to
+    the configured limits.
+    """
+    v = max(-config.max_v_mps, min(config.max_v_mps, v_mps))
+    w = max(-config.max_omega_rps, min(config.max_omega_rps, omega_rps))
+    trans = axis_velocity(Axis.TRANSLATION, v * config.ticks_per_m, _trans_acc(config),
+                          esc_free(config.trans_torque))
+    rot = axis_velocity(Axis.ROTATION, w * config.ticks_per_rad, esc_free(config.rot_acc_ticks),
+                        esc_free(config.rot_torque))
+    return trans.encode(), rot.encode()
+
+
+def axis_init(config: RflexConfig) -> tuple[bytes, bytes]:
+    """§4.1 init variant: velocity 0, torque 0, direction 0, with the accelerations, on both axes."""
+    return (AxisVelocity(Axis.TRANSLATION, 0, _trans_acc(config), 0, 0).encode(),
+            AxisVelocity(Axis.ROTATION, 0, esc_free(config.rot_acc_ticks), 0, 0).encode())
+
+
+def brake(on: bool) -> bytes:
+    """MOT_BRAKE_SET (11) if ``on`` else MOT_BRAKE_RELEASE (12), LEN 0 (§4.2)."""
+    return encode(Port.MOT, MotOp.BRAKE_SET if on else MotOp.BRAKE_RELEASE)
+
+
+def set_defaults() -> bytes:
+    """MOT_SET_DEFAULTS (10), LEN 0 (§4.3); sent at start and stop by every driver."""
+    return encode(Port.MOT, MotOp.SET_DEFAULTS)
+
+
+def odometry(on: bool, config: RflexConfig) -> bytes:
+    """Odometry streaming on (configured period, both axes) or off (period 0, mask 0) (§4.4)."""
+    return OdometryRequest(config.odometry_period_us, BOTH_AXES).encode() if on else OdometryRequest(0, 0).encode()
+
+
+def sonar(on: bool, config: RflexConfig) -> bytes:
+    """Sonar on (configured delays, mode 2) or off (all zeros, mode 0) (§4.5)."""
+    if not on:
+        return SonarRun(0, 0, 0, 0).encode()
+    return SonarRun(config.sonar_echo_delay_us, config.sonar_ping_delay_us, config.sonar_set_delay_us,
+                    SONAR_ON).encode()
+
+
+def status_request() -> bytes:
+    """SYS_STATUS request, LEN 0 (§4.6)."""
+    return encode(Port.SYS, SysOp.STATUS)
+
+
+def startup_sequence(config: RflexConfig, *, release_brake: bool = True, sonar_on: bool = True) -> list[bytes]:
+    """Start-up, after CARMEN (§4.1): odometry on, SET_DEFAULTS, brake release, axis init, sonar, status request.
+
+    No handshake exists and nothing waits for a reply (§4.1); the caller paces the writes (§4.8).
+    """
+    frames = [odometry(True, config), set_defaults()]
+    if release_brake:
+        frames.append(brake(False))
+    frames += axis_init(config)
+    if sonar_on:
+        frames.append(sonar(True, config))
+    frames.append(status_request())
+    return frames
+
+
+def shutdown_sequence(config: RflexConfig, *, set_brake: bool = True) -> list[bytes]:
+    """Shutdown, after Player (§4.1): zero velocity, brake set, SET_DEFAULTS, odometry off, sonar off."""
+    frames = list(velocity_commands(0.0, 0.0, config))
+    if set_brake:
+        frames.append(brake(True))
+    frames += [set_defaults(), odometry(False, config), sonar(False, config)]
+    return frames
