@@ -105,7 +105,7 @@ def tracking_area(
     w, h = _check_window(width, height, window)
     nx = min(width, max(1, size[0] - w + 1))
     ny = min(height - h + 1, max(1, size[1] - h + 1))
-    x0 = (int(last_xy[0]) - (nx - 1) // 2) % width
+    x0 = (int(last_xy[0]) - (nx - 1) // 2) % width if nx < width else 0
     y0 = min(max(int(last_xy[1]) - (ny - 1) // 2, 0), height - h + 1 - ny)
     return SearchArea(x0, y0, nx, ny)
 

@@ -1,0 +1,163 @@
+"""Windowed intersection search: the fast kernel equals the naive reference exactly, across the seam too."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from core.histogram import RgSpec, intersection, normalise, rg_bins, rg_counts, rg_histogram
+from core.window_search import SearchArea, full_area, naive_search, search, tracking_area, warmup
+
+PALETTE = np.array(
+    [(0, 0, 0), (10, 12, 8), (200, 40, 40), (40, 180, 60), (50, 60, 190), (128, 128, 128), (220, 200, 30), (90, 40, 160)],
+    dtype=np.uint8,
+)
+
+
+@st.composite
+def scenes(draw: st.DrawFn) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
+    """A small palette image (dark pixels included), a model histogram (integer or float) and a window size."""
+    H = draw(st.integers(2, 14))
+    W = draw(st.integers(2, 24))
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    image = PALETTE[rng.integers(0, len(PALETTE), (H, W))]
+    image = np.clip(image.astype(int) + rng.integers(-20, 21, image.shape), 0, 255).astype(np.uint8)
+    w = draw(st.integers(1, W))
+    h = draw(st.integers(1, H))
+    spec = RgSpec(bins=draw(st.sampled_from([4, 8, 16])), dark_threshold=48)
+    if draw(st.booleans()):
+        model = rg_counts(image[: max(1, H // 2), : max(1, W // 3)], spec=spec)
+        if model.sum() == 0:
+            model[spec.bins // 2] = 1
+    else:
+        model = rng.random(spec.n_bins) * (rng.random(spec.n_bins) < 0.4)
+        model[0] += 0.01
+    return rg_bins(image, spec), model, (w, h)
+
+
+@settings(max_examples=80, deadline=None)
+@given(scene=scenes())
+def test_full_search_equals_naive_exactly(scene: tuple[np.ndarray, np.ndarray, tuple[int, int]]) -> None:
+    bins, model, window = scene
+    fast = search(bins, model, window)
+    slow = naive_search(bins, model, window)
+    H, W = bins.shape[:2]
+    assert fast.scores.shape == (H - window[1] + 1, W) and fast.scores.dtype == np.float32
+    assert np.array_equal(fast.scores, slow.scores)
+    assert (fast.x, fast.y, fast.score) == (slow.x, slow.y, slow.score)
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    scene=scenes(),
+    last=st.tuples(st.integers(0, 40), st.integers(0, 20)),
+    size=st.tuples(st.integers(1, 30), st.integers(1, 20)),
+)
+def test_tracking_search_equals_naive_exactly(
+    scene: tuple[np.ndarray, np.ndarray, tuple[int, int]], last: tuple[int, int], size: tuple[int, int]
+) -> None:
+    bins, model, window = scene
+    H, W = bins.shape[:2]
+    area = tracking_area(W, H, (last[0] % W, min(last[1], H - window[1])), window, size)
+    fast = search(bins, model, window, area)
+    slow = naive_search(bins, model, window, area)
+    assert fast.scores.shape == (area.ny, area.nx)
+    assert np.array_equal(fast.scores, slow.scores)
+    assert (fast.x, fast.y, fast.score) == (slow.x, slow.y, slow.score)
+    # and the tracking map is the full map's restriction to the area
+    full = search(bins, model, window).scores
+    columns = (area.x0 + np.arange(area.nx)) % W
+    assert np.array_equal(fast.scores, full[area.y0 : area.y0 + area.ny][:, columns])
+
+
+def _scene(width: int = 360, height: int = 120, seed: int = 4) -> np.ndarray:
+    """A textured, low-saturation background (walls, furniture) of the given size, (H, W, 3) uint8 RGB."""
+    rng = np.random.default_rng(seed)
+    coarse = rng.integers(70, 170, (height // 10 + 1, width // 10 + 1, 3)).astype(np.uint8)
+    texture = np.repeat(np.repeat(coarse, 10, axis=0), 10, axis=1)[:height, :width]
+    grey = texture.mean(axis=2, keepdims=True)
+    return np.clip(0.6 * grey + 0.4 * texture + rng.normal(0, 4, texture.shape), 0, 255).astype(np.uint8)
+
+
+def _person(height: int = 60, width: int = 40) -> np.ndarray:
+    """A two-colour "person": red shirt over blue trousers."""
+    person = np.empty((height, width, 3), np.uint8)
+    person[: height // 2] = (190, 50, 45)
+    person[height // 2 :] = (40, 60, 170)
+    return person
+
+
+def test_person_found_across_the_seam() -> None:
+    image = _scene()
+    person = _person()
+    columns = np.arange(345, 385) % 360  # 15 px left of the seam, 25 px right of it
+    image[40:100][:, columns] = person
+    model = rg_counts(person)
+    found = search(rg_bins(image), model, (30, 50))
+    assert found.x + 30 > 360  # the best window straddles the seam
+    # the person's centre column is (345 + 39/2) mod 360 = 4.5; a 30-px window fits anywhere within ±5 px of it
+    offset = (found.centre_column - 4.5 + 180) % 360 - 180
+    assert abs(offset) <= 5
+    assert found.score > 0.9
+    assert np.array_equal(found.scores, naive_search(rg_bins(image), model, (30, 50)).scores)
+
+
+def test_darkened_target_matches_at_the_same_place() -> None:
+    person = _person()
+    model = rg_histogram(person)
+    image = _scene()
+    image[30:90, 200:240] = person
+    dark = _scene()
+    dark[30:90, 200:240] = (person * 0.75).round().astype(np.uint8)
+    bright_found = search(rg_bins(image), model, (40, 50))
+    dark_found = search(rg_bins(dark), model, (40, 50))
+    assert (dark_found.x, dark_found.y) == (bright_found.x, bright_found.y)
+    assert dark_found.score == pytest.approx(bright_found.score, abs=0.05)
+
+
+def test_float_and_integer_models_agree_on_the_best_window() -> None:
+    image = _scene()
+    image[30:90, 100:140] = _person()
+    bins = rg_bins(image)
+    counts = rg_counts(_person())
+    by_counts = search(bins, counts, (50, 50))
+    by_mass = search(bins, normalise(counts), (50, 50))
+    assert (by_counts.x, by_counts.y) == (by_mass.x, by_mass.y)
+    assert by_counts.score == pytest.approx(by_mass.score, abs=1e-6)
+    # a window's score is the Swain & Ballard intersection of unit-mass histograms
+    columns = (by_counts.x + np.arange(50)) % 360
+    window_hist = rg_histogram(image[by_counts.y : by_counts.y + 50][:, columns])
+    assert by_counts.score == pytest.approx(intersection(window_hist, normalise(counts)), abs=1e-12)
+
+
+def test_tracking_area_geometry() -> None:
+    area = tracking_area(1440, 360, (700, 150), (50, 50), (200, 150))
+    assert (area.nx, area.ny) == (151, 101)
+    assert (area.x0, area.y0) == (625, 100)  # last window in the middle of the area
+    assert area.pixel_rect((50, 50), 1440) == (625, 100, 200, 150)
+    # wraps across the seam, and is shifted (not shrunk) at the top and bottom
+    assert tracking_area(1440, 360, (10, 0), (50, 50)).x0 == 1440 - 65
+    assert tracking_area(1440, 360, (10, 0), (50, 50)).y0 == 0
+    assert tracking_area(1440, 360, (10, 310), (50, 50)).y0 == 310 - 100
+    # larger than the image: the whole image
+    assert tracking_area(100, 60, (5, 5), (50, 50), (500, 500)) == full_area(100, 60, (50, 50))
+
+
+def test_bad_arguments_are_rejected() -> None:
+    bins = rg_bins(_scene(60, 40))
+    model = rg_counts(_person())
+    with pytest.raises(ValueError):
+        search(bins, model, (61, 10))
+    with pytest.raises(ValueError):
+        search(bins, np.zeros(32), (10, 10))
+    with pytest.raises(ValueError):
+        search(bins, model[:8], (10, 10))
+    with pytest.raises(ValueError):
+        search(bins, model, (10, 10), SearchArea(0, 30, 5, 5))
+
+
+def test_warmup_runs() -> None:
+    warmup()
