@@ -45,6 +45,9 @@ class MotionDetector:
     the history) are MOG2's. ``kernel`` (px, odd) is the size of the elliptical open/close element. A blob needs at
     least ``min_area`` foreground pixels; one covering more than ``max_area_fraction`` of the image is a global change
     (the first frames, a light switched on), not a person, and is ignored. ``spec`` bins the model histogram.
+
+    With the automatic rate MOG2 learns at 1/min(frames seen, history), so it needs some tens of frames of background
+    before a slow or uniformly coloured person stops being absorbed into it within a frame or two.
     """
 
     def __init__(
