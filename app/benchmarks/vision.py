@@ -1,0 +1,127 @@
+"""Vision benchmarks: windowed intersection search (fast vs naive), rg binning, MOG2 step, donut unwarp.
+
+Panorama 1440×360 (720×180 with ``quick``), 50×50 windows, stride 1, 16+16 bins, a 40×80 two-colour person on a
+textured background. Times are the best of several runs, in milliseconds, measured after :func:`warmup`. The naive
+method's full-ring time is extrapolated from a band of window rows (it would take tens of seconds); every ratio is
+between figures measured in the same run.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import cv2
+import numpy as np
+
+from core.histogram import rg_bins, rg_counts
+from core.motion import MotionDetector
+from core.panorama import DonutGeometry, PanoramaCalibration, Unwarper
+from core.window_search import SearchArea, full_area, naive_search, search, tracking_area, warmup
+
+WINDOW = (50, 50)
+
+
+def _best_ms(fn: Callable[[], object], repeats: int) -> float:
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - start)
+    return best * 1e3
+
+
+def _panorama(width: int, height: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """A textured panorama (H, W, 3) uint8 RGB with a person, and the person's pixels."""
+    rng = np.random.default_rng(seed)
+    coarse = rng.integers(60, 190, (height // 8 + 1, width // 8 + 1, 3)).astype(np.uint8)
+    image = np.repeat(np.repeat(coarse, 8, axis=0), 8, axis=1)[:height, :width].copy()
+    person = np.empty((80, 40, 3), np.uint8)
+    person[:40] = (190, 50, 45)
+    person[40:] = (40, 60, 170)
+    image[height // 3 : height // 3 + 80, width // 2 : width // 2 + 40] = person
+    return image, person
+
+
+def _calchist_search(bins: np.ndarray, model: np.ndarray, area: SearchArea) -> np.ndarray:
+    """The per-window ``cv2.calcHist`` baseline of ``reference/vision_notes.md`` (float scores; no seam handling)."""
+    n_bins = model.shape[0]
+    shifted = (bins + 1).astype(np.uint8)  # dark pixels (−1) become bin 0, which is dropped
+    model_mass = model / model.sum()
+    scores = np.empty((area.ny, area.nx), np.float32)
+    w, h = WINDOW
+    for i in range(area.ny):
+        for j in range(area.nx):
+            patch = shifted[area.y0 + i : area.y0 + i + h, area.x0 + j : area.x0 + j + w]
+            counts = cv2.calcHist([patch], [0, 1], None, [n_bins + 1, n_bins + 1], [0, n_bins + 1, 0, n_bins + 1])
+            hist = (counts.sum(axis=1) + counts.sum(axis=0))[1:]
+            total = hist.sum()
+            scores[i, j] = np.minimum(hist / total, model_mass).sum() if total else 0.0
+    return scores
+
+
+def run(quick: bool = False) -> list[dict]:
+    """The vision figures: a list of {name, value, unit, …} dicts (see :mod:`app.benchmarks`)."""
+    width, height = (720, 180) if quick else (1440, 360)
+    repeats = 3 if quick else 10
+    warmup()
+    image, person = _panorama(width, height)
+    size = {"width": width, "height": height, "window": f"{WINDOW[0]}x{WINDOW[1]}"}
+    results: list[dict] = []
+
+    bins_ms = _best_ms(lambda: rg_bins(image), repeats)
+    results.append({"name": "vision.rg_bins", "value": bins_ms, "unit": "ms", **size})
+
+    bins = rg_bins(image)
+    model = rg_counts(person)
+    found = search(bins, model, WINDOW)
+    tracking = tracking_area(width, height, (found.x, found.y), WINDOW, (200, 150))
+    full = full_area(width, height, WINDOW)
+    fast_ms: dict[str, float] = {}
+    for label, area in (("full", full), ("tracking", tracking)):
+        fast_ms[label] = _best_ms(lambda: search(bins, model, WINDOW, area), repeats)
+        # the naive method on a band of window rows, scaled to the whole area
+        band_rows = min(area.ny, 2 if label == "full" else (10 if quick else area.ny))
+        band = SearchArea(area.x0, area.y0, area.nx, band_rows)
+        naive_ms = _best_ms(lambda: naive_search(bins, model, WINDOW, band), 1) * area.ny / band_rows
+        windows = area.nx * area.ny
+        results += [
+            {"name": f"vision.search.{label}", "value": fast_ms[label], "unit": "ms", "windows": windows, **size},
+            {
+                "name": f"vision.search.{label}.naive",
+                "value": naive_ms,
+                "unit": "ms",
+                "windows": windows,
+                "extrapolated_from_rows": band_rows if band_rows < area.ny else None,
+                **size,
+            },
+            {"name": f"vision.search.{label}.speedup", "value": naive_ms / fast_ms[label], "unit": "x", **size},
+        ]
+
+    calchist_ms = _best_ms(lambda: _calchist_search(bins, model, tracking), 1)
+    results += [
+        {"name": "vision.search.tracking.calchist", "value": calchist_ms, "unit": "ms", "note": "per-window cv2.calcHist", **size},
+        {"name": "vision.search.tracking.calchist_speedup", "value": calchist_ms / fast_ms["tracking"], "unit": "x", **size},
+    ]
+
+    detector = MotionDetector()
+    rng = np.random.default_rng(1)
+    frames = [np.clip(image + rng.normal(0, 2, image.shape), 0, 255).astype(np.uint8) for _ in range(4)]
+    for frame in frames:
+        detector.step(frame)
+    mog2_ms = _best_ms(lambda: detector.step(frames[0]), repeats)
+    results.append({"name": "vision.motion.step", "value": mog2_ms, "unit": "ms", "note": "MOG2 + morphology + blobs", **size})
+
+    side = 2 * height + 80
+    donut = DonutGeometry(image_width=side, image_height=side, cx=side / 2, cy=side / 2, r_inner=40.0, r_outer=side / 2 - 1)
+    unwarp = Unwarper.build(PanoramaCalibration(width=width, height=height, donut=donut))
+    raw = np.random.default_rng(2).integers(0, 256, (side, side, 3), dtype=np.uint8)
+    results.append(
+        {"name": "vision.unwarp.remap", "value": _best_ms(lambda: unwarp(raw), repeats), "unit": "ms", "donut": f"{side}x{side}", **size}
+    )
+    return results
+
+
+if __name__ == "__main__":
+    for row in run():
+        print(row)
