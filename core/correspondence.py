@@ -108,6 +108,8 @@ class Correspondence:
         }
         self._config = config
         self._motion = motion if motion is not None else MotionDetector(spec=config.spec)
+        if self._motion.spec != config.spec:
+            raise ValueError(f"motion detector bins {self._motion.spec} differ from the search's {config.spec}")
         self._model: np.ndarray | None = None
         self._state = TrackState.ACQUIRE
         self._last_xy: tuple[int, int] | None = None

@@ -73,6 +73,11 @@ class MotionDetector:
         self._max_area_fraction = max_area_fraction
         self._spec = spec
 
+    @property
+    def spec(self) -> RgSpec:
+        """How the model histograms of blobs are binned."""
+        return self._spec
+
     def step(self, image: np.ndarray) -> Blob | None:
         """Update the background with one (H, W, 3) uint8 RGB frame; the largest foreground blob, or None."""
         raw = self._subtractor.apply(image, learningRate=self._learning_rate)

@@ -271,6 +271,7 @@ def _search_kernel(
     ny: int,
     out: np.ndarray,
 ) -> None:
+    """Fill ``out`` (ny, nx) float64 with the scores of the windows at (x0 + j mod W, y0 + i), sliding histograms."""
     W = bins.shape[1]
     K = q.shape[0]
     n_columns = min(W, nx + w - 1)

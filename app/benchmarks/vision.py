@@ -32,13 +32,14 @@ def _best_ms(fn: Callable[[], object], repeats: int) -> float:
 
 
 def _panorama(width: int, height: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """A textured panorama (H, W, 3) uint8 RGB with a person, and the person's pixels."""
+    """A textured panorama (H, W, 3) uint8 RGB with a noisy two-colour person, and the person's pixels."""
     rng = np.random.default_rng(seed)
     coarse = rng.integers(60, 190, (height // 8 + 1, width // 8 + 1, 3)).astype(np.uint8)
     image = np.repeat(np.repeat(coarse, 8, axis=0), 8, axis=1)[:height, :width].copy()
     person = np.empty((80, 40, 3), np.uint8)
     person[:40] = (190, 50, 45)
     person[40:] = (40, 60, 170)
+    person = np.clip(person + rng.normal(0, 12, person.shape), 0, 255).astype(np.uint8)  # cloth texture: more bins
     image[height // 3 : height // 3 + 80, width // 2 : width // 2 + 40] = person
     return image, person
 
