@@ -111,6 +111,10 @@ class BaseLimits:
     heading_gain: float = 2.5
 
 
+#: Hysteresis (rad) on the choice between driving forwards and backwards, so the base does not dither between them.
+REVERSE_HYSTERESIS = 0.2
+
+
 def to_unicycle(
     velocity: tuple[float, float],
     yaw: float,
@@ -122,10 +126,11 @@ def to_unicycle(
 ) -> Command:
     """Turn a world-frame velocity (m/s) into a rate-limited (v, omega) command for a base heading ``yaw`` (rad).
 
-    The base drives forwards only when its heading lies within 90 degrees of the requested direction (speed scales
-    with the cosine), and, when ``descent`` (the running controller's steepest-descent unit vector) is given, only
-    when the heading itself descends the potential; otherwise it turns in place. That keeps the actual motion in the
-    equivalence class of Eq. 3, so the Lyapunov function cannot rise because the base is still turning.
+    A skid-steer base drives either way, so it goes forwards or backwards, whichever needs less turning (with
+    hysteresis). Its speed scales with the cosine of the remaining heading error, and, when ``descent`` (the
+    running controller's steepest-descent unit vector) is given, it moves only while its direction of travel itself
+    descends the potential; otherwise it turns in place. That keeps the actual motion in the equivalence class of
+    Eq. 3, so the Lyapunov function cannot rise because the base is still turning.
     """
     vx, vy = velocity
     wanted = math.hypot(vx, vy)
@@ -133,9 +138,13 @@ def to_unicycle(
         v_des, w_des = 0.0, 0.0
     else:
         err = wrap_angle(math.atan2(vy, vx) - yaw)
+        threshold = math.pi / 2 + (REVERSE_HYSTERESIS if previous.v >= 0.0 else -REVERSE_HYSTERESIS)
+        direction = -1.0 if abs(err) > threshold else 1.0
+        if direction < 0:
+            err = wrap_angle(err - math.pi)
         w_des = max(-limits.max_turn_rate, min(limits.max_turn_rate, limits.heading_gain * err))
-        v_des = min(wanted, limits.max_speed) * max(math.cos(err), 0.0)
-        if descent is not None and descent[0] * math.cos(yaw) + descent[1] * math.sin(yaw) <= 0.0:
+        v_des = direction * min(wanted, limits.max_speed) * max(math.cos(err), 0.0)
+        if descent is not None and direction * (descent[0] * math.cos(yaw) + descent[1] * math.sin(yaw)) <= 0.0:
             v_des = 0.0
     dv = limits.max_accel * dt
     dw = limits.max_turn_accel * dt

@@ -61,7 +61,7 @@ def footprint_clearance(
     """Distance (m) from the footprint to the nearest obstacle cell or the map border; 0 when they touch or overlap.
 
     ``occupied``: bool (ny, nx). Obstacles farther than ``search_m`` beyond the footprint are not looked at, so the
-    result saturates at about ``search_m``.
+    result is exact whenever it is below ``search_m`` (larger values only say "at least search_m").
     """
     corners = footprint_corners(center, yaw, footprint)
     xmin, xmax, ymin, ymax = grid.extent
@@ -73,7 +73,7 @@ def footprint_clearance(
     x0, y0 = max(lo[0], 0), max(lo[1], 0)
     x1, y1 = min(hi[0] + 1, grid.nx), min(hi[1] + 1, grid.ny)
     iy, ix = np.nonzero(occupied[y0:y1, x0:x1])
-    best = min(max(border, 0.0), search_m)
+    best = max(border, 0.0)
     if ix.size:
         res = grid.resolution
         gx = grid.origin[0] + (ix + x0) * res

@@ -1,10 +1,10 @@
 """Boundary conditions of the control objectives (Sections 5, 6.1 and 7) as int8 label maps.
 
-Every objective is obstacle avoiding: configuration-space obstacles are OBSTACLE in all of them. Obstacles split into
-*hard* ones (walls and furniture in configuration space, the person's own keep-out disc) and *soft* ones that a task
-constraint adds (invisible cells, the singular band, the clearance disc, another objective's non-goal cells). A
-robot that finds itself inside a soft obstacle (the target moved) must still be able to leave it, so
-``release_robot`` turns the soft region that contains the robot into free space.
+Every objective is obstacle avoiding: configuration-space obstacles are OBSTACLE in all of them. Obstacles come in
+three kinds: *hard* (walls and furniture in configuration space, the person's own keep-out disc), *soft* (what a task
+constraint adds: invisible cells, the singular band, the clearance disc) and *fixed* (cells outside a dominant
+objective's goal set, for the subject-to mapping). The kinds differ only in how a robot caught inside one is
+released (see ``_obstacles_around_robot``).
 """
 
 from __future__ import annotations
@@ -20,11 +20,10 @@ from core.grid import FREE, GOAL, LABEL_DTYPE, OBSTACLE, GridSpec
 
 @dataclass(frozen=True, slots=True)
 class Objective:
-    """One objective's boundary conditions. ``labels`` int8 (ny, nx); ``soft`` bool (ny, nx): the soft obstacles."""
+    """One objective's boundary conditions: ``labels`` int8 (ny, nx) with FREE / OBSTACLE / GOAL."""
 
     name: str
     labels: np.ndarray
-    soft: np.ndarray
 
     @property
     def goals(self) -> np.ndarray:
@@ -65,6 +64,28 @@ def distance_to(mask: np.ndarray, resolution: float) -> np.ndarray:
     return cv2.distanceTransform(src, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * np.float32(resolution)
 
 
+def _obstacles_around_robot(
+    hard: np.ndarray, soft: np.ndarray, fixed: np.ndarray, robot_cell: tuple[int, int] | None
+) -> np.ndarray:
+    """bool (ny, nx): the obstacle cells of an objective once the robot at ``robot_cell = (ix, iy)`` is released.
+
+    ``fixed`` obstacles (outside a dominant objective's goal set) always stay. If the robot stands in a ``soft``
+    obstacle (the target moved, so it is now in shadow, on the singular line or inside the clearance disc), that
+    whole soft region becomes free, or the robot would sit at phi = 1 with no gradient to follow. If it stands in a
+    ``hard`` one (configuration space, the person's disc), only its own cell is freed, so it can back out.
+    """
+    blocked = hard | soft | fixed
+    if robot_cell is None:
+        return blocked
+    ix, iy = robot_cell
+    if not (0 <= iy < blocked.shape[0] and 0 <= ix < blocked.shape[1]) or fixed[iy, ix]:
+        return blocked
+    if soft[iy, ix]:
+        blocked = blocked & ~component_of(soft & ~hard & ~fixed, robot_cell)
+    blocked[iy, ix] = False
+    return blocked
+
+
 def visibility_objective(
     cspace: np.ndarray,
     visible: np.ndarray,
@@ -72,24 +93,23 @@ def visibility_objective(
     margin: float,
     resolution: float,
     allowed: np.ndarray | None = None,
+    robot_cell: tuple[int, int] | None = None,
 ) -> Objective:
     """phi_v's boundary conditions (Section 5).
 
     ``cspace``, ``visible``, ``keepout`` (the person's disc), ``allowed``: bool (ny, nx). Obstacles: configuration
     space, the keep-out disc, invisible cells, and cells outside ``allowed`` (a dominant objective's goal set). Goals:
     visible free cells at least ``margin`` (m) from every invisible free cell, so the robot has room to keep up with
-    the target before it loses sight. The rest is free.
+    the target before it loses sight. The rest is free. See ``_obstacles_around_robot`` for ``robot_cell``.
     """
     hard = cspace | keepout
+    fixed = np.zeros_like(hard) if allowed is None else ~allowed
     invisible = ~visible & ~hard
-    soft = invisible.copy()
-    if allowed is not None:
-        soft |= ~allowed & ~hard
-    labels = np.full(cspace.shape, FREE, dtype=LABEL_DTYPE)
+    blocked = _obstacles_around_robot(hard, invisible, fixed, robot_cell)
+    labels = np.where(blocked, OBSTACLE, FREE).astype(LABEL_DTYPE)
     clear_of_shadow = distance_to(invisible, resolution) >= max(margin, 1e-9)
-    labels[visible & clear_of_shadow & ~hard & ~soft] = GOAL
-    labels[hard | soft] = OBSTACLE
-    return Objective("visibility", labels, soft & ~hard)
+    labels[visible & clear_of_shadow & ~blocked] = GOAL
+    return Objective("visibility", labels)
 
 
 def precision_objective(
@@ -100,30 +120,31 @@ def precision_objective(
     band: np.ndarray,
     clearance_disc: np.ndarray,
     n_goals: int,
-    reachable: np.ndarray | None = None,
     allowed: np.ndarray | None = None,
+    robot_cell: tuple[int, int] | None = None,
 ) -> Objective:
     """phi_p's boundary conditions (Section 6.1).
 
     Obstacles: configuration space, the person's keep-out disc, the singular ``band``, the ``clearance_disc`` around
     the target, and cells outside ``allowed``. Goals: the ``n_goals`` cells of lowest kappa among the remaining
-    cells that are ``reachable`` (the robot's own connected region; without it the goals could sit beyond the
-    singular band, where no path leads). Ties break by cell index, so the choice is deterministic.
+    cells connected to the robot (without that the goals could sit beyond the singular band, where no path leads;
+    a robot outside ``allowed`` picks among all allowed cells). Ties break by cell index, so the choice is
+    deterministic.
     """
     hard = cspace | keepout
+    fixed = np.zeros_like(hard) if allowed is None else ~allowed
     soft = (band | clearance_disc | ~kappa_valid) & ~hard
-    if allowed is not None:
-        soft |= ~allowed & ~hard
-    labels = np.full(cspace.shape, FREE, dtype=LABEL_DTYPE)
-    labels[hard | soft] = OBSTACLE
-    candidates = labels == FREE
-    if reachable is not None:
-        candidates &= reachable
+    blocked = _obstacles_around_robot(hard, soft, fixed, robot_cell)
+    labels = np.where(blocked, OBSTACLE, FREE).astype(LABEL_DTYPE)
+    # Released cells stay out of the goal set: they are where the task says the robot should not be.
+    candidates = ~(hard | soft | fixed)
+    if robot_cell is not None and not blocked[robot_cell[1], robot_cell[0]]:
+        candidates &= component_of(~blocked, robot_cell)
     flat = np.flatnonzero(candidates)
     if flat.size:
         order = np.argsort(kappa.ravel()[flat], kind="stable")[:n_goals]
         labels.ravel()[flat[order]] = GOAL
-    return Objective("precision", labels, soft)
+    return Objective("precision", labels)
 
 
 def component_of(passable: np.ndarray, cell: tuple[int, int]) -> np.ndarray:
@@ -133,21 +154,3 @@ def component_of(passable: np.ndarray, cell: tuple[int, int]) -> np.ndarray:
         return np.zeros(passable.shape, dtype=bool)
     _, comp = cv2.connectedComponents(passable.astype(np.uint8), connectivity=4)
     return comp == comp[iy, ix]
-
-
-def release_robot(objective: Objective, cell: tuple[int, int]) -> Objective:
-    """Free the soft obstacle region that contains the robot's ``cell = (ix, iy)``, and the robot's own cell.
-
-    Without this a robot caught inside a soft obstacle (the target walked so that the robot is now in shadow, on the
-    singular line or inside the clearance disc) would sit at phi = 1 with no gradient to follow.
-    """
-    ix, iy = cell
-    ny, nx = objective.labels.shape
-    if not (0 <= ix < nx and 0 <= iy < ny):
-        return objective
-    labels = objective.labels.copy()
-    if objective.soft[iy, ix]:
-        labels[component_of(objective.soft, cell)] = FREE
-    if labels[iy, ix] == OBSTACLE:
-        labels[iy, ix] = FREE
-    return Objective(objective.name, labels, objective.soft)

@@ -1,0 +1,116 @@
+"""The headless runner: the same pipeline as the console, stepped on a simulated clock, deterministic for a seed."""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from typing import Callable, TextIO
+
+import numpy as np
+
+from app.metrics import RunMetrics
+from app.pipeline import Pipeline
+from app.warmup import warmup
+from core.scene import Ordering, Scene
+from drivers.sim.observations import SimulatedBearings
+from drivers.sim.robot import SimRobot
+from drivers.sim.world import SimWorld
+
+
+class ProgressBar:
+    """A one-line progress bar on a terminal (stderr); silent when stderr is not a terminal."""
+
+    def __init__(self, total: float, stream: TextIO = sys.stderr, label: str = ""):
+        self.total = total
+        self.stream = stream
+        self.label = label
+        self.enabled = stream.isatty()
+        self._shown = -1
+
+    def update(self, done: float) -> None:
+        if not self.enabled:
+            return
+        pct = int(100 * min(done / self.total, 1.0)) if self.total > 0 else 100
+        if pct != self._shown:
+            self._shown = pct
+            bar = "#" * (pct // 4) + "-" * (25 - pct // 4)
+            self.stream.write(f"\r{self.label} [{bar}] {pct:3d}% ({done:.1f}/{self.total:.0f} s sim)")
+            self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def run_headless(
+    scene: Scene,
+    duration: float = 120.0,
+    seed: int = 0,
+    ordering: Ordering | None = None,
+    progress: bool = True,
+    on_cycle: Callable[[Pipeline, SimWorld], None] | None = None,
+) -> dict:
+    """Run ``scene`` for ``duration`` simulated seconds and return the summary metrics (see ``RunMetrics.summary``).
+
+    Stages run at the scene's rates on a simulated clock: physics at ``simulation.physics_rate_hz``, sensing and
+    control at ``planner.control_rate_hz``, planning at ``planner.plan_rate_hz``. ``on_cycle`` is called after every
+    control cycle (tests use it to observe the run).
+    """
+    if ordering is not None:
+        scene = scene.with_planner(ordering=ordering)
+    warmup()
+    rng = np.random.default_rng(seed)
+    world = SimWorld(scene)
+    robot = SimRobot(world)
+    bearings = SimulatedBearings(world, scene.simulation.bearing_noise, rng)
+
+    def map_changed(occupied: np.ndarray) -> None:
+        world.occupied = occupied.copy()
+
+    pipeline = Pipeline(scene, robot, bearings, truth=world.subject_position, on_map_changed=map_changed)
+    metrics = RunMetrics(scene)
+    physics_dt = 1.0 / scene.simulation.physics_rate_hz
+    control_dt = 1.0 / scene.planner.control_rate_hz
+    plan_dt = 1.0 / scene.planner.plan_rate_hz
+    steps = int(round(duration / physics_dt))
+    next_control = 0.0
+    next_plan = 0.0
+    bar = ProgressBar(duration, label=scene.name) if progress else None
+    eps = 1e-9
+    for k in range(steps + 1):
+        now = k * physics_dt
+        if now + eps >= next_control:
+            t0 = time.perf_counter()
+            estimate = pipeline.sense(now)
+            if now + eps >= next_plan:
+                t_plan = time.perf_counter()
+                if pipeline.plan(now) is not None:
+                    metrics.plan_ms.append((time.perf_counter() - t_plan) * 1e3)
+                next_plan += plan_dt
+            output = pipeline.control(now, control_dt)
+            cycle_ms = (time.perf_counter() - t0) * 1e3
+            robot_xy = (world.pose.x, world.pose.y)
+            est_xy = estimate.position if estimate is not None and estimate.ok else None
+            metrics.control(
+                now, world.occupied, robot_xy, world.subject_position(), est_xy, output.decision.leaf.value, cycle_ms
+            )
+            if on_cycle is not None:
+                on_cycle(pipeline, world)
+            next_control += control_dt
+            if bar is not None:
+                bar.update(now)
+        if k == steps:
+            break
+        world.step(physics_dt)
+        metrics.physics(world.clearance(), world.state().bumped)
+    if bar is not None:
+        bar.close()
+    return metrics.summary(
+        duration,
+        world.occupied,
+        (world.pose.x, world.pose.y),
+        world.subject_position(),
+        pipeline.settings.clearance,
+    ) | {"seed": seed, "ordering": pipeline.settings.ordering.value, "subject_stops_at_s": round(world.walk.end_time, 2)}

@@ -1,0 +1,127 @@
+"""Run metrics: what a headless run reports (collisions, clearance, visibility, kappa, leaves, cycle times)."""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from core.geometry import NoFix, kappa, kappa_field
+from core.objectives import component_of, disc_mask
+from core.scene import Scene
+from core.visibility import line_of_sight, visible_from
+
+
+def kappa_percentile(
+    scene: Scene, occupied: np.ndarray, robot_xy: tuple[float, float], target: tuple[float, float], clearance: float
+) -> tuple[float, int]:
+    """Rank of the robot cell's kappa among the cells that satisfy the dominant constraints, as a fraction.
+
+    Those cells are: free in configuration space, reachable from the robot's cell, visible from the target and
+    outside the clearance disc (and the person's keep-out disc). 0 is the best cell; a robot whose own cell is not
+    among them gets 1, the worst. Returns the fraction and the number of such cells.
+    """
+    grid = scene.grid
+    cspace = scene.cspace_mask(occupied)
+    cell = grid.world_to_cell(robot_xy)
+    reach = component_of(~cspace, cell)
+    if not reach.any():
+        reach = ~cspace
+    keep = disc_mask(grid, target, max(clearance, scene.subject.radius + scene.robot.radius))
+    allowed = reach & visible_from(occupied, grid, target) & ~keep
+    k, valid = kappa_field(grid, scene.camera.position, target)
+    allowed &= valid
+    n = int(allowed.sum())
+    if n == 0 or not grid.contains_cell(*cell) or not allowed[cell[1], cell[0]]:
+        return 1.0, n
+    return float(np.count_nonzero(k[allowed] < k[cell[1], cell[0]])) / n, n
+
+
+@dataclass
+class RunMetrics:
+    """Accumulates per-cycle figures of a run; ``summary`` turns them into the JSON that ``headless`` prints."""
+
+    scene: Scene
+    warmup_s: float = 10.0
+    cycles: int = 0
+    collisions: int = 0
+    min_clearance: float = math.inf
+    visible_cycles: int = 0
+    counted_cycles: int = 0
+    kappas: list[float] = field(default_factory=list)
+    leaves: Counter = field(default_factory=Counter)
+    cycle_ms: list[float] = field(default_factory=list)
+    plan_ms: list[float] = field(default_factory=list)
+    estimate_errors: list[float] = field(default_factory=list)
+    distance: float = 0.0
+    _in_contact: bool = False
+    _last_xy: tuple[float, float] | None = None
+
+    def physics(self, clearance: float, bumped: bool) -> None:
+        """Record one physics step's clearance (m) and contact; a collision is a new contact."""
+        self.min_clearance = min(self.min_clearance, clearance)
+        if bumped and not self._in_contact:
+            self.collisions += 1
+        self._in_contact = bumped
+
+    def control(
+        self,
+        t: float,
+        occupied: np.ndarray,
+        robot_xy: tuple[float, float],
+        subject_xy: tuple[float, float],
+        estimate_xy: tuple[float, float] | None,
+        leaf: str,
+        cycle_ms: float,
+    ) -> None:
+        """Record one control cycle at time ``t`` (s) against ground truth."""
+        self.cycles += 1
+        self.leaves[leaf] += 1
+        self.cycle_ms.append(cycle_ms)
+        if self._last_xy is not None:
+            self.distance += math.dist(self._last_xy, robot_xy)
+        self._last_xy = robot_xy
+        if estimate_xy is not None:
+            self.estimate_errors.append(math.dist(estimate_xy, subject_xy))
+        if t < self.warmup_s:
+            return
+        self.counted_cycles += 1
+        if line_of_sight(occupied, self.scene.grid, robot_xy, subject_xy):
+            self.visible_cycles += 1
+        try:
+            self.kappas.append(kappa(self.scene.camera.position, robot_xy, subject_xy))
+        except NoFix:
+            pass
+
+    def summary(
+        self,
+        duration: float,
+        occupied: np.ndarray,
+        robot_xy: tuple[float, float],
+        subject_xy: tuple[float, float],
+        clearance: float,
+    ) -> dict:
+        pct, n_allowed = kappa_percentile(self.scene, occupied, robot_xy, subject_xy, clearance)
+        cyc = np.asarray(self.cycle_ms) if self.cycle_ms else np.zeros(1)
+        err = np.asarray(self.estimate_errors) if self.estimate_errors else np.zeros(0)
+        return {
+            "scene": self.scene.name,
+            "duration_s": duration,
+            "cycles": self.cycles,
+            "collisions": self.collisions,
+            "min_clearance_m": round(float(self.min_clearance), 4),
+            "visible_fraction": round(self.visible_cycles / self.counted_cycles, 4) if self.counted_cycles else None,
+            "mean_kappa": round(float(np.mean(self.kappas)), 4) if self.kappas else None,
+            "final_kappa_percentile": round(pct, 4),
+            "final_allowed_cells": n_allowed,
+            "leaves": dict(sorted(self.leaves.items())),
+            "mean_cycle_ms": round(float(cyc.mean()), 3),
+            "p95_cycle_ms": round(float(np.percentile(cyc, 95)), 3),
+            "mean_plan_ms": round(float(np.mean(self.plan_ms)), 3) if self.plan_ms else None,
+            "distance_m": round(self.distance, 3),
+            "triangulation_rmse_m": round(float(np.sqrt(np.mean(err**2))), 4) if err.size else None,
+            "final_robot_m": [round(robot_xy[0], 3), round(robot_xy[1], 3)],
+            "final_subject_m": [round(subject_xy[0], 3), round(subject_xy[1], 3)],
+        }

@@ -1,0 +1,13 @@
+"""Start-up warm-up: JIT-compile every numba kernel before any loop runs, so no compilation lands in a control cycle."""
+
+from __future__ import annotations
+
+import functools
+
+
+@functools.cache
+def warmup() -> None:
+    from core import harmonic, visibility
+
+    harmonic.warmup()
+    visibility.warmup()
