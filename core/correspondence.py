@@ -32,6 +32,10 @@ class TrackState(enum.Enum):
     LOST = "lost"  # the match stayed weak for lost_after steps: full search to reacquire
 
 
+#: How a successful match is reported, by the state it was found in.
+_VERBS = {TrackState.ACQUIRE: "acquired", TrackState.TRACK: "tracking", TrackState.LOST: "reacquired"}
+
+
 @dataclass(frozen=True, slots=True)
 class Match:
     """The person as seen by one camera.
@@ -156,7 +160,7 @@ class Correspondence:
             notes.append(f"best mobile score {found.score:.2f} is below {self._config.min_score:.2f}")
             return self._miss(notes, stationary_match, found, blob, now)
 
-        verb = {TrackState.ACQUIRE: "acquired", TrackState.TRACK: "tracking", TrackState.LOST: "reacquired"}[self._state]
+        verb = _VERBS[self._state]
         self._state, self._last_xy, self._misses = TrackState.TRACK, (found.x, found.y), 0
         column = found.centre_column
         mobile_match = Match(
@@ -165,7 +169,8 @@ class Correspondence:
             window=(found.x, found.y) + window,
             column=column,
         )
-        return self._result([f"{verb} (score {found.score:.2f})"] + notes, stationary_match, mobile_match, found, blob, now)
+        notes.insert(0, f"{verb} (score {found.score:.2f})")
+        return self._result(notes, stationary_match, mobile_match, found, blob, now)
 
     def _miss(
         self, notes: list[str], stationary: Match | None, found: SearchResult | None, blob: Blob | None, now: float

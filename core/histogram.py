@@ -1,8 +1,8 @@
 """rg chromaticity histograms (the paper's colour feature) and Swain & Ballard intersection.
 
 The feature is the 1-D histogram of r = R/(R+G+B) concatenated with the 1-D histogram of g = G/(R+G+B). Each
-non-dark pixel adds one count to an r bin (indices 0 … B−1) and one to a g bin (indices B … 2B−1), so a region of n
-usable pixels has 2n counts; histograms are compared at unit mass, which makes a 50×50 window and a blob of any size
+non-dark pixel adds one count to an r bin (indices 0 … B−1) and one to a g bin (indices B … 2B−1), so a region of
+n usable pixels has 2n counts; histograms are compared at unit mass, which makes a 50×50 window and a blob of any size
 comparable. Chromaticity is invariant to a uniform intensity scale, so a target darkened ×0.75 keeps its histogram
 up to 8-bit rounding.
 

@@ -107,7 +107,8 @@ class MotionDetector:
             return None
         blob_mask = np.roll(labels == best, shift, axis=1)
         counts = rg_counts(image[blob_mask][None], spec=self._spec)  # the blob's pixels as a 1×n image
-        x, y, w, h = (int(stats[best, k]) for k in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT))
+        fields = [cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT]
+        x, y, w, h = (int(v) for v in stats[best, fields])
         cx, cy = centroids[best]
         return Blob(
             bbox=((x + shift) % W, y, w, h),

@@ -17,8 +17,8 @@ centre is ``theta0 + s·2π·(u + 0.5)/W``; the left edge of column 0 looks alon
 of the donut and row H−1 the inner one. Columns wrap: column W is column 0 (the 360° seam).
 
 A raw catadioptric "donut" image has pixel centres at integer (x, y) = (col, row). A pixel's heading is
-``theta0 + s·atan2(y − cy, x − cx)``. For a single-viewpoint camera with its axis on the mirror axis, image azimuth is
-world azimuth whatever the mirror profile, so heading-only use needs no radial calibration.
+``theta0 + s·atan2(y − cy, x − cx)``. For a single-viewpoint camera with its axis on the mirror axis, image azimuth
+is world azimuth whatever the mirror profile, so heading-only use needs no radial calibration.
 """
 
 from __future__ import annotations
@@ -124,7 +124,9 @@ class PanoramaCalibration:
         """The camera-frame heading (rad, (−π, π]) of raw donut pixel(s) at column ``x``, row ``y`` (px)."""
         if self.donut is None:
             raise ValueError("this panorama calibration has no donut geometry")
-        azimuth = np.arctan2(np.asarray(y, dtype=np.float64) - self.donut.cy, np.asarray(x, dtype=np.float64) - self.donut.cx)
+        dy = np.asarray(y, dtype=np.float64) - self.donut.cy
+        dx = np.asarray(x, dtype=np.float64) - self.donut.cx
+        azimuth = np.arctan2(dy, dx)
         return wrap_angle(self.theta0 + self.direction * azimuth)
 
 
@@ -144,8 +146,8 @@ class Unwarper:
     def build(calibration: PanoramaCalibration) -> "Unwarper":
         """Build the maps: cylinder pixel (u, v) samples the donut at heading(u) and radius r(v).
 
-        r(v) = r_out − (r_out − r_in)·(v + 0.5)/H, so row centres split the ring evenly; the donut azimuth of column
-        u is s·(heading(u) − θ0) = 2π·(u + 0.5)/W, which makes :meth:`PanoramaCalibration.column_to_heading` and
+        r(v) = r_out − (r_out − r_in)·(v + 0.5)/H, so row centres split the ring evenly; the donut azimuth of
+        column u is s·(heading(u) − θ0) = 2π·(u + 0.5)/W, which makes :meth:`PanoramaCalibration.column_to_heading` and
         :meth:`PanoramaCalibration.donut_heading` agree on every unwarped pixel.
         """
         donut = calibration.donut
@@ -161,4 +163,6 @@ class Unwarper:
 
     def __call__(self, donut_image: np.ndarray) -> np.ndarray:
         """Unwarp a raw (Hd, Wd, C) uint8 donut image to the (H, W, C) cylinder; outside the image reads black."""
-        return cv2.remap(donut_image, self.map1, self.map2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        return cv2.remap(
+            donut_image, self.map1, self.map2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0
+        )

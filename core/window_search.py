@@ -38,7 +38,7 @@ MODEL_SCALE = 1 << 24
 
 @dataclass(frozen=True, slots=True)
 class SearchArea:
-    """The window positions searched: top-left x in x0 … x0+nx−1 (modulo the panorama width W), y in y0 … y0+ny−1.
+    """The window positions searched: top-left x in x0 … x0+nx−1 (mod the width W), y in y0 … y0+ny−1.
 
     The pixels these windows cover are :meth:`pixel_rect`. The score map of a search has shape (ny, nx).
     """
@@ -169,13 +169,14 @@ def _check_window(width: int, height: int, window: tuple[int, int]) -> tuple[int
 def _prepare(
     bins: np.ndarray, model: np.ndarray, window: tuple[int, int], area: SearchArea | None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, SearchArea]:
-    """Validate, and turn the model into a lookup (bin → compact index or −1) and integer weights with their total."""
+    """Validate; turn the model into a lookup (bin → compact index or −1) and integer weights with their total."""
     if bins.ndim != 3 or bins.shape[2] != 2 or bins.dtype != np.int16:
         raise ValueError(f"expected an (H, W, 2) int16 bin image, got shape {bins.shape} dtype {bins.dtype}")
     H, W = bins.shape[:2]
     w, h = _check_window(W, H, window)
     area = full_area(W, H, window) if area is None else area
-    if not (0 <= area.x0 < W and 1 <= area.nx <= W and 0 <= area.y0 and area.ny >= 1 and area.y0 + area.ny + h - 1 <= H):
+    fits = 0 <= area.x0 < W and 1 <= area.nx <= W and 0 <= area.y0 and area.ny >= 1 and area.y0 + area.ny + h - 1 <= H
+    if not fits:
         raise ValueError(f"search area {area} does not fit a {W}×{H} panorama with {w}×{h} windows")
     model = np.ravel(model)
     if bins.max(initial=DARK) >= model.shape[0]:
@@ -207,7 +208,7 @@ def _result(scores: np.ndarray, window: tuple[int, int], area: SearchArea, width
 
 @njit(cache=True, nogil=True)
 def _score(window_counts: np.ndarray, q: np.ndarray, total: int) -> float:
-    """Σ min(c_k/N, q_k/Q) exactly: ``window_counts`` (K+1,) int64 = counts in the model's K bins, then usable pixels."""
+    """Σ min(c_k/N, q_k/Q) exactly. ``window_counts`` (K+1,) int64 = counts of the model's K bins, usable pixels."""
     K = q.shape[0]
     n = 2 * window_counts[K]  # each usable pixel counts once in r and once in g
     if n == 0:
@@ -245,7 +246,7 @@ def _compact_pixels(bins: np.ndarray, lut: np.ndarray, x0: int, n_columns: int, 
 
 @njit(cache=True, nogil=True, inline="always")
 def _move_pixel(columns: np.ndarray, c: int, pixel: np.ndarray, sign: int) -> None:
-    """Add (sign +1) or remove (−1) one compact pixel (2,) to column histogram ``c``; the last slot counts usable pixels."""
+    """Add (sign +1) or remove (−1) a compact pixel (2,) in column histogram ``c``; the last slot counts pixels."""
     k_r = pixel[0]
     if k_r == _COMPACT_DARK:
         return

@@ -83,7 +83,8 @@ class OpenCVCamera:
         if status.ok and latest is not None:
             age = self._clock() - latest.stamp
             if age > self._stale_after:
-                return CameraStatus(False, f"camera {self._name!r}: no frame for {age:.1f} s", status.frames, status.reopens)
+                message = f"camera {self._name!r}: no frame for {age:.1f} s"
+                return CameraStatus(False, message, status.frames, status.reopens)
         return status
 
     def close(self) -> None:
@@ -106,7 +107,7 @@ class OpenCVCamera:
         return None
 
     def _period(self, capture: cv2.VideoCapture) -> float:
-        """The pause (s) between reads: a file's frame period (it would otherwise play as fast as it decodes), else 0."""
+        """The pause (s) between reads: a file's frame period (else it plays as fast as it decodes), else 0."""
         return 1.0 / (capture.get(cv2.CAP_PROP_FPS) or 30.0) if self._is_file else 0.0
 
     def _set_status(self, ok: bool, message: str, *, frame: bool = False, reopened: bool = False) -> None:
@@ -127,7 +128,8 @@ class OpenCVCamera:
                     capture = self._open()
                     if capture is None:
                         attempts += 1
-                        self._set_status(False, f"cannot reopen {self._source!r} (attempt {attempts}), retry in {delay:.1f} s")
+                        message = f"cannot reopen {self._source!r} (attempt {attempts}), retry in {delay:.1f} s"
+                        self._set_status(False, message)
                         self._stop.wait(delay)
                         delay = min(2.0 * delay, self._backoff[1])
                         continue

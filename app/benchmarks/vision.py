@@ -101,8 +101,8 @@ def run(quick: bool = False) -> list[dict]:
 
     calchist_ms = _best_ms(lambda: _calchist_search(bins, model, tracking), 1)
     results += [
-        {"name": "vision.search.tracking.calchist", "value": calchist_ms, "unit": "ms", "note": "per-window cv2.calcHist", **size},
-        {"name": "vision.search.tracking.calchist_speedup", "value": calchist_ms / fast_ms["tracking"], "unit": "x", **size},
+        {"name": "vision.search.tracking.calchist", "value": calchist_ms, "unit": "ms", **size},
+        {"name": "vision.search.tracking.calchist_speedup", "value": calchist_ms / fast_ms["tracking"], "unit": "x"},
     ]
 
     detector = MotionDetector()
@@ -111,15 +111,15 @@ def run(quick: bool = False) -> list[dict]:
     for frame in frames:
         detector.step(frame)
     mog2_ms = _best_ms(lambda: detector.step(frames[0]), repeats)
-    results.append({"name": "vision.motion.step", "value": mog2_ms, "unit": "ms", "note": "MOG2 + morphology + blobs", **size})
+    results.append({"name": "vision.motion.step", "value": mog2_ms, "unit": "ms", "note": "MOG2+morphology+blobs", **size})
 
     side = 2 * height + 80
-    donut = DonutGeometry(image_width=side, image_height=side, cx=side / 2, cy=side / 2, r_inner=40.0, r_outer=side / 2 - 1)
+    centre = side / 2
+    donut = DonutGeometry(image_width=side, image_height=side, cx=centre, cy=centre, r_inner=40.0, r_outer=centre - 1)
     unwarp = Unwarper.build(PanoramaCalibration(width=width, height=height, donut=donut))
     raw = np.random.default_rng(2).integers(0, 256, (side, side, 3), dtype=np.uint8)
-    results.append(
-        {"name": "vision.unwarp.remap", "value": _best_ms(lambda: unwarp(raw), repeats), "unit": "ms", "donut": f"{side}x{side}", **size}
-    )
+    unwarp_ms = _best_ms(lambda: unwarp(raw), repeats)
+    results.append({"name": "vision.unwarp.remap", "value": unwarp_ms, "unit": "ms", "donut": f"{side}x{side}", **size})
     return results
 
 

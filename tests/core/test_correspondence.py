@@ -136,7 +136,8 @@ def test_frames_and_donut_input() -> None:
         return image
 
     for seq in range(WARMUP):
-        stage.step(Frame(room.view("stationary", None), seq * 0.1, "stationary", seq), Frame(donut_view(80), 0.0, "mobile", seq))
+        still = Frame(room.view("stationary", None), seq * 0.1, "stationary", seq)
+        stage.step(still, Frame(donut_view(80.0), seq * 0.1, "mobile", seq))
     result = stage.step(room.view("stationary", 50), Frame(donut_view(80.0), 0.0, "mobile", 0))
     assert result.state is TrackState.TRACK, result.reason
     expected = wrap_angle(0.5 - math.radians(80.0))  # theta0 + s·azimuth

@@ -50,7 +50,8 @@ def test_direction_reverses_headings() -> None:
     plus = PanoramaCalibration(width=360, height=10, theta0=0.3, direction=1)
     minus = PanoramaCalibration(width=360, height=10, theta0=0.3, direction=-1)
     for u in (0.0, 45.5, 200.0):
-        assert wrap_angle(plus.column_to_heading(u) - 0.3) == pytest.approx(-wrap_angle(minus.column_to_heading(u) - 0.3))
+        turned = wrap_angle(plus.column_to_heading(u) - 0.3)
+        assert turned == pytest.approx(-wrap_angle(minus.column_to_heading(u) - 0.3))
 
 
 def test_world_bearing_is_yaw_plus_heading_wrapped() -> None:
@@ -83,7 +84,8 @@ def test_marker_in_donut_lands_in_expected_column(theta0: float, direction: int,
     # radius r ↦ row (r_out − r)/(r_out − r_in)·H − 0.5
     assert row == pytest.approx((220.0 - math.hypot(round(mx) - 240, round(my) - 230)) / 170.0 * 120 - 0.5, abs=1.0)
     # and the unwarped column's heading is the donut pixel's heading
-    assert wrap_angle(cal.column_to_heading(column) - cal.donut_heading(mx, my)) == pytest.approx(0.0, abs=2 * cal.rad_per_column)
+    error = wrap_angle(cal.column_to_heading(column) - cal.donut_heading(mx, my))
+    assert error == pytest.approx(0.0, abs=2 * cal.rad_per_column)
 
 
 def test_unwarp_maps_are_fixed_point() -> None:

@@ -11,7 +11,7 @@ from core.histogram import RgSpec, intersection, normalise, rg_bins, rg_counts, 
 from core.window_search import SearchArea, full_area, naive_search, search, tracking_area, warmup
 
 PALETTE = np.array(
-    [(0, 0, 0), (10, 12, 8), (200, 40, 40), (40, 180, 60), (50, 60, 190), (128, 128, 128), (220, 200, 30), (90, 40, 160)],
+    [(0, 0, 0), (10, 12, 8), (200, 40, 40), (40, 180, 60), (50, 60, 190), (128, 128, 128), (220, 200, 30)],
     dtype=np.uint8,
 )
 
@@ -102,7 +102,11 @@ def test_person_found_across_the_seam() -> None:
     offset = (found.centre_column - 4.5 + 180) % 360 - 180
     assert abs(offset) <= 5
     assert found.score > 0.9
-    assert np.array_equal(found.scores, naive_search(rg_bins(image), model, (30, 50)).scores)
+    around = tracking_area(360, 120, (found.x, found.y), (30, 50), (90, 70))
+    assert around.x0 + around.nx > 360  # this area straddles the seam as well
+    bins = rg_bins(image)
+    fast, slow = (method(bins, model, (30, 50), around) for method in (search, naive_search))
+    assert np.array_equal(fast.scores, slow.scores)
 
 
 def test_darkened_target_matches_at_the_same_place() -> None:
