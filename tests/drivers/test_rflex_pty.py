@@ -1,0 +1,261 @@
+"""RflexRobot against the simulated base on a real pseudo-terminal, through real pyserial: start-up, driving,
+status, sonar, faults, LINK LOST and reconnect, the host watchdog and the base's own failsafe, shutdown."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+
+import pytest
+import serial
+
+from core.errors import LinkError
+from core.messages import Command, Pose2D
+from drivers.rflex.config import ATRV_MINI
+from drivers.rflex.driver import RflexRobot
+from drivers.rflex.protocol import brake, odometry, velocity_commands
+from drivers.rflex.sim_base import FaultConfig, SimRflexBase
+
+STARTUP_OPS = [(2, 34), (2, 10), (2, 12), (2, 7), (2, 7), (4, 0), (1, 1)]
+SHUTDOWN_OPS = [(2, 7), (2, 7), (2, 11), (2, 10), (2, 34), (4, 0)]
+
+
+def wait_for(predicate: Callable[[], object], timeout_s: float, what: str) -> float:
+    """Poll ``predicate`` every 5 ms; the seconds it took to become true. Fails the test on timeout."""
+    start = time.monotonic()
+    while not predicate():
+        if time.monotonic() - start > timeout_s:
+            pytest.fail(f"timed out after {timeout_s} s waiting for {what}")
+        time.sleep(0.005)
+    return time.monotonic() - start
+
+
+@pytest.fixture
+def make_base(tmp_path):
+    bases: list[SimRflexBase] = []
+
+    def make(**options) -> SimRflexBase:
+        base = SimRflexBase(link_path=tmp_path / f"ttyRFLEX{len(bases)}", **options).start()
+        bases.append(base)
+        return base
+
+    yield make
+    for base in bases:
+        base.stop()
+
+
+@pytest.fixture
+def make_robot():
+    robots: list[RflexRobot] = []
+
+    def make(path: str, **options) -> RflexRobot:
+        robot = RflexRobot(path, **options)
+        robots.append(robot)
+        assert robot.wait_link(2.0), robot.status()
+        return robot
+
+    yield make
+    for robot in robots:
+        robot.close()
+
+
+def drive_until(robot: RflexRobot, command: tuple[float, float], done: Callable[[Pose2D], bool],
+                timeout_s: float = 6.0) -> None:
+    """Send ``command`` at 50 Hz, as the runtime's control loop would, until ``done(pose)``."""
+    start = time.monotonic()
+    while True:
+        pose = robot.pose()
+        if pose is not None and done(pose):
+            return
+        assert time.monotonic() - start < timeout_s, f"drive timed out at {pose}"
+        robot.send(Command(command[0], command[1], time.monotonic()))
+        time.sleep(0.02)
+
+
+def settle(robot: RflexRobot, base: SimRflexBase) -> None:
+    """Command zero until the base is at rest and two more odometry periods have been reported."""
+    wait_for(lambda: (robot.send(Command.stop(time.monotonic())), base.velocity() == (0.0, 0.0))[1], 3.0, "rest")
+    time.sleep(0.25)
+
+
+def forward_then_turn(robot: RflexRobot, base: SimRflexBase) -> None:
+    drive_until(robot, (0.8, 0.0), lambda p: p.x >= 1.0)
+    drive_until(robot, (0.0, 1.2), lambda p: p.yaw >= math.pi / 2 - 0.3)
+    settle(robot, base)
+
+
+def assert_pose_close(pose: Pose2D, truth: Pose2D, tol_m: float, tol_rad: float) -> None:
+    assert math.hypot(pose.x - truth.x, pose.y - truth.y) < tol_m, (pose, truth)
+    assert abs(math.remainder(pose.yaw - truth.yaw, math.tau)) < tol_rad, (pose, truth)
+
+
+def ops(base: SimRflexBase) -> list[tuple[int, int]]:
+    return [(f.port, f.opcode) for _, f in base.received()]
+
+
+def test_startup_sequence_and_status(make_base, make_robot) -> None:
+    base = make_base(battery_v=24.8)
+    robot = make_robot(base.path)
+    assert ops(base)[:len(STARTUP_OPS)] == STARTUP_OPS
+    wait_for(lambda: robot.status().battery_v is not None, 1.0, "status")
+    status = robot.status()
+    assert status.link_ok and status.brake_on is False
+    assert status.battery_v == pytest.approx(24.8)
+    wait_for(lambda: robot.pose() is not None, 1.0, "pose")
+    assert robot.pose() == Pose2D(0.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("escape_output", [True, False])
+def test_drive_forward_one_metre_and_turn_matches_ground_truth(make_base, make_robot, escape_output) -> None:
+    # Counters start near the int32 limit, so both wrap during the drive.
+    base = make_base(escape_output=escape_output, initial_counters=(2**31 - 100_000, 2**31 - 20_000))
+    robot = make_robot(base.path)
+    forward_then_turn(robot, base)
+    truth = base.true_pose()
+    assert truth.x > 1.0 and truth.yaw > 1.0
+    assert_pose_close(robot.pose(), truth, 0.005, 0.005)
+    assert robot.stats().odometry_rejected == 0 and robot.stats().rejected_candidates == 0
+
+
+def test_battery_and_brake_read_back(make_base, make_robot) -> None:
+    base = make_base()
+    robot = make_robot(base.path)
+    wait_for(lambda: robot.status().brake_on is False, 1.0, "brake released")
+    base.set_battery(23.4)
+    robot.set_brake(True)
+    wait_for(lambda: robot.status().brake_on is True, 1.0, "brake set")
+    assert robot.status().battery_v == pytest.approx(23.4)
+    drive_until(robot, (0.5, 0.0), lambda p: True)
+    time.sleep(0.3)
+    assert base.true_pose() == Pose2D(0.0, 0.0, 0.0)  # the brake holds it
+    robot.set_brake(False)
+    wait_for(lambda: robot.status().brake_on is False, 1.0, "brake released again")
+
+
+def test_sonar_reports_arrive_in_metres(make_base, make_robot) -> None:
+    def source(sonar_id: int, pose: Pose2D) -> float:
+        return math.inf if sonar_id == 16 else 5.0 if sonar_id == 17 else 0.25 + 0.01 * sonar_id
+
+    base = make_base(sonar_source=source)
+    robot = make_robot(base.path)
+    wait_for(lambda: len(robot.sonar()) == len(ATRV_MINI.sonar_ids), 2.0, "all sonar banks")
+    ranges = robot.sonar()
+    assert ranges[16] == math.inf  # no echo
+    assert ranges[17] == pytest.approx(ATRV_MINI.sonar_max_range_m)  # clamped at raw 3000
+    assert ranges[33] == pytest.approx(0.58, abs=1e-3)
+
+
+def test_corrupted_bytes_and_dropped_frames_still_give_a_sane_pose(make_base, make_robot) -> None:
+    base = make_base(seed=11, faults=FaultConfig(corrupt_rate=0.003, drop_rate=0.1))
+    robot = make_robot(base.path)
+    forward_then_turn(robot, base)
+    stats = robot.stats()
+    assert stats.rejected_candidates > 0 and base.injector.dropped > 0
+    assert robot.status().link_ok
+    # Counters are cumulative, so lost reports only delay motion; corrupt ones are rejected by checksum (or, the
+    # rare one that slips through the XOR, by the plausibility check).
+    assert_pose_close(robot.pose(), base.true_pose(), 0.01, 0.01)
+    print(f"\nfaults: {base.injector.frames} frames sent, {base.injector.dropped} dropped, "
+          f"{base.injector.corrupted} corrupted; driver decoded {stats.frames}, rejected {stats.rejected_candidates} "
+          f"candidates, {stats.odometry_rejected} odometry steps")
+
+
+def test_silence_is_link_lost_the_driver_stops_commanding_and_reconnects(make_base, make_robot) -> None:
+    base = make_base()
+    robot = make_robot(base.path)
+    drive_until(robot, (0.3, 0.0), lambda p: p.x > 0.1)
+    base.silence(1.5)
+    silenced = time.monotonic()
+    detect = wait_for(lambda: (robot.send(Command(0.3, 0.0, time.monotonic())), not robot.status().link_ok)[1],
+                      2.0, "LINK LOST")
+    lost_at = time.monotonic()
+    status = robot.status()
+    assert status.message.startswith("LINK LOST") and base.path in status.message
+    assert "\n" not in status.message
+    assert 0.45 < detect < 0.7
+    # Still sending as the runtime would; the driver must not forward it, so the base's failsafe stops it.
+    while time.monotonic() < silenced + 1.5:
+        robot.send(Command(0.3, 0.0, time.monotonic()))
+        time.sleep(0.02)
+    late = [cmd for t, cmd in base.motion_commands() if t > lost_at + 0.02 and cmd.magnitude != 0]
+    assert late == []
+    assert base.velocity() == (0.0, 0.0)
+    reconnect = wait_for(lambda: (robot.send(Command(0.3, 0.0, time.monotonic())), robot.status().link_ok)[1],
+                         3.0, "reconnect")
+    print(f"\nsilence: LINK LOST after {detect:.2f} s, link back {reconnect:.2f} s after the base spoke again")
+    drive_until(robot, (0.3, 0.0), lambda p: False if base.velocity()[0] < 0.1 else True)
+    assert robot.stats().link_losses == 1
+
+
+def test_port_closed_is_link_lost_then_reconnects_to_the_same_path(make_base, make_robot) -> None:
+    base = make_base()
+    robot = make_robot(base.path)
+    drive_until(robot, (0.5, 0.0), lambda p: p.x > 0.3)
+    settle(robot, base)
+    before = base.true_pose()
+    base.unplug(1.0)
+    unplugged = time.monotonic()
+    detect = wait_for(lambda: not robot.status().link_ok, 1.0, "LINK LOST")
+    assert robot.status().message.startswith("LINK LOST")
+    time.sleep(max(0.0, unplugged + 0.5 - time.monotonic()))
+    assert not robot.status().link_ok  # the path is gone: reopen attempts fail and back off
+    wait_for(lambda: robot.status().link_ok, 4.0, "reconnect")
+    reconnect = time.monotonic() - (unplugged + 1.0)
+    print(f"\nunplug: LINK LOST after {detect * 1000:.0f} ms, link back {reconnect:.2f} s after the replug")
+    # Same base, same counters: the pose carries on.
+    assert_pose_close(robot.pose(), before, 0.005, 0.005)
+    drive_until(robot, (0.5, 0.0), lambda p: p.x > before.x + 0.2)
+    assert robot.stats().reconnects >= 1
+
+
+def test_host_watchdog_sends_zero_half_a_second_after_the_runtime_freezes(make_base, make_robot) -> None:
+    base = make_base(failsafe_timeout_s=10.0)  # only the host watchdog can stop it here
+    robot = make_robot(base.path)
+    drive_until(robot, (0.3, 0.0), lambda p: p.x > 0.2)
+    frozen_at = time.monotonic()  # the runtime's last send() was just before this
+    stop_latency = wait_for(lambda: base.velocity() == (0.0, 0.0), 2.0, "stop")
+    commands = base.motion_commands()
+    first_zero = next(t for t, cmd in commands if t > frozen_at and cmd.axis == 0 and cmd.magnitude == 0)
+    zero_latency = first_zero - frozen_at
+    assert zero_latency <= 0.5 + 0.03
+    # Between the freeze and the zero, the watchdog kept re-sending the last command at about 10 Hz.
+    resent = [t for t, cmd in commands if frozen_at < t < first_zero and cmd.axis == 0 and cmd.magnitude > 0]
+    assert 3 <= len(resent) <= 6
+    assert stop_latency <= zero_latency + 0.3 / ATRV_MINI.trans_acc_mps2 + 0.05
+    print(f"\nfreeze: zero velocity sent after {zero_latency:.3f} s, base at rest after {stop_latency:.3f} s")
+
+
+def test_base_failsafe_stops_it_when_the_host_dies(make_base) -> None:
+    base = make_base(failsafe_timeout_s=0.5)
+    host = serial.Serial(base.path, 115200, timeout=0.05)
+    try:
+        host.write(odometry(True, ATRV_MINI) + brake(False))
+        for _ in range(8):  # a host driving at 0.3 m/s, then dying without a word
+            host.write(b"".join(velocity_commands(0.3, 0.0, ATRV_MINI)))
+            time.sleep(0.1)
+        last_command = time.monotonic()
+        assert base.velocity()[0] > 0.2
+    finally:
+        host.close()
+    stopped = wait_for(lambda: base.velocity() == (0.0, 0.0), 2.0, "failsafe stop")
+    assert 0.4 < stopped <= 0.5 + 0.3 / ATRV_MINI.trans_acc_mps2 + 0.05
+    print(f"\nhost death: base at rest {time.monotonic() - last_command:.2f} s after the last command")
+
+
+def test_cannot_open_port_is_a_one_line_link_error(tmp_path) -> None:
+    missing = str(tmp_path / "ttyNOPE")
+    with pytest.raises(LinkError) as info:
+        RflexRobot(missing)
+    assert missing in str(info.value) and "\n" not in str(info.value)
+
+
+def test_close_sends_the_shutdown_sequence(make_base) -> None:
+    base = make_base()
+    robot = RflexRobot(base.path)
+    assert robot.wait_link(2.0)
+    robot.close()
+    robot.close()  # idempotent
+    wait_for(lambda: ops(base)[-len(SHUTDOWN_OPS):] == SHUTDOWN_OPS, 1.0, "the shutdown sequence at the base")
+    assert base.model.brake_on
+    assert not robot.status().link_ok
