@@ -39,7 +39,13 @@ def _cmd_headless(args: argparse.Namespace) -> int:
 
     scene = load_scene(args.scene)
     summary = run_headless(
-        scene, duration=args.duration, seed=args.seed, ordering=args.ordering, progress=not args.no_progress
+        scene,
+        duration=args.duration,
+        seed=args.seed,
+        ordering=args.ordering,
+        progress=not args.no_progress,
+        observations=args.observations,
+        robot=args.robot,
     )
     if args.json:
         print(json.dumps(summary))
@@ -85,6 +91,18 @@ def build_parser() -> argparse.ArgumentParser:
     h.add_argument("--duration", type=_positive, default=120.0, help="simulated seconds (default: %(default)s)")
     h.add_argument("--seed", type=int, default=0, help="random seed (default: %(default)s)")
     h.add_argument("--ordering", type=_ordering, default=None, help="override the scene's subject-to ordering")
+    h.add_argument(
+        "--observations",
+        choices=("vision", "ideal"),
+        default="vision",
+        help="bearings from rendered camera images and correspondence, or ideal noisy bearings (default: %(default)s)",
+    )
+    h.add_argument(
+        "--robot",
+        choices=("sim", "sim-rflex"),
+        default="sim",
+        help="the simulated base directly, or through the rFLEX protocol on a pseudo-terminal (default: %(default)s)",
+    )
     h.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     h.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     h.set_defaults(func=_cmd_headless)
@@ -103,6 +121,19 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--scene", default=DEFAULT_SCENE, help="scene name or path (default: %(default)s)")
     k.add_argument("--host", default="127.0.0.1", help="interface to bind (default: %(default)s)")
     k.add_argument("--port", type=int, default=8080, help="port (default: %(default)s)")
+    k.add_argument(
+        "--robot",
+        choices=("sim", "sim-rflex"),
+        default="sim",
+        help="simulated base, or the simulated base behind the rFLEX protocol on a pty (default: %(default)s)",
+    )
+    k.add_argument("--rig", default=None, help="a rig file (TOML): run on the real robot and cameras it names")
+    k.add_argument(
+        "--observations",
+        choices=("vision", "ideal"),
+        default="vision",
+        help="in simulation: bearings from rendered images, or ideal bearings (default: %(default)s)",
+    )
     k.set_defaults(func=_cmd_console)
     return parser
 

@@ -51,6 +51,8 @@ def run_headless(
     ordering: Ordering | None = None,
     progress: bool = True,
     on_cycle: Callable[[Pipeline, SimWorld], None] | None = None,
+    observations: str = "ideal",
+    robot: str = "sim",
 ) -> dict:
     """Run ``scene`` for ``duration`` simulated seconds and return the summary metrics (see ``RunMetrics.summary``).
 
@@ -58,6 +60,10 @@ def run_headless(
     control at ``planner.control_rate_hz``, planning at ``planner.plan_rate_hz``. ``on_cycle`` is called after every
     control cycle (tests use it to observe the run).
     """
+    if observations != "ideal":
+        raise NotImplementedError("vision observations are wired in by the vision integration")
+    if robot != "sim":
+        raise NotImplementedError("the rFLEX pty robot is wired in by the hardware integration")
     if ordering is not None:
         scene = scene.with_planner(ordering=ordering)
     warmup()
