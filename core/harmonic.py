@@ -260,9 +260,8 @@ def _sor(v: np.ndarray, active: np.ndarray, omega: float, tol: float, max_sweeps
                         v[iy, ix] = new
                         if not (d <= tol * new):
                             ok = False
-                            r = d / new if new > 0.0 else np.inf
-                            if not (r <= worst):
-                                worst = r
+                        if not (d <= worst * new):
+                            worst = d / new if new > 0.0 else np.inf
         if ok:
             return sweep + 1, True, worst
     return max_sweeps, False, worst
@@ -284,7 +283,7 @@ def solve(
     labels: np.ndarray,
     *,
     init: HarmonicField | np.ndarray | None = None,
-    tol: float = 1e-10,
+    tol: float = 1e-8,
     max_sweeps: int | None = None,
     omega: float | None = None,
 ) -> HarmonicField:
@@ -295,7 +294,7 @@ def solve(
     a cold start from ``v = 0``). Only its values on cells that are free and goal-connected now are used, clipped to
     ``[0, 1]``; it must be finite there (ValueError otherwise). If it is a HarmonicField and ``omega`` is None, its
     ``omega`` is reused, which skips the Lanczos estimate (the map changes little between planning cycles).
-    ``tol``: relative stopping tolerance (default 1e-10): stop after the first sweep in which every cell changed by
+    ``tol``: relative stopping tolerance (default 1e-8): stop after the first sweep in which every cell changed by
     at most ``tol * v``. The per-cell relative error is then about ``tol / (2 - omega)``. Must be in [1e-14, 1).
     ``max_sweeps``: sweep budget (default None: ``20 * (ny + nx) + 2000``). Hitting it gives ``converged=False``.
     ``omega``: SOR factor in (0, 2) (default None: Young's optimum from the masked operator's Jacobi spectral radius).

@@ -1,0 +1,310 @@
+"""Tests of core.harmonic: agreement with a direct solve, descent on office maps, maximum principle, warm starts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.ndimage as ndi
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from app.benchmarks.harmonic import decades_error, move_goal, rects_map, reference_v, rooms_map
+from core import harmonic
+from core.grid import FREE, GOAL, OBSTACLE
+
+# 8-neighbour offsets for greedy descent.
+_OFFSETS = [(dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1) if (dy, dx) != (0, 0)]
+
+
+def goal_connected(labels: np.ndarray) -> np.ndarray:
+    """Bool ``(ny, nx)``: free cells whose 4-connected free component touches a goal."""
+    comp, _ = ndi.label(labels != OBSTACLE)
+    with_goal = np.unique(comp[labels == GOAL])
+    return (labels == FREE) & np.isin(comp, with_goal[with_goal > 0])
+
+
+def best_neighbour(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For every cell, the flat index and value of its 8-neighbour with the largest ``v`` (outside counts as -1)."""
+    ny, nx = v.shape
+    pad = np.pad(v, 1, constant_values=-1.0)
+    iy, ix = np.mgrid[0:ny, 0:nx]
+    best_val = np.full(v.shape, -np.inf)
+    best_idx = np.zeros(v.shape, dtype=np.int64)
+    for dy, dx in _OFFSETS:
+        val = pad[1 + dy : 1 + dy + ny, 1 + dx : 1 + dx + nx]
+        better = val > best_val
+        best_val = np.where(better, val, best_val)
+        best_idx = np.where(better, (iy + dy) * nx + (ix + dx), best_idx)
+    return best_idx, best_val
+
+
+def check_descent(labels: np.ndarray, v: np.ndarray) -> None:
+    """Greedy 8-neighbour ascent of ``v`` (largest neighbour, strictly larger) from every goal-connected free cell."""
+    start = goal_connected(labels)
+    idx, val = best_neighbour(v)
+    stuck = start & ~(val > v)
+    assert not stuck.any(), f"{int(stuck.sum())} free cells have no strictly better neighbour"
+    # Follow every path at once by pointer doubling; goals point at themselves.
+    nxt = np.where(labels.ravel() == GOAL, np.arange(labels.size), idx.ravel())
+    for _ in range(int(np.ceil(np.log2(labels.size))) + 1):
+        nxt = nxt[nxt]
+    ends = labels.ravel()[nxt[start.ravel()]]
+    assert (ends == GOAL).all(), f"{int((ends != GOAL).sum())} descents do not reach a goal"
+
+
+def check_range(field: harmonic.HarmonicField) -> None:
+    for a in (field.phi, field.v):
+        assert np.isfinite(a).all()
+        assert a.min() >= 0.0 and a.max() <= 1.0
+
+
+@pytest.fixture(scope="module")
+def rooms256():
+    labels = rooms_map(256)
+    return labels, harmonic.solve(labels), reference_v(labels)
+
+
+@pytest.fixture(scope="module")
+def rects256():
+    labels = rects_map(256)
+    return labels, harmonic.solve(labels), reference_v(labels)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Large maps: agreement, descent, range.
+
+
+@pytest.mark.parametrize("which", ["rooms256", "rects256"])
+def test_large_map_matches_direct_solve_and_descends(which, request):
+    labels, field, ref = request.getfixturevalue(which)
+    assert field.converged
+    check_range(field)
+    assert decades_error(field.v, ref) < 1e-6
+    assert np.max(np.abs(field.phi - (1.0 - ref))) < 1e-7
+    check_descent(labels, field.v)
+    connected = goal_connected(labels)
+    assert (field.v[connected] > 0).all()
+    assert (field.v[labels == OBSTACLE] == 0).all() and (field.v[labels == GOAL] == 1).all()
+
+
+def test_rooms_map_spans_dozens_of_decades(rooms256):
+    labels, field, _ = rooms256
+    decades = -np.log10(field.v[goal_connected(labels)].min())
+    print(f"rooms 256: v spans {decades:.1f} decades, {field.sweeps} sweeps, omega {field.omega:.4f}")
+    # phi = 1 - v rounds to exactly 1.0 on much of this map; v does not.
+    assert decades > 30
+    assert (field.phi[goal_connected(labels)] == 1.0).mean() > 0.3
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Random small maps against the direct solve; maximum principle.
+
+small_maps = st.integers(1, 20).flatmap(
+    lambda ny: st.integers(1, 20).flatmap(
+        lambda nx: arrays(np.int8, (ny, nx), elements=st.sampled_from([FREE, FREE, FREE, FREE, OBSTACLE, GOAL]))
+    )
+)
+
+FIXED_MAPS = {
+    "corridor": np.array([[0] * 12 + [2]], dtype=np.int8),
+    "goal in wall": np.array([[1, 1, 1, 1], [1, 2, 0, 0], [0, 0, 0, 0], [0, 0, 1, 0]], dtype=np.int8),
+    "sealed room": np.array([[0, 0, 1, 0, 0], [2, 0, 1, 0, 0], [0, 0, 1, 0, 0]], dtype=np.int8),
+    "rooms64": rooms_map(64),
+    "rects64": rects_map(64),
+}
+
+
+def check_against_reference(labels: np.ndarray) -> harmonic.HarmonicField:
+    field = harmonic.solve(labels)
+    ref = reference_v(labels)
+    assert field.converged
+    assert field.v.shape == labels.shape and field.v.dtype == np.float64 and field.phi.dtype == np.float64
+    assert decades_error(field.v, ref) < 1e-6
+    assert np.max(np.abs(field.phi - (1.0 - ref)), initial=0.0) < 1e-7
+    assert (field.v[labels == FREE][ref[labels == FREE] == 0] == 0).all()
+    return field
+
+
+@pytest.mark.parametrize("name", list(FIXED_MAPS))
+def test_fixed_maps_match_direct_solve(name):
+    labels = FIXED_MAPS[name]
+    field = check_against_reference(labels)
+    check_descent(labels, field.v)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(small_maps)
+def test_random_maps_match_direct_solve(labels):
+    check_against_reference(labels)
+
+
+@settings(max_examples=150, deadline=None)
+@given(small_maps)
+def test_maximum_principle(labels):
+    field = harmonic.solve(labels)
+    check_range(field)
+    connected = goal_connected(labels)
+    # A component bounded only by goals is identically 1 (to tolerance); every other connected component also touches a wall
+    # (the map border counts), so its values lie strictly between the obstacle value 0 and the goal value 1.
+    comp, _ = ndi.label(labels == FREE)
+    touches_wall = ndi.binary_dilation(np.pad(labels == OBSTACLE, 1, constant_values=True))[1:-1, 1:-1]
+    walled = np.isin(comp, np.unique(comp[touches_wall & (labels == FREE)]))
+    inner = connected & walled
+    assert (field.v[inner] > 0).all() and (field.v[inner] < 1).all()
+    assert (field.v[connected & ~walled] >= 1.0 - 1e-7).all()
+    assert (field.v[(labels == FREE) & ~connected] == 0).all()
+    assert (field.phi[(labels == FREE) & ~connected] == 1).all()
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Warm starts.
+
+
+def test_warm_start_after_goal_moves_matches_cold_in_fewer_sweeps(rooms256):
+    labels, cold0, _ = rooms256
+    moved = move_goal(labels, 2, 3)
+    cold = harmonic.solve(moved)
+    warm = harmonic.solve(moved, init=cold0)
+    assert warm.converged and warm.warm and not cold.warm
+    assert warm.omega == cold0.omega
+    assert decades_error(warm.v, cold.v) < 1e-6
+    assert warm.sweeps < cold.sweeps
+    check_descent(moved, warm.v)
+
+
+def test_warm_start_from_the_solution_is_nearly_free(rooms256):
+    labels, cold, _ = rooms256
+    again = harmonic.solve(labels, init=cold)
+    assert again.converged and again.sweeps <= 2
+    assert decades_error(again.v, cold.v) < 1e-7
+
+
+def test_warm_start_survives_label_changes():
+    labels = rooms_map(64)
+    old = harmonic.solve(labels)
+    changed = labels.copy()
+    changed[10:14, 10:14] = OBSTACLE  # an obstacle where v was large
+    changed[40:44, 40:44] = GOAL  # a goal where v was small
+    changed[33:36, :] = OBSTACLE  # seal the top half off from the goals
+    warm = harmonic.solve(changed, init=old.v)
+    cold = harmonic.solve(changed)
+    assert warm.converged
+    assert decades_error(warm.v, cold.v) < 1e-6
+    assert np.array_equal(warm.v == 0, cold.v == 0)
+    assert (warm.v[changed == OBSTACLE] == 0).all() and (warm.v[changed == GOAL] == 1).all()
+    check_descent(changed, warm.v)
+
+
+def test_warm_start_from_garbage_still_converges_to_the_answer():
+    labels = rects_map(48)
+    rng = np.random.default_rng(3)
+    garbage = rng.uniform(-5.0, 5.0, labels.shape)
+    warm = harmonic.solve(labels, init=garbage)
+    assert warm.converged
+    assert decades_error(warm.v, reference_v(labels)) < 1e-6
+
+
+def test_nan_init_is_never_reported_converged():
+    labels = rooms_map(64)
+    poisoned = harmonic.solve(labels).v.copy()
+    poisoned[20, 20] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        harmonic.solve(labels, init=poisoned)
+
+
+def test_nan_in_the_iterate_fails_the_stopping_test():
+    # The public API rejects non-finite seeds, so poison the kernel's state directly: its comparisons must not let
+    # NaN through as "converged".
+    labels = rooms_map(40)
+    v = np.zeros((42, 42))
+    active = np.zeros((42, 42), dtype=np.uint8)
+    harmonic._setup(labels, v, active)
+    v[20, 20] = np.nan
+    sweeps, converged, _ = harmonic._sor(v, active, 1.5, 1e-8, 50)
+    assert not converged and sweeps == 50
+
+
+def test_init_shape_mismatch_rejected():
+    with pytest.raises(ValueError, match="shape"):
+        harmonic.solve(np.zeros((4, 4), np.int8), init=np.zeros((4, 5)))
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Edge cases and options.
+
+
+def test_no_goals_gives_zero_v_and_converges():
+    labels = rooms_map(64)
+    labels[labels == GOAL] = FREE
+    field = harmonic.solve(labels)
+    assert field.converged and field.sweeps == 0
+    assert (field.v == 0).all() and (field.phi == 1).all()
+
+
+def test_no_free_cells():
+    labels = np.array([[1, 2, 1], [2, 2, 1]], dtype=np.int8)
+    field = harmonic.solve(labels)
+    assert field.converged and field.sweeps == 0
+    assert np.array_equal(field.v, (labels == GOAL).astype(float))
+    assert np.array_equal(field.phi, (labels == OBSTACLE).astype(float))
+
+
+@pytest.mark.parametrize("label, v", [(FREE, 0.0), (OBSTACLE, 0.0), (GOAL, 1.0)])
+def test_one_by_one(label, v):
+    field = harmonic.solve(np.full((1, 1), label, dtype=np.int8))
+    assert field.converged and field.v.shape == (1, 1) and field.v[0, 0] == v and field.phi[0, 0] == 1.0 - v
+
+
+def test_single_free_cell_beside_a_goal():
+    field = harmonic.solve(np.array([[0, 2]], dtype=np.int8))
+    assert field.converged and field.v[0, 0] == pytest.approx(0.25, rel=1e-12)
+
+
+@pytest.mark.parametrize("bad", [np.zeros((3, 3), np.int64), np.zeros((3, 3), bool), np.zeros((3, 3), float)])
+def test_non_int8_rejected(bad):
+    with pytest.raises(ValueError, match="int8"):
+        harmonic.solve(bad)
+
+
+def test_bad_labels_and_options_rejected():
+    with pytest.raises(ValueError, match="FREE"):
+        harmonic.solve(np.full((2, 2), 3, np.int8))
+    with pytest.raises(ValueError, match="2-D"):
+        harmonic.solve(np.zeros(4, np.int8))
+    with pytest.raises(ValueError, match="tol"):
+        harmonic.solve(np.zeros((2, 2), np.int8), tol=0.0)
+    with pytest.raises(ValueError, match="omega"):
+        harmonic.solve(np.zeros((2, 2), np.int8), omega=2.0)
+
+
+def test_sweep_budget_reports_not_converged():
+    field = harmonic.solve(rooms_map(64), max_sweeps=5)
+    assert not field.converged and field.sweeps == 5
+    check_range(field)
+
+
+def test_explicit_omega_and_tolerance_are_used():
+    labels = rooms_map(64)
+    loose = harmonic.solve(labels, tol=1e-4, omega=1.5)
+    tight = harmonic.solve(labels, tol=1e-12, omega=1.5)
+    assert loose.omega == tight.omega == 1.5
+    assert loose.sweeps < tight.sweeps and loose.max_update <= 1e-4 and tight.max_update <= 1e-12
+    assert decades_error(tight.v, reference_v(labels)) < 1e-9
+
+
+def test_result_is_frozen_and_read_only():
+    field = harmonic.solve(rooms_map(40))
+    with pytest.raises(AttributeError):
+        field.sweeps = 0
+    with pytest.raises(ValueError):
+        field.v[0, 0] = 1.0
+
+
+def test_deterministic():
+    labels = rects_map(64)
+    assert np.array_equal(harmonic.solve(labels).v, harmonic.solve(labels).v)
+
+
+def test_warmup_runs():
+    harmonic.warmup()
