@@ -4,6 +4,10 @@ Wire layout (fact sheet §2.1): ``1B 02 PORT ID OPCODE LEN DATA[LEN] CHECKSUM 1B
 checksum the XOR of PORT through the last DATA byte (§2.2). No source stuffs bytes on transmit (§2.4.1), but the
 base is believed to escape a literal ``0x1B`` in its output as ``1B 00`` (§2.4.3-4), so the decoder understands both
 receive families at once: the length-driven one (P/C) and the ESC state machine (R/V/U/F).
+
+The 8-bit XOR is weak: it misses an even number of flips of the same bit, and it ignores the 00 that ``1B 00``
+inserts, so one unescaped header (ident 1B, opcode 00) also reads as an escaped frame; :class:`Family` LENGTH or
+ESCAPE removes that ambiguity when the stream's family is known.
 """
 
 from __future__ import annotations
@@ -151,11 +155,15 @@ class FrameDecoder:
     def _try(self, buf: bytearray, j: int):
         """Decode a frame starting at ``buf[j]`` (a ``1B 02``): (Frame, end index), _WAIT or _FAIL."""
         by_length = self._try_length(buf, j) if self.family is not Family.ESCAPE else _FAIL
-        if by_length is not _WAIT and by_length is not _FAIL:
-            return by_length
         by_escape = self._try_escape(buf, j) if self.family is not Family.LENGTH else _FAIL
-        if by_escape is not _WAIT and by_escape is not _FAIL:
-            return by_escape
+        found = [r for r in (by_escape, by_length) if r is not _WAIT and r is not _FAIL]
+        if found:
+            # Both readings can pass by coincidence: XOR ignores the 00 that 1B 00 inserts, so an escaped ident 1B
+            # can also read as a frame with a shifted header. Take the one that ends first (a wrong short frame
+            # costs one frame, a wrong long one swallows the frames after it); on a tie, the escaped reading, as
+            # the base is believed to escape (§2.4.4) and hosts never send ident 1B. No wait is needed: a
+            # reading still waiting for bytes would end later anyway.
+            return min(found, key=lambda r: r[1])
         return _WAIT if _WAIT in (by_length, by_escape) else _FAIL
 
     @staticmethod

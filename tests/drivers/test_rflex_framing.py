@@ -66,6 +66,8 @@ frames_strategy = st.builds(
 @given(frames=st.lists(frames_strategy, min_size=1, max_size=6), escape=st.booleans(),
        cuts=st.lists(st.integers(0, 2000), max_size=8))
 def test_any_packets_round_trip_through_any_chunking(frames, escape, cuts) -> None:
+    if not escape:  # the one ambiguous raw header, see test_auto_family_ambiguity_of_a_raw_ident_1b_opcode_0
+        frames = [f for f in frames if (f.ident, f.opcode) != (0x1B, 0)] or [Frame(2, 10)]
     wire = b"".join(encode(f.port, f.opcode, f.data, f.ident, escape=escape) for f in frames)
     decoder = FrameDecoder(Family.AUTO)
     out = []
@@ -289,3 +291,15 @@ def test_arbitrary_streams_never_raise_and_only_yield_valid_frames(pieces, famil
         for frame in decoder.feed(piece):
             _assert_valid(frame)
     assert decoder.stats.bytes_in == sum(map(len, pieces))
+
+
+def test_auto_family_ambiguity_of_a_raw_ident_1b_opcode_0() -> None:
+    # XOR ignores the 00 of 1B 00, so an unescaped header "ident 1B, opcode 00, LEN n" with data[0] = n - 1 also
+    # reads as an escaped frame. AUTO prefers the escaped reading (the base escapes; hosts send ident 0 or 4);
+    # the length family reads it as sent.
+    frame = Frame(port=2, opcode=0, data=bytes((2, 7, 9)), ident=0x1B)
+    raw = encode(frame.port, frame.opcode, frame.data, frame.ident)
+    assert FrameDecoder(Family.LENGTH).feed(raw) == [frame]
+    assert FrameDecoder(Family.AUTO).feed(raw) == [Frame(port=2, opcode=3, data=bytes((7, 9)), ident=0x1B)]
+    escaped = encode(2, 4, b"\x00\x00\x00", 0x1B, escape=True)  # reads both ways at the same end
+    assert FrameDecoder(Family.AUTO).feed(escaped) == [Frame(2, 4, b"\x00\x00\x00", 0x1B)]

@@ -4,6 +4,8 @@ status, sonar, faults, LINK LOST and reconnect, the host watchdog and the base's
 from __future__ import annotations
 
 import math
+import os
+import threading
 import time
 from collections.abc import Callable
 
@@ -29,6 +31,16 @@ def wait_for(predicate: Callable[[], object], timeout_s: float, what: str) -> fl
             pytest.fail(f"timed out after {timeout_s} s waiting for {what}")
         time.sleep(0.005)
     return time.monotonic() - start
+
+
+@pytest.fixture(autouse=True)
+def no_leaks():
+    """Every test must leave no rFLEX thread running and no file descriptor open."""
+    fds = set(os.listdir("/proc/self/fd"))
+    yield
+    assert [t.name for t in threading.enumerate() if "rflex" in t.name] == []
+    leaked = set(os.listdir("/proc/self/fd")) - fds
+    assert not leaked, [os.readlink(f"/proc/self/fd/{fd}") for fd in leaked if os.path.exists(f"/proc/self/fd/{fd}")]
 
 
 @pytest.fixture
