@@ -18,9 +18,10 @@ Why v, and why the solver looks the way it does
   every goal-connected cell; no separate sweep floor is needed for information to cross the grid.
 * The iteration is red-black SOR (consistently ordered, so Young's theory applies) with ``omega`` from the Jacobi
   spectral radius of the *masked* operator, ``omega = 2 / (1 + sqrt(1 - rho_J**2))``. ``rho_J`` is the largest
-  eigenvalue of the (symmetric) masked Jacobi matrix, found by a short Lanczos run that costs a few dozen sweeps;
-  obstacles make it markedly smaller than the textbook value for an empty box, and the textbook omega converges
-  several times slower.
+  eigenvalue of the (symmetric) masked Jacobi matrix, found by a short Lanczos run that costs a few dozen sweeps.
+  Obstacles make it markedly smaller than for an empty box, and the textbook omega of the box is not just slower
+  here: on the 256**2 office map it never met the relative test (still 7 decades off after 6000 sweeps), while the
+  estimated omega (1.83) converges in ~530 sweeps.
 * Over-relaxation has two known failure modes on ``v``, and both are removed:
 
   - *Overshoot below zero.* A cell may never lose more than half its value in one update (projection onto
@@ -41,6 +42,15 @@ whose exact value is above ~1e-300 (float64 underflow below that); ``v`` agrees 
 error of about ``tol / (1 - (omega - 1))`` per cell; hence every goal-connected free cell has a 4-neighbour with
 strictly larger ``v`` wherever the exact field's neighbour gap exceeds that error (always, near walls, where it is
 at least a third of the cell's value).
+
+Cost, and what a warm start can and cannot save
+-----------------------------------------------
+Relative accuracy everywhere costs more sweeps than the usual absolute test (max-update < 1e-8), which leaves the
+far field of an office map meaningless: a relative error injected near the goal travels outwards as a signed SOR
+transient before it decays, so the far field is final only once that transient has crossed the map. Moving the goal
+changes every far-field value by a finite factor, so a warm start after a goal move saves only a few per cent of
+the sweeps; re-solving an unchanged map from its previous field takes 1-3 sweeps. Point iterations that contract relative errors monotonically (Gauss-Seidel, omega <= 1) were measured too:
+they are 10x slower.
 
 Warm starts
 -----------
