@@ -31,9 +31,10 @@ class RflexConfig:
     # §4.4: everyone sends 100000, believed to be microseconds (10 Hz); units unverified.
     odometry_period_us: int = 100000
     # §6.4: V discards position steps > 1.2 m per cycle; we bound steps by a speed instead, so a late report after
-    # an outage is not thrown away. Both are far above max_v_mps/max_omega_rps.
-    odometry_max_speed_mps: float = 3.0
-    odometry_max_rate_rps: float = 6.0
+    # an outage is not thrown away. About twice max_v_mps/max_omega_rps: tight enough that a high-bit flip which
+    # slips past the XOR checksum (e.g. bit 16 of the bearing, about 1 rad) is caught.
+    odometry_max_speed_mps: float = 2.5
+    odometry_max_rate_rps: float = 3.0
     # §4.6: volts = raw / 100 + offset, offset 1.2 V in the ROS ATRV configs (V ATRVmini_config.h l.63).
     power_offset_v: float = 1.2
     # §5.2: ATRV-Mini raw sonar units per metre (1.55 per mm in Pcfg umass_ATRVMini.cfg; 1550 in V).

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from core.messages import Pose2D
 from drivers.rflex.config import RflexConfig
 
-_SLACK_S = 0.1  # a step may cover this much more time than elapsed between receipts (jitter, batching)
+_SLACK_S = 0.05  # a step may cover this much more time than it is credited with (report jitter)
 
 
 def counter_delta(new: int, old: int) -> int:
@@ -34,16 +34,19 @@ class OdometryIntegrator:
     """Integrates per-axis counter reports into a pose in the odometry frame (m, rad; starts at ``initial``).
 
     Reports arrive one per axis per period (§4.4). Distance and bearing steps are combined into one arc when both
-    axes have reported; if an axis reports twice before the other (a dropped frame), the pending step is applied
-    with what is known, and the missing motion arrives with the other axis's next counter, since counters are
-    cumulative.
+    axes have reported for the same period (received within half a period of each other). When one axis's frame
+    is lost, the other's steps add up until both have reported in one period again; the counters are cumulative,
+    so both then cover the same span, which is integrated as one arc. Pairing by arrival order instead would, after
+    one lost frame, pair every distance step with the previous period's turn.
     """
 
     def __init__(self, config: RflexConfig, initial: Pose2D = Pose2D(0.0, 0.0, 0.0)) -> None:
         self._config = config
+        self._period_s = config.odometry_period_us * 1e-6
         self._x, self._y, self._yaw = initial.x, initial.y, initial.yaw
         self._last: dict[int, tuple[int, float]] = {}  # axis -> (counter ticks, receive time s)
         self._pending: dict[int, float] = {}  # axis -> step (m or rad) not yet integrated
+        self._pending_time: dict[int, float] = {}  # axis -> receive time (s) of its latest pending step
         self._accepted = 0
         self._rejected = 0
 
@@ -83,20 +86,21 @@ class OdometryIntegrator:
         else:
             step = ticks / self._config.ticks_per_rad
             limit = self._config.odometry_max_rate_rps
-        if abs(step) > limit * (max(0.0, now - old_time) + _SLACK_S):
+        # The base's step spans at least one report period even when host receive times bunch up.
+        credited_s = max(now - old_time, self._period_s) + _SLACK_S
+        if abs(step) > limit * credited_s:
             self._rejected += 1
             return False
         self._accepted += 1
-        if axis in self._pending:
-            self._flush()
-        self._pending[axis] = step
-        if len(self._pending) == 2:
+        self._pending[axis] = self._pending.get(axis, 0.0) + step
+        self._pending_time[axis] = now
+        # Both axes of one period arrive together; steps received half a period apart belong to different periods.
+        if len(self._pending) == 2 and abs(self._pending_time[0] - self._pending_time[1]) < 0.5 * self._period_s:
             self._flush()
         return True
 
     def _flush(self) -> None:
-        self._x, self._y, self._yaw = _arc(self._x, self._y, self._yaw,
-                                           self._pending.pop(0, 0.0), self._pending.pop(1, 0.0))
+        self._x, self._y, self._yaw = _arc(self._x, self._y, self._yaw, self._pending.pop(0), self._pending.pop(1))
 
 
 def _arc(x: float, y: float, yaw: float, distance: float, turn: float) -> tuple[float, float, float]:

@@ -126,3 +126,19 @@ def test_counter_reset_costs_one_step() -> None:
     _feed(odo, [i * 0.05 * TPM for i in range(5)], [0] * 5, t0=0.5)  # the base restarted from 0
     assert odo.stats().rejected == 1
     assert odo.pose().x == pytest.approx(before.x + 0.2, abs=1e-5)
+
+
+def test_lost_frames_do_not_shift_the_pairing_of_distance_and_turn() -> None:
+    # Constant curvature, so integrating over two periods as one arc is exact: with frames lost, the pose must
+    # equal the lossless one. (Pairing by arrival order would pair each distance with the previous period's turn.)
+    v, w, period, n = 0.6, 0.8, 0.1, 50
+    lossless, lossy = OdometryIntegrator(ATRV_MINI), OdometryIntegrator(ATRV_MINI)
+    lost = {(7, 0), (8, 1), (20, 1), (21, 1), (33, 0), (34, 0), (40, 1)}  # (period, axis)
+    for k in range(n + 1):
+        for axis, rate, scale in ((0, v, TPM), (1, w, TPR)):
+            counter = to_int32(round(rate * period * k * scale))
+            lossless.update(axis, counter, k * period)
+            if (k, axis) not in lost:
+                lossy.update(axis, counter, k * period + 0.001 * axis)
+    a, b = lossless.pose(), lossy.pose()
+    assert (b.x, b.y, b.yaw) == pytest.approx((a.x, a.y, a.yaw), abs=1e-6)  # tick rounding only

@@ -165,12 +165,15 @@ def test_corrupted_bytes_and_dropped_frames_still_give_a_sane_pose(make_base, ma
     stats = robot.stats()
     assert stats.rejected_candidates > 0 and base.injector.dropped > 0
     assert robot.status().link_ok
-    # Counters are cumulative, so lost reports only delay motion; corrupt ones are rejected by checksum (or, the
-    # rare one that slips through the XOR, by the plausibility check).
-    assert_pose_close(robot.pose(), base.true_pose(), 0.01, 0.01)
+    # Counters are cumulative, so lost reports only delay motion; corrupt ones are rejected by the checksum, and a
+    # large flip that slips through the XOR by the plausibility check. A small one that slips through skews one
+    # 0.1 s step at most, hence the looser tolerance than on a clean line.
+    pose, truth = robot.pose(), base.true_pose()
+    assert_pose_close(pose, truth, 0.03, 0.03)
     print(f"\nfaults: {base.injector.frames} frames sent, {base.injector.dropped} dropped, "
           f"{base.injector.corrupted} corrupted; driver decoded {stats.frames}, rejected {stats.rejected_candidates} "
-          f"candidates, {stats.odometry_rejected} odometry steps")
+          f"candidates, {stats.odometry_rejected} odometry steps; pose error "
+          f"{1000 * math.hypot(pose.x - truth.x, pose.y - truth.y):.1f} mm")
 
 
 def test_silence_is_link_lost_the_driver_stops_commanding_and_reconnects(make_base, make_robot) -> None:
