@@ -1,0 +1,342 @@
+"""Bearings from real pixels: two panoramic frame sources, the correspondence stage, world bearings (paper §3, §8.1).
+
+:class:`VisionBearings` is a ``BearingSource`` (see :mod:`app.pipeline`): each :meth:`VisionBearings.step` takes the
+latest frame of each camera, runs :class:`core.correspondence.Correspondence` on them, turns the camera-frame headings
+into world bearings and returns them as :class:`core.messages.Bearing` messages. What it saw is kept in a
+:class:`VisionStatus` for the console.
+
+Around the core stage it adds four things, each because the closed loop needs it:
+
+- **Frame checks.** A source that raises, returns nothing, returns the same frame over and over (a grabber that
+  died), or returns a wrong-shaped, wrong-typed or black image gives no bearing for that camera and a one-line reason;
+  nothing raises. Donut images are unwarped here once, so the status holds the cylinder images the console draws on.
+- **Exposure normalisation before motion detection.** MOG2 follows a pixel's mean at 1/history per frame, far too
+  slowly for a room whose light drifts (a 20 % dimming would turn the whole image into "motion"). The stationary frame
+  is scaled so that its mean grey level stays at that of the first frame (:class:`ExposureNormalisedMotion`); a
+  uniform scale leaves the rg chromaticity, and so the model histogram, unchanged.
+- **Stationary tracking when the person stands still.** MOG2 absorbs a motionless person into the background in a few
+  seconds, and a person who stops walking is still there. When there is no motion blob, the last blob's colour model
+  is searched for around the last stationary position (a 200×150 tracking search, as in the mobile camera).
+- **Heading refinement inside the best window.** A 50×50 window over a person narrower than it scores the same
+  wherever the person sits inside it, and ties go to the leftmost window, so the window centre is biased by up to
+  half the spare width (±5 px = ±1.25° for a 40-px person; more for a far one). The heading is instead taken from
+  the back-projection of the model histogram (see :func:`refine_column`): the weighted centroid of the contiguous
+  run of model-coloured columns through the window, in the window's rows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Protocol
+
+import cv2
+import numpy as np
+
+from core.correspondence import Correspondence, CorrespondenceConfig, CorrespondenceResult, TrackState
+from core.frames import Frame
+from core.histogram import DARK, DEFAULT_SPEC, RgSpec, rg_bins
+from core.messages import Bearing, Pose2D
+from core.motion import Blob, MotionDetector
+from core.panorama import PanoramaCalibration, Unwarper, world_bearing
+from core.scene import Scene
+from core.window_search import search, tracking_area
+
+CAMERAS = ("stationary", "mobile")
+
+
+class FrameSource(Protocol):
+    """A camera as the vision stage sees it: the latest frame, or None when there is none (yet, or any more).
+
+    ``drivers.camera_opencv.OpenCVCamera`` and ``drivers.sim.panoramic.SimPanoramicCamera`` both satisfy it.
+    """
+
+    def latest(self) -> Frame | None: ...
+
+
+class ExposureNormalisedMotion(MotionDetector):
+    """A :class:`MotionDetector` fed frames rescaled to a constant mean grey level (the first frame's).
+
+    Cancels global illumination and exposure drift, which MOG2 cannot follow; a person covers a few per cent of a
+    panorama, so it moves the mean, and hence the scale, by well under one grey level. Same arguments as
+    :class:`MotionDetector`.
+    """
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__(**kwargs)
+        self._reference: float | None = None
+
+    def step(self, image: np.ndarray) -> Blob | None:
+        """Rescale the (H, W, 3) uint8 RGB frame to the reference mean, then detect as :meth:`MotionDetector.step`."""
+        mean = float(image[::4, ::4].mean())  # a 1/16 subsample: the mean to ~0.1 grey level at 1/16 the cost
+        if self._reference is None:
+            self._reference = mean
+        if mean > 0.0 and abs(mean - self._reference) > 1e-6:
+            image = cv2.convertScaleAbs(image, alpha=self._reference / mean)
+        return super().step(image)
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class VisionStatus:
+    """What the vision stage saw in its latest step, for the console and the metrics.
+
+    ``state`` is the mobile search's :class:`TrackState` and ``reason`` one line saying what happened (frame
+    problems first). Per camera: ``*_frame`` the latest usable frame as a **cylinder** image (donuts unwarped; it may
+    be from an earlier step when this step's frame was bad), ``*_ok`` whether this step's frame was usable,
+    ``*_heading`` the camera-frame heading (rad) and ``stationary``/``mobile`` the world bearing produced (None when
+    none was). Boxes are (x, y, w, h) px in the cylinder; x in [0, W), x + w may pass W (the seam).
+    ``detection`` is the stationary detection box (the motion blob's bounding box, or the tracked window when the
+    person stood still), ``stationary_source`` how it was found ("motion", "tracking" or ""). For the mobile camera:
+    ``search_area`` the area searched, ``best_window`` the best window found (also when it scored too low),
+    ``best_score`` its score, ``score_map`` (ny, nx) float32 the match distribution over ``search_area``'s window
+    positions. ``acquisitions`` counts successful full searches (acquired or reacquired) since start; ``result`` is
+    the core stage's last :class:`CorrespondenceResult`.
+    """
+
+    stamp: float = 0.0
+    state: TrackState = TrackState.ACQUIRE
+    reason: str = "no step yet"
+    stationary_frame: Frame | None = field(default=None, repr=False)
+    mobile_frame: Frame | None = field(default=None, repr=False)
+    stationary_ok: bool = False
+    mobile_ok: bool = False
+    detection: tuple[int, int, int, int] | None = None
+    stationary_source: str = ""
+    search_area: tuple[int, int, int, int] | None = None
+    best_window: tuple[int, int, int, int] | None = None
+    best_score: float | None = None
+    score_map: np.ndarray | None = field(default=None, repr=False)
+    stationary_heading: float | None = None
+    mobile_heading: float | None = None
+    stationary: Bearing | None = None
+    mobile: Bearing | None = None
+    acquisitions: int = 0
+    result: CorrespondenceResult | None = field(default=None, repr=False)
+
+
+#: The stage's defaults: the paper's 50×50 windows and 200×150 tracking area. A window over a person half its width
+#: scores about one half (the rest is background), so the acceptance threshold sits below that; a false match on
+#: clutter scores far less because the model's shirt and skin bins are rare in a room.
+DEFAULT_CONFIG = CorrespondenceConfig(window=(50, 50), search_area=(200, 150), min_score=0.3, lost_after=5)
+
+
+class VisionBearings:
+    """A ``BearingSource`` from two panoramic cameras: stationary motion blob → model → mobile window search.
+
+    ``scene`` gives the stationary camera's position and mount yaw. ``stationary``/``mobile`` are the frame sources,
+    ``*_calibration`` their calibrations (a donut calibration means raw donut frames). ``config`` parameterises the
+    correspondence; ``motion`` replaces the exposure-normalised MOG2 detector; ``stale_after`` is how many steps in a
+    row the same frame (same ``seq``) may come back before its camera counts as gone.
+    """
+
+    def __init__(
+        self,
+        scene: Scene,
+        stationary: FrameSource,
+        mobile: FrameSource,
+        *,
+        stationary_calibration: PanoramaCalibration = PanoramaCalibration(),
+        mobile_calibration: PanoramaCalibration = PanoramaCalibration(),
+        config: CorrespondenceConfig = DEFAULT_CONFIG,
+        motion: MotionDetector | None = None,
+        stale_after: int = 3,
+    ) -> None:
+        self.scene = scene
+        self._sources = {"stationary": stationary, "mobile": mobile}
+        self._calibrations = {"stationary": stationary_calibration, "mobile": mobile_calibration}
+        self._unwarpers = {
+            name: Unwarper.build(cal) for name, cal in self._calibrations.items() if cal.donut is not None
+        }
+        cylinders = {name: replace(cal, donut=None) for name, cal in self._calibrations.items()}
+        self.motion = motion if motion is not None else ExposureNormalisedMotion(spec=config.spec)
+        self.correspondence = Correspondence(cylinders["stationary"], cylinders["mobile"], config, self.motion)
+        self.config = config
+        self._stale_after = stale_after
+        self._last_seq: dict[str, int | None] = {name: None for name in CAMERAS}
+        self._repeats = {name: 0 for name in CAMERAS}
+        self._frames: dict[str, Frame | None] = {name: None for name in CAMERAS}
+        self._model: np.ndarray | None = None  # the last motion blob's counts, for stationary tracking
+        self._stationary_xy: tuple[int, int] | None = None  # top-left of the window on the last stationary fix
+        self._acquisitions = 0
+        self.status = VisionStatus()
+
+    def learn_background(self, frames: list[Frame]) -> None:
+        """Feed stationary frames of the empty room to the motion detector (as the stationary camera would idle).
+
+        Without it MOG2 learns whoever stands in view at start-up as background and reports a ghost where they were.
+        """
+        for frame in frames:
+            image, problem = self._check("stationary", frame)
+            if problem is None:
+                self.motion.step(image)
+
+    def step(self, robot_pose: Pose2D, now: float) -> tuple[Bearing | None, Bearing | None]:
+        """This step's (stationary, mobile) world bearings at ``now`` (s), each None when that camera has no fix.
+
+        The mobile bearing's origin is the robot's reported position and its bearing the reported yaw plus the
+        camera-frame heading; the stationary one's is the scene's camera position and mount yaw.
+        """
+        images: dict[str, np.ndarray | None] = {}
+        problems: list[str] = []
+        for name in CAMERAS:
+            image, problem = self._read(name)
+            images[name] = image
+            if problem is not None:
+                problems.append(problem)
+        result = self.correspondence.step(images["stationary"], images["mobile"], now)
+        if result.reason.startswith(("acquired", "reacquired")):
+            self._acquisitions += 1
+        # The core stage says "<camera> frame missing" for the frames withheld above; the problems say why.
+        notes = [n for n in result.reason.split("; ") if n and not (n.endswith("frame missing") and problems)]
+
+        stationary_heading, detection, source = self._stationary(result, images["stationary"], notes)
+        mobile_heading = None
+        if result.mobile is not None and images["mobile"] is not None:
+            found = result.search
+            # _stationary() has just set the model to the one the core stage searched with (this blob's, or the last)
+            column = refine_column(images["mobile"], self._model, found.x, found.y, found.window, self.config.spec)
+            mobile_heading = float(self._calibrations["mobile"].column_to_heading(column))
+
+        cam = self.scene.camera
+        stationary = mobile = None
+        if stationary_heading is not None:
+            score = result.stationary.score if result.stationary is not None else 0.0
+            stationary = Bearing("stationary", cam.position, world_bearing(cam.yaw, stationary_heading), now, score)
+        if mobile_heading is not None and result.state is not TrackState.LOST:
+            bearing = world_bearing(robot_pose.yaw, mobile_heading)
+            mobile = Bearing("mobile", (robot_pose.x, robot_pose.y), bearing, now, result.mobile.score)
+
+        found = result.search
+        W = self._calibrations["mobile"].width
+        self.status = VisionStatus(
+            stamp=now,
+            state=result.state,
+            reason="; ".join(problems + notes),
+            stationary_frame=self._frames["stationary"],
+            mobile_frame=self._frames["mobile"],
+            stationary_ok=images["stationary"] is not None,
+            mobile_ok=images["mobile"] is not None,
+            detection=detection,
+            stationary_source=source,
+            search_area=None if found is None else found.area.pixel_rect(found.window, W),
+            best_window=None if found is None else (found.x, found.y) + found.window,
+            best_score=None if found is None else found.score,
+            score_map=None if found is None else found.scores,
+            stationary_heading=stationary_heading,
+            mobile_heading=mobile_heading,
+            stationary=stationary,
+            mobile=mobile,
+            acquisitions=self._acquisitions,
+            result=result,
+        )
+        return stationary, mobile
+
+    # ---- helpers
+
+    def _stationary(
+        self, result: CorrespondenceResult, image: np.ndarray | None, notes: list[str]
+    ) -> tuple[float | None, tuple[int, int, int, int] | None, str]:
+        """The stationary heading (rad), detection box and how it was found: the motion blob, else tracking."""
+        cal = self._calibrations["stationary"]
+        w, h = self.config.window
+        if result.blob is not None:
+            self._model = result.blob.counts
+            cx, cy = result.blob.centroid
+            self._stationary_xy = (round(cx - (w - 1) / 2) % cal.width, min(max(round(cy - (h - 1) / 2), 0), cal.height - h))
+            return result.stationary.heading_rad, result.blob.bbox, "motion"
+        if image is None or self._model is None or self._stationary_xy is None:
+            return None, None, ""
+        area = tracking_area(cal.width, cal.height, self._stationary_xy, (w, h), self.config.search_area)
+        found = search(rg_bins(image, self.config.spec), self._model, (w, h), area)
+        if found.score < self.config.min_score:
+            notes.append(f"stationary tracking score {found.score:.2f} is below {self.config.min_score:.2f}")
+            return None, None, ""
+        self._stationary_xy = (found.x, found.y)
+        notes.append(f"stationary camera tracking a still person (score {found.score:.2f})")
+        column = refine_column(image, self._model, found.x, found.y, found.window, self.config.spec)
+        return float(cal.column_to_heading(column)), (found.x, found.y) + found.window, "tracking"
+
+    def _read(self, name: str) -> tuple[np.ndarray | None, str | None]:
+        """The latest frame of camera ``name`` as a cylinder image, or None and a one-line reason."""
+        try:
+            frame = self._sources[name].latest()
+        except Exception as exc:  # a driver failing must not take the control loop down with it
+            return None, f"{name} camera failed: {type(exc).__name__}: {exc}"
+        if frame is None:
+            return None, f"{name} camera delivers no frames"
+        if not isinstance(frame, Frame):
+            return None, f"{name} camera delivered a {type(frame).__name__}, not a Frame"
+        if frame.seq == self._last_seq[name]:
+            self._repeats[name] += 1
+            if self._repeats[name] >= self._stale_after:
+                return None, f"{name} camera: no new frame for {self._repeats[name]} steps"
+        else:
+            self._last_seq[name], self._repeats[name] = frame.seq, 0
+        image, problem = self._check(name, frame)
+        if problem is None:
+            self._frames[name] = frame if name not in self._unwarpers else replace(frame, image=image)
+        return image, problem
+
+    def _check(self, name: str, frame: Frame) -> tuple[np.ndarray | None, str | None]:
+        """Validate a frame's image against camera ``name``'s calibration and unwarp it if it is a donut."""
+        image = frame.image
+        expected = self._calibrations[name].source_shape
+        if not isinstance(image, np.ndarray):
+            return None, f"{name} frame is a {type(image).__name__}, not an image array"
+        if image.shape != expected:
+            return None, f"{name} frame has shape {image.shape}, expected {expected}"
+        if image.dtype != np.uint8:
+            return None, f"{name} frame has dtype {image.dtype}, expected uint8"
+        if 3 * int(image.max()) < self.config.spec.dark_threshold:
+            return None, f"{name} frame is all black"
+        unwarp = self._unwarpers.get(name)
+        return (np.ascontiguousarray(image) if unwarp is None else unwarp(image)), None
+
+
+def refine_column(
+    image: np.ndarray,
+    model: np.ndarray,
+    x: int,
+    y: int,
+    window: tuple[int, int],
+    spec: RgSpec = DEFAULT_SPEC,
+    threshold: float = 0.35,
+) -> float:
+    """The person's centre column (fractional, [0, W)) near a best window at top-left (``x``, ``y``) of size ``window``.
+
+    ``image`` is the (H, W, 3) uint8 RGB cylinder, ``model`` the (2B,) model histogram (any mass) binned by ``spec``. Each
+    pixel of the window's rows, from one window width left of it to one right (wrapping the seam), is weighted by
+    how typical its colour is of the model: min(M_r / max M_r, M_g / max M_g) over its r and g bins (0 for dark
+    pixels). The column profile (mean weight per column) is followed from its peak inside the window outwards while
+    it stays above ``threshold`` × the peak; the result is the profile-weighted centroid of that run. This is the
+    person's centre whether they are narrower than the window (then the window's position inside the plateau of
+    equal scores does not matter) or wider.
+    """
+    W = image.shape[1]
+    w, h = window
+    model = np.ravel(model).astype(np.float64)
+    half = model.shape[0] // 2
+    peak_r, peak_g = model[:half].max(), model[half:].max()
+    if peak_r <= 0 or peak_g <= 0:
+        return (x + (w - 1) / 2.0) % W
+    typical = np.concatenate([model[:half] / peak_r, model[half:] / peak_g])
+    span = min(W, 3 * w)
+    start = x - (span - w) // 2
+    columns = np.arange(start, start + span) % W
+    patch = rg_bins(image[y : y + h][:, columns], spec)  # (h, span, 2): only the pixels looked at are binned
+    usable = patch[..., 0] != DARK
+    weight = np.where(usable, np.minimum(typical[np.maximum(patch[..., 0], 0)], typical[np.maximum(patch[..., 1], 0)]), 0.0)
+    profile = weight.mean(axis=0)  # (span,)
+    inside = slice(x - start, x - start + w)
+    seed = (x - start) + int(np.argmax(profile[inside]))
+    level = threshold * profile[seed]
+    if profile[seed] <= 0.0:
+        return (x + (w - 1) / 2.0) % W
+    lo = seed
+    while lo > 0 and profile[lo - 1] >= level:
+        lo -= 1
+    hi = seed
+    while hi < span - 1 and profile[hi + 1] >= level:
+        hi += 1
+    run = profile[lo : hi + 1]
+    centre = lo + float(np.dot(np.arange(run.shape[0]), run) / run.sum())
+    return (start + centre) % W
