@@ -37,6 +37,8 @@ from drivers.sim.world import SimWorld
 
 #: A hand-drive command that has not been refreshed for this long (s) is replaced by a stop (lost release, lost tab).
 TELEOP_DEADMAN_S = 0.5
+#: Empty-room frames the simulated stationary camera learns its background from (5 s at 10 Hz), as in headless.
+BACKGROUND_FRAMES = 50
 
 
 @dataclass(frozen=True, slots=True)
@@ -164,7 +166,8 @@ class Setup:
     """What a runtime drives: a robot and a bearing source, plus the simulated world when there is one.
 
     ``observations`` says which bearing source is really in use; ``notes`` are one-line remarks for the operator
-    (e.g. a fallback). ``vision`` is the vision source's status object when ``observations == "vision"``.
+    (e.g. a fallback). ``vision`` is the vision bearing source (its ``status`` holds the camera views) when
+    ``observations == "vision"``.
     """
 
     scene: Scene
@@ -213,17 +216,36 @@ def build_setup(
     notes: list[str] = []
     if observations == "vision":
         if vision_available():
-            from app import vision  # the vision colleague's module; its API is VisionBearings + VisionStatus
-
             try:
-                bearings = vision.VisionBearings(world, scene, rng)
-                return Setup(scene, base, bearings, world, "vision", (), getattr(bearings, "status", None))
-            except Exception as exc:  # an incompatible or unfinished vision module must not stop the console
+                vision = _vision_bearings(world, seed)
+                return Setup(scene, base, vision, world, "vision", (), vision)
+            except Exception as exc:  # an unfinished vision module must not keep the console from starting
                 notes.append(f"vision bearings failed to start ({type(exc).__name__}: {exc}); using ideal bearings")
         else:
-            notes.append("vision observations are not available yet (app/vision.py missing): using ideal bearings")
+            notes.append("vision observations are not available (app/vision.py missing): using ideal bearings")
     bearings = SimulatedBearings(world, scene.simulation.bearing_noise, rng)
     return Setup(scene, base, bearings, world, "ideal", tuple(notes))
+
+
+def _vision_bearings(world: SimWorld, seed: int) -> BearingSource:
+    """Rendered panoramic cameras on ``world`` with the vision stage on them, background learnt (as headless does).
+
+    The stationary camera idles in the empty room for ``BACKGROUND_FRAMES`` frames before the person walks in, so
+    the motion detector does not take the person for background. Its ``status`` is the console's camera views.
+    """
+    from app.vision import VisionBearings
+    from drivers.sim.panoramic import PanoramaRenderer, SimPanoramicCamera
+
+    scene = world.scene
+    renderer = PanoramaRenderer(scene, seed=seed)
+    stationary = SimPanoramicCamera.stationary(world, renderer, np.random.default_rng([seed, 1]))
+    mobile = SimPanoramicCamera.mobile(world, renderer, np.random.default_rng([seed, 2]))
+    vision = VisionBearings(scene, stationary, mobile)
+    stationary.subject_visible = False
+    dt = 1.0 / scene.planner.control_rate_hz
+    vision.learn_background([stationary.render((k - BACKGROUND_FRAMES) * dt) for k in range(BACKGROUND_FRAMES)])
+    stationary.subject_visible = True
+    return vision
 
 
 # ---------------------------------------------------------------------------------------------------------------------

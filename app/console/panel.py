@@ -1,0 +1,227 @@
+"""One browser tab's own controls (``client.gui``), built when it connects.
+
+Every callback here only queues: operator commands go to the runtime (``Runtime.submit`` / ``Runtime.teleop``), and
+UI-only changes (layers, edit tool, save, load, unlock) go to the console's action queue as small closures that the
+console's updater thread runs. That thread is the one writer of this panel's state. Controls are gated by
+``Access``: a tab without the token sees them disabled, and a crafted message from it is refused here as well.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING, Any, Callable
+
+import viser
+
+from app.console.layers import Field, LayerConfig
+from app.pipeline import ChangeSettings, ResetEStop, SetTracking
+from core.scene import Ordering, PlannerSpec
+
+if TYPE_CHECKING:
+    from app.console.app import Console
+
+ORDERING_LABELS: dict[str, Ordering] = {
+    f"{o.symbol}  ({o.value.replace('_', ' ')})": o for o in Ordering
+}
+TOOLS = ("off", "add cell", "remove cell", "add rectangle", "remove rectangle")
+#: Hand-drive speeds: forward (m/s) and turn (rad/s) at full stick.
+DRIVE_V = 0.3
+DRIVE_OMEGA = 0.8
+#: After an operator edits a setting, the panel does not overwrite it from the snapshot for this long (s), so the
+#: control does not jump back while the command is on its way.
+SYNC_GRACE_S = 1.5
+
+
+def ordering_label(ordering: Ordering) -> str:
+    return next(label for label, o in ORDERING_LABELS.items() if o is ordering)
+
+
+class ClientPanel:
+    """The controls of one client. ``layers``, ``tool`` and ``corner`` are read by the console's updater."""
+
+    def __init__(self, console: "Console", client: viser.ClientHandle, settings: PlannerSpec):
+        self.console = console
+        self.client = client
+        self.client_id = client.client_id
+        self.layers = LayerConfig()
+        self.tool = "off"
+        self.corner: tuple[int, int] | None = None
+        self.ground: Any = None
+        self.edited_at: dict[str, float] = {}
+        self.gated: list[Any] = []
+        gui = client.gui
+        allowed = console.access.allowed(self.client_id)
+
+        if console.access.required:
+            with gui.add_folder("Access", order=5):
+                self.access_note = gui.add_markdown(
+                    "**Read-only.** Enter the token printed by `viewpoint console` to use the controls."
+                    if not allowed else "Controls unlocked."
+                )
+                self.token = gui.add_text("Token", "", hint="printed on the console's terminal at start-up")
+                unlock = gui.add_button("Unlock controls", icon=viser.Icon.LOCK_OPEN)
+                unlock.on_click(lambda e: self._queue(self._unlock, self.token.value))
+
+        tabs = gui.add_tab_group(order=10)
+        with tabs.add_tab("Run", viser.Icon.PLAYER_PLAY):
+            start = gui.add_button("Start tracking", color="green", icon=viser.Icon.PLAYER_PLAY)
+            stop = gui.add_button("Stop tracking", color="gray", icon=viser.Icon.PLAYER_PAUSE)
+            reset = gui.add_button("Reset E-STOP", color="yellow", icon=viser.Icon.REFRESH)
+            start.on_click(self._guard(lambda e: console.runtime.submit(SetTracking(True))))
+            stop.on_click(self._guard(lambda e: console.runtime.submit(SetTracking(False))))
+            reset.on_click(self._guard(lambda e: console.runtime.submit(ResetEStop())))
+            self.gated += [start, stop, reset]
+
+        with tabs.add_tab("Planner", viser.Icon.ADJUSTMENTS):
+            self.ordering = gui.add_dropdown(
+                "Ordering", tuple(ORDERING_LABELS), initial_value=ordering_label(settings.ordering),
+                hint="subject-to: the first objective runs in the null space of the second",
+            )
+            self.c = gui.add_slider("Gain c (m/s)", min=0.05, max=1.5, step=0.05, initial_value=settings.c)
+            self.n = gui.add_number("Precision goals N", settings.precision_goals, min=1, max=500, step=1)
+            self.clearance = gui.add_slider(
+                "Clearance (m)", min=0.0, max=3.0, step=0.05, initial_value=settings.clearance
+            )
+            self.margin = gui.add_slider(
+                "Visibility margin (m)", min=0.0, max=1.5, step=0.05, initial_value=settings.visibility_margin
+            )
+            self._setting(self.ordering, "ordering", lambda v: ORDERING_LABELS[v])
+            self._setting(self.c, "c", float)
+            self._setting(self.n, "precision_goals", lambda v: max(1, int(v)))
+            self._setting(self.clearance, "clearance", float)
+            self._setting(self.margin, "visibility_margin", float)
+            self.gated += [self.ordering, self.c, self.n, self.clearance, self.margin]
+
+        with tabs.add_tab("Layers", viser.Icon.STACK_2):
+            self.field = gui.add_dropdown(
+                "Ground field", tuple(f.value for f in Field), initial_value=self.layers.field.value
+            )
+            self.show_visibility = gui.add_checkbox("Shade cells hidden from the target", self.layers.visibility)
+            self.show_goals = gui.add_checkbox("Goal sets", self.layers.goals)
+            self.show_cspace = gui.add_checkbox("Configuration-space dilation", self.layers.cspace)
+            self.legend = gui.add_markdown(_LEGEND)
+            for handle in (self.field, self.show_visibility, self.show_goals, self.show_cspace):
+                handle.on_update(lambda e: self._queue(self._layers_changed))
+
+        with tabs.add_tab("Map", viser.Icon.MAP):
+            self.tool_input = gui.add_dropdown(
+                "Click tool", TOOLS, initial_value="off",
+                hint="click the floor: cells toggle at once; rectangles take two clicks (corners)",
+            )
+            self.tool_input.on_update(self._guard(lambda e: self._queue(self._tool_changed, self.tool_input.value)))
+            self.save_name = gui.add_text("Save as", f"{console.scene.name}_edited")
+            save = gui.add_button("Save scene file", icon=viser.Icon.DEVICE_FLOPPY)
+            save.on_click(self._guard(lambda e: self._queue(console.save_scene, self.client, self.save_name.value)))
+            self.load_choice = gui.add_dropdown("Scene", tuple(console.scene_names), initial_value=console.scene_label)
+            self.load_path = gui.add_text("…or path", "", hint="a scene file path; empty to use the list above")
+            load = gui.add_button("Load scene", icon=viser.Icon.FOLDER_OPEN)
+            load.on_click(
+                self._guard(
+                    lambda e: self._queue(console.load_scene, self.client, self.load_path.value or self.load_choice.value)
+                )
+            )
+            self.gated += [self.tool_input, self.save_name, save, self.load_choice, self.load_path, load]
+
+        with tabs.add_tab("Drive", viser.Icon.STEERING_WHEEL):
+            gui.add_markdown("Hold a button to drive; release (or 0.5 s without a refresh) stops. Ends tracking.")
+            for label, icon, v, w in (
+                ("Forward", viser.Icon.ARROW_UP, DRIVE_V, 0.0),
+                ("Turn left", viser.Icon.ROTATE, 0.0, DRIVE_OMEGA),
+                ("Turn right", viser.Icon.ROTATE_CLOCKWISE, 0.0, -DRIVE_OMEGA),
+                ("Back", viser.Icon.ARROW_DOWN, -0.5 * DRIVE_V, 0.0),
+            ):
+                button = gui.add_button(label, icon=icon)
+                button.on_hold(self._guard(lambda e, v=v, w=w: console.runtime.teleop(v, w)), callback_hz=10.0)
+                # The click arrives on release: stop at once instead of waiting for the deadman.
+                button.on_click(self._guard(lambda e: console.runtime.teleop(0.0, 0.0)))
+                self.gated.append(button)
+
+        self._set_gated(allowed)
+
+    # ---- callback plumbing (pool threads): check access, then queue
+
+    def _guard(self, fn: Callable[[Any], None]) -> Callable[[Any], None]:
+        def guarded(event: Any) -> None:
+            if self.console.access.allowed(event.client_id):
+                fn(event)
+            else:
+                self._queue(self._refuse)
+
+        return guarded
+
+    def _queue(self, fn: Callable[..., None], *args: Any) -> None:
+        self.console.actions.put(lambda: fn(*args))
+
+    def _setting(self, handle: Any, key: str, convert: Callable[[Any], Any]) -> None:
+        def changed(event: Any) -> None:
+            value = convert(handle.value)
+            snap = self.console.runtime.snapshot
+            if snap is not None and getattr(snap.settings, key) == value:
+                return  # the value the panel was synced to, not an operator change
+            self.console.runtime.submit(ChangeSettings(((key, value),)))
+            self._queue(self._note_edit, key)
+
+        handle.on_update(self._guard(changed))
+
+    # ---- updater-thread side
+
+    def _note_edit(self, key: str) -> None:
+        self.edited_at[key] = time.monotonic()
+
+    def _refuse(self) -> None:
+        self.client.add_notification(
+            "Read-only", "Enter the token (Access) to use the controls; E-STOP works for everyone.",
+            auto_close_seconds=4.0, color="gray",
+        )
+
+    def _unlock(self, token: str) -> None:
+        if self.console.access.unlock(self.client_id, token):
+            self._set_gated(True)
+            self.access_note.content = "Controls unlocked."
+        else:
+            self.client.add_notification("Wrong token", "The controls stay read-only.", auto_close_seconds=4.0,
+                                         color="red")
+
+    def _set_gated(self, enabled: bool) -> None:
+        for handle in self.gated:
+            handle.disabled = not enabled
+
+    def _layers_changed(self) -> None:
+        self.layers = LayerConfig(
+            field=Field(self.field.value),
+            visibility=bool(self.show_visibility.value),
+            goals=bool(self.show_goals.value),
+            cspace=bool(self.show_cspace.value),
+        )
+        self.console.request_redraw()
+
+    def _tool_changed(self, tool: str) -> None:
+        self.tool = tool
+        self.corner = None
+
+    def sync(self, settings: PlannerSpec) -> None:
+        """Show settings changed elsewhere (another tab, a scene load), except ones this tab just edited."""
+        now = time.monotonic()
+        for key, handle, value in (
+            ("ordering", self.ordering, ordering_label(settings.ordering)),
+            ("c", self.c, settings.c),
+            ("precision_goals", self.n, settings.precision_goals),
+            ("clearance", self.clearance, settings.clearance),
+            ("visibility_margin", self.margin, settings.visibility_margin),
+        ):
+            if now - self.edited_at.get(key, -1e9) > SYNC_GRACE_S and handle.value != value:
+                handle.value = value
+
+
+_LEGEND = (
+    '<span style="font-size:12px">'
+    '<span style="color:#3a3c44">■</span> obstacle '
+    '<span style="color:#babeca">■</span> c-space '
+    '<span style="color:#1eaa46">□</span> dominant goal set '
+    '<span style="color:#18963c">■</span> final goals '
+    '<span style="color:#f58214">■</span> robot '
+    '<span style="color:#d71e23">●</span> estimate '
+    '<span style="color:#781414">○</span> truth<br>'
+    "fields: bright = low potential (near goals) / most precise"
+    "</span>"
+)

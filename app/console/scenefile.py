@@ -1,0 +1,141 @@
+"""Saving an operator-edited map as a scene file that ``core.scene.load_scene`` reads back to the same map.
+
+The file keeps the original obstacles, adds one ``cells`` obstacle for cells the operator added and lists the
+cells the operator removed under ``[grid] cleared_cells``. The planner table holds the settings in use. The TOML is
+written here (no writer dependency); strings are JSON-escaped, which is valid TOML basic-string syntax.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+
+from core.errors import SceneError
+from core.scene import Obstacle, PlannerSpec, Scene, rasterize
+
+#: Operator-chosen file names: letters, digits, dot, dash, underscore; no directories.
+_SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,80}$")
+
+
+def _num(x: float) -> str:
+    if not math.isfinite(x):
+        raise SceneError(f"cannot save a non-finite number {x!r}")
+    return repr(float(x))
+
+
+def _vec(values) -> str:
+    return "[" + ", ".join(_num(v) for v in values) + "]"
+
+
+def _ints(values) -> str:
+    return "[" + ", ".join(str(int(v)) for v in values) + "]"
+
+
+def _cells(cells) -> str:
+    return "[" + ", ".join(f"[{int(ix)}, {int(iy)}]" for ix, iy in cells) + "]"
+
+
+def _str(text: str) -> str:
+    return json.dumps(text)
+
+
+def edits(scene: Scene, occupied: np.ndarray) -> tuple[tuple[tuple[int, int], ...], tuple[tuple[int, int], ...]]:
+    """(added, cleared) cells (ix, iy) of ``occupied`` (bool (ny, nx)) relative to the scene's own obstacles."""
+    original = rasterize(scene.grid, scene.obstacles) > 0
+    added = np.argwhere(occupied & ~original)
+    cleared = np.argwhere(original & ~occupied)
+    return (tuple((int(ix), int(iy)) for iy, ix in added), tuple((int(ix), int(iy)) for iy, ix in cleared))
+
+
+def _obstacle(ob: Obstacle) -> list[str]:
+    lines = ["[[obstacles]]", f"name = {_str(ob.name)}"]
+    if ob.rect is not None:
+        lines.append(f"rect_m = {_vec(ob.rect)}")
+    elif ob.circle is not None:
+        lines.append(f"circle_m = {_vec(ob.circle)}")
+    else:
+        lines.append(f"cells = {_cells(ob.cells or ())}")
+    lines += [f"color = {_ints(ob.color)}", ""]
+    return lines
+
+
+def scene_to_toml(scene: Scene, occupied: np.ndarray, settings: PlannerSpec | None = None, name: str | None = None) -> str:
+    """The scene with map ``occupied`` (bool (ny, nx)) and planner ``settings`` as scene-file TOML text."""
+    added, cleared = edits(scene, occupied)
+    p = settings or scene.planner
+    g, cam, r, s, sim = scene.grid, scene.camera, scene.robot, scene.subject, scene.simulation
+    out = [
+        "# Saved from the viewpoint console: the original obstacles, plus operator edits (an added `cells` obstacle",
+        "# and `[grid] cleared_cells`).",
+        f"name = {_str(name or scene.name)}",
+        f"description = {_str(scene.description)}",
+        "",
+        "[grid]",
+        f"resolution_m = {_num(g.resolution)}",
+        f"cells = {_ints((g.nx, g.ny))}",
+        f"origin_m = {_vec(g.origin)}",
+    ]
+    if cleared:
+        out.append(f"cleared_cells = {_cells(cleared)}")
+    out.append("")
+    obstacles = list(scene.obstacles)
+    if added:
+        obstacles.append(Obstacle(name="operator edits", cells=added, color=(40, 42, 48)))
+    for ob in obstacles:
+        out += _obstacle(ob)
+    out += [
+        "[stationary_camera]",
+        f"position_m = {_vec(cam.position)}",
+        f"yaw_rad = {_num(cam.yaw)}",
+        f"height_m = {_num(cam.height)}",
+        "",
+        "[robot]",
+        f"start_m = {_vec(r.start)}",
+        f"yaw_rad = {_num(r.yaw)}",
+        f"footprint_m = {_vec(r.footprint)}",
+        f"inflation_m = {_num(r.inflation)}",
+        f"max_speed_mps = {_num(r.max_speed)}",
+        f"max_turn_rate_radps = {_num(r.max_turn_rate)}",
+        f"max_accel_mps2 = {_num(r.max_accel)}",
+        f"max_turn_accel_radps2 = {_num(r.max_turn_accel)}",
+        f"camera_height_m = {_num(r.camera_height)}",
+        "",
+        "[subject]",
+        "waypoints_m = [" + ", ".join(_vec(w) for w in s.waypoints) + "]",
+        f"speed_mps = {_num(s.speed)}",
+        f"radius_m = {_num(s.radius)}",
+        f"start_delay_s = {_num(s.start_delay)}",
+        f"color = {_ints(s.color)}",
+        f"height_m = {_num(s.height)}",
+        "",
+        "[planner]",
+        f"ordering = {_str(p.ordering.value)}",
+        f"c = {_num(p.c)}",
+        f"precision_goals = {int(p.precision_goals)}",
+        f"clearance_m = {_num(p.clearance)}",
+        f"visibility_margin_m = {_num(p.visibility_margin)}",
+        f"singular_band_m = {_num(p.singular_band)}",
+        f"plan_rate_hz = {_num(p.plan_rate_hz)}",
+        f"control_rate_hz = {_num(p.control_rate_hz)}",
+        "",
+        "[simulation]",
+        f"bearing_noise_deg = {_num(math.degrees(sim.bearing_noise))}",
+        f"physics_rate_hz = {_num(sim.physics_rate_hz)}",
+        "",
+    ]
+    return "\n".join(out)
+
+
+def save_path(directory: Path, file_name: str) -> Path:
+    """``directory / file_name`` with ``.toml`` added; only a plain file name is accepted (a browser must not pick
+    arbitrary paths on the robot's computer). Raises SceneError with one line otherwise."""
+    name = file_name.strip()
+    if name.endswith(".toml"):
+        name = name[:-5]
+    if not _SAFE_NAME.match(name) or ".." in name:
+        raise SceneError(f"{file_name!r}: save name must be a plain file name (letters, digits, . _ -)")
+    return directory / f"{name}.toml"

@@ -1,0 +1,99 @@
+"""The status block at the top of the console: one HTML string built from a snapshot, the loop rates and notes."""
+
+from __future__ import annotations
+
+import html
+import math
+
+from app.pipeline import Snapshot
+from app.runtime import LoopStats
+
+
+def _badge(text: str, background: str, colour: str = "#fff") -> str:
+    return (
+        f'<span style="background:{background};color:{colour};border-radius:4px;padding:1px 7px;'
+        f'font-weight:600;margin-right:4px">{html.escape(text)}</span>'
+    )
+
+
+def _row(label: str, value: str) -> str:
+    return (
+        f'<tr><td style="color:#667;padding:1px 8px 1px 0;white-space:nowrap">{html.escape(label)}</td>'
+        f"<td>{value}</td></tr>"
+    )
+
+
+def mode_text(snap: Snapshot) -> str:
+    """The one-word mode: E-STOPPED, TELEOP, TRACKING or IDLE."""
+    if snap.estopped:
+        return "E-STOPPED"
+    if snap.tracking:
+        return "TRACKING"
+    if snap.command.v != 0.0 or snap.command.omega != 0.0:
+        return "MOVING"
+    return "IDLE"
+
+
+def status_html(
+    snap: Snapshot | None,
+    stats: dict[str, LoopStats],
+    notes: tuple[str, ...] = (),
+    scene_name: str = "",
+) -> str:
+    """The status block: mode, decision-tree leaf and ordering, target, robot link, loop rates, notes."""
+    if snap is None:
+        return "<div>Starting…</div>"
+    mode = mode_text(snap)
+    colours = {"E-STOPPED": "#c62828", "TRACKING": "#2e7d32", "MOVING": "#ef6c00", "IDLE": "#607d8b"}
+    leaf = snap.decision.leaf.value if snap.decision is not None else "–"
+    est = snap.estimate
+    if est is None or est.position is None:
+        target = _badge("NO FIX", "#9e9e9e") + html.escape(est.reason if est is not None else "no estimate yet")
+    elif est.ok:
+        k = f"κ {est.kappa:.3g}" if est.kappa is not None else ""
+        target = _badge("OK", "#2e7d32") + f"({est.position[0]:.2f}, {est.position[1]:.2f}) m {k}"
+    else:
+        target = _badge("LOST", "#c62828") + html.escape(est.reason)
+    if snap.truth_subject is not None and est is not None and est.ok and est.position is not None:
+        err = math.dist(est.position, snap.truth_subject)
+        target += f' <span style="color:#667">· error {err * 100:.1f} cm</span>'
+    rs = snap.robot_status
+    link = _badge("LINK OK", "#2e7d32") if rs.link_ok else _badge("LINK LOST", "#c62828")
+    robot = link + html.escape(rs.message)
+    if snap.pose is not None:
+        robot += (
+            f'<br><span style="color:#667">({snap.pose.x:.2f}, {snap.pose.y:.2f}) m, '
+            f"{math.degrees(snap.pose.yaw):.0f}° · v {snap.command.v:+.2f} m/s ω {snap.command.omega:+.2f} rad/s</span>"
+        )
+    v = snap.decision.lyapunov if snap.decision is not None else math.nan
+    plan = snap.plan
+    planned = (
+        f"V = {v:.3g} ({html.escape(snap.decision.running or '–')})" if math.isfinite(v) else "V –"
+    )
+    if plan is not None:
+        planned += f" · sweeps {sum(plan.sweeps.values())}" + ("" if plan.converged else " (not converged)")
+    loops = " · ".join(
+        f"{s.name} {s.hz:.1f}/{s.target_hz:g} Hz p95 {s.p95_ms:.1f} ms" + (f" ⚠{s.errors}" if s.errors else "")
+        for s in stats.values()
+    )
+    rows = [
+        _row("decision", f"<code>{html.escape(leaf)}</code> under <b>{html.escape(snap.settings.ordering.symbol)}</b>"),
+        _row("potential", planned),
+        _row("target", target),
+        _row("robot", robot),
+        _row("loops", f'<span style="font-size:11px">{html.escape(loops)}</span>'),
+    ]
+    head = _badge(mode, colours[mode])
+    if snap.estopped:
+        head += '<span style="color:#c62828;font-weight:600">press “Reset E-STOP” to re-arm</span>'
+    if scene_name:
+        head += f'<span style="color:#667;float:right">{html.escape(scene_name)}</span>'
+    note_html = "".join(
+        f'<div style="background:#fff8e1;border-left:3px solid #f9a825;padding:2px 6px;margin-top:4px;'
+        f'font-size:12px">{html.escape(n)}</div>'
+        for n in notes
+    )
+    return (
+        f'<div style="font-size:13px;line-height:1.45"><div style="margin-bottom:4px">{head}</div>'
+        f'<table style="border-collapse:collapse">{"".join(rows)}</table>{note_html}</div>'
+    )
