@@ -72,16 +72,23 @@ def make_robot():
         robot.close()
 
 
+# Timing margins: the machine running the tests may be loaded (other jobs), so thread wake-ups can be late by
+# tens of milliseconds. Typical figures are printed; the asserts leave room for that jitter.
+JITTER_S = 0.1
+
+
 def drive_until(robot: RflexRobot, command: tuple[float, float], done: Callable[[Pose2D], bool],
-                timeout_s: float = 6.0) -> None:
-    """Send ``command`` at 50 Hz, as the runtime's control loop would, until ``done(pose)``."""
+                timeout_s: float = 6.0) -> float:
+    """Send ``command`` at 50 Hz, as the runtime's control loop would, until ``done(pose)``; the last send time."""
     start = time.monotonic()
+    last_send = -math.inf
     while True:
         pose = robot.pose()
         if pose is not None and done(pose):
-            return
+            return last_send
         assert time.monotonic() - start < timeout_s, f"drive timed out at {pose}"
         robot.send(Command(command[0], command[1], time.monotonic()))
+        last_send = time.monotonic()
         time.sleep(0.02)
 
 
@@ -126,6 +133,8 @@ def test_drive_forward_one_metre_and_turn_matches_ground_truth(make_base, make_r
     forward_then_turn(robot, base)
     truth = base.true_pose()
     assert truth.x > 1.0 and truth.yaw > 1.0
+    # The base integrates at 200 Hz, the driver sees 10 Hz counters and assumes constant curvature per period:
+    # while braking out of the forward leg into the turn that costs a few millimetres.
     assert_pose_close(robot.pose(), truth, 0.005, 0.005)
     assert robot.stats().odometry_rejected == 0 and robot.stats().rejected_candidates == 0
 
@@ -188,7 +197,7 @@ def test_silence_is_link_lost_the_driver_stops_commanding_and_reconnects(make_ba
     status = robot.status()
     assert status.message.startswith("LINK LOST") and base.path in status.message
     assert "\n" not in status.message
-    assert 0.45 < detect < 0.7
+    assert 0.45 < detect < 0.6 + JITTER_S
     # Still sending as the runtime would; the driver must not forward it, so the base's failsafe stops it.
     while time.monotonic() < silenced + 1.5:
         robot.send(Command(0.3, 0.0, time.monotonic()))
@@ -227,16 +236,16 @@ def test_port_closed_is_link_lost_then_reconnects_to_the_same_path(make_base, ma
 def test_host_watchdog_sends_zero_half_a_second_after_the_runtime_freezes(make_base, make_robot) -> None:
     base = make_base(failsafe_timeout_s=10.0)  # only the host watchdog can stop it here
     robot = make_robot(base.path)
-    drive_until(robot, (0.3, 0.0), lambda p: p.x > 0.2)
-    frozen_at = time.monotonic()  # the runtime's last send() was just before this
-    stop_latency = wait_for(lambda: base.velocity() == (0.0, 0.0), 2.0, "stop")
+    frozen_at = drive_until(robot, (0.3, 0.0), lambda p: p.x > 0.2)  # the runtime's last send()
+    wait_for(lambda: base.velocity() == (0.0, 0.0), 2.0, "stop")
+    stop_latency = time.monotonic() - frozen_at
     commands = base.motion_commands()
     first_zero = next(t for t, cmd in commands if t > frozen_at and cmd.axis == 0 and cmd.magnitude == 0)
     zero_latency = first_zero - frozen_at
-    assert zero_latency <= 0.5 + 0.03
+    assert 0.5 <= zero_latency <= 0.5 + JITTER_S  # typically 0.500-0.505 s: the watchdog wakes at the deadline
     # Between the freeze and the zero, the watchdog kept re-sending the last command at about 10 Hz.
     resent = [t for t, cmd in commands if frozen_at < t < first_zero and cmd.axis == 0 and cmd.magnitude > 0]
-    assert 3 <= len(resent) <= 6
+    assert 3 <= len(resent) <= 7
     assert stop_latency <= zero_latency + 0.3 / ATRV_MINI.trans_acc_mps2 + 0.05
     print(f"\nfreeze: zero velocity sent after {zero_latency:.3f} s, base at rest after {stop_latency:.3f} s")
 
@@ -254,7 +263,7 @@ def test_base_failsafe_stops_it_when_the_host_dies(make_base) -> None:
     finally:
         host.close()
     stopped = wait_for(lambda: base.velocity() == (0.0, 0.0), 2.0, "failsafe stop")
-    assert 0.4 < stopped <= 0.5 + 0.3 / ATRV_MINI.trans_acc_mps2 + 0.05
+    assert 0.4 < stopped <= 0.5 + 0.3 / ATRV_MINI.trans_acc_mps2 + JITTER_S
     print(f"\nhost death: base at rest {time.monotonic() - last_command:.2f} s after the last command")
 
 

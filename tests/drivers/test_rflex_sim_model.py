@@ -109,8 +109,8 @@ def test_odometry_streams_one_report_per_axis_per_period_and_integrates_to_the_t
     motion = [r for r in reports if isinstance(r, MotionReport)]
     assert len(motion) == pytest.approx(2 * 50, abs=2)
     odo = OdometryIntegrator(ATRV_MINI)
-    for i, r in enumerate(motion):
-        odo.update(r.axis, r.position, i * 0.05)
+    for r in motion:
+        odo.update(r.axis, r.position, r.timestamp / 1000.0)  # the sim stamps reports in ms
     truth = model.true_pose()
     pose = odo.pose()
     assert pose.x == pytest.approx(truth.x, abs=0.03) and pose.y == pytest.approx(truth.y, abs=0.03)
