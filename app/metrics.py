@@ -55,6 +55,10 @@ class RunMetrics:
     cycle_ms: list[float] = field(default_factory=list)
     plan_ms: list[float] = field(default_factory=list)
     estimate_errors: list[float] = field(default_factory=list)
+    heading_errors: dict[str, list[float]] = field(default_factory=lambda: {"stationary": [], "mobile": []})
+    sensing_cycles: int = 0
+    lost_cycles: int = 0
+    acquisitions: int | None = None
     distance: float = 0.0
     _in_contact: bool = False
     _last_xy: tuple[float, float] | None = None
@@ -95,6 +99,36 @@ class RunMetrics:
         except NoFix:
             pass
 
+    def bearings(self, measured: dict[str, float | None], truth: dict[str, float]) -> None:
+        """Record one sensing cycle's world bearings (rad) per camera against the true ones (rad); None = no bearing."""
+        for name, value in measured.items():
+            if value is not None:
+                error = math.remainder(value - truth[name], 2.0 * math.pi)
+                self.heading_errors[name].append(abs(math.degrees(error)))
+
+    def tracking(self, lost: bool, acquisitions: int) -> None:
+        """Record one sensing cycle's tracking state (LOST or not) and the acquisitions counted so far."""
+        self.sensing_cycles += 1
+        self.lost_cycles += int(lost)
+        self.acquisitions = acquisitions
+
+    def _bearing_fraction(self, name: str) -> float | None:
+        """The fraction of control cycles in which camera ``name`` produced a bearing."""
+        return round(len(self.heading_errors[name]) / self.cycles, 4) if self.cycles else None
+
+    def _heading_summary(self) -> dict:
+        """Heading error percentiles (deg) per camera and the worse of the two; None without bearings."""
+        out: dict[str, float | None] = {}
+        for q in (50, 95):
+            per_camera = {
+                name: float(np.percentile(errors, q)) if errors else None for name, errors in self.heading_errors.items()
+            }
+            known = [v for v in per_camera.values() if v is not None]
+            out[f"heading_error_deg_p{q}"] = round(max(known), 4) if known else None
+            for name, value in per_camera.items():
+                out[f"heading_error_deg_p{q}_{name}"] = None if value is None else round(value, 4)
+        return out
+
     def summary(
         self,
         duration: float,
@@ -122,6 +156,11 @@ class RunMetrics:
             "mean_plan_ms": round(float(np.mean(self.plan_ms)), 3) if self.plan_ms else None,
             "distance_m": round(self.distance, 3),
             "triangulation_rmse_m": round(float(np.sqrt(np.mean(err**2))), 4) if err.size else None,
+            **self._heading_summary(),
+            "bearing_fraction_stationary": self._bearing_fraction("stationary"),
+            "bearing_fraction_mobile": self._bearing_fraction("mobile"),
+            "lost_fraction": round(self.lost_cycles / self.sensing_cycles, 4) if self.sensing_cycles else None,
+            "acquisitions": self.acquisitions,
             "final_robot_m": [round(robot_xy[0], 3), round(robot_xy[1], 3)],
             "final_subject_m": [round(subject_xy[0], 3), round(subject_xy[1], 3)],
         }

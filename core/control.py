@@ -1,10 +1,10 @@
 """The velocity control law (Eq. 3), its steepest version, the equivalence class of descent directions, and the
 conversion of a planar velocity to (v, omega) for a skid-steer base.
 
-Fields are sampled by bilinear interpolation between cell centres of ``v = 1 - phi`` (goal 1, obstacles 0). ``v``
-keeps full relative precision where ``phi`` rounds to 1, so descent directions stay meaningful on large maps. The
-direction used is the exact gradient of the same interpolant that defines ``V = phi`` at the robot, so along the
-commanded direction V decreases (to first order) wherever the interpolant's gradient is non-zero.
+Fields are sampled between cell centres of ``v = 1 - phi`` (goal 1, obstacles 0). ``v`` keeps full relative
+precision where ``phi`` rounds to 1, so descent directions stay meaningful on large maps. The direction followed is
+the exact gradient of the interpolant that defines ``V = phi`` at the robot (see ``sample_field``), so along it V
+decreases to first order.
 """
 
 from __future__ import annotations
@@ -42,32 +42,51 @@ class FieldSample:
         return (-gx / norm, -gy / norm)
 
 
-def sample_field(v: np.ndarray, labels: np.ndarray, grid: GridSpec, point: tuple[float, float]) -> FieldSample:
-    """Sample ``v`` (float64 (ny, nx), 1 - phi) at world ``point`` (m) by bilinear interpolation of cell centres.
+def _catmull_rom(t: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """Catmull-Rom weights for offsets -1, 0, 1, 2 at fraction ``t`` in [0, 1), and their derivatives in t."""
+    t2, t3 = t * t, t * t * t
+    w = (0.5 * (-t3 + 2 * t2 - t), 0.5 * (3 * t3 - 5 * t2 + 2), 0.5 * (-3 * t3 + 4 * t2 + t), 0.5 * (t3 - t2))
+    dw = (0.5 * (-3 * t2 + 4 * t - 1), 0.5 * (9 * t2 - 10 * t), 0.5 * (-9 * t2 + 8 * t + 1), 0.5 * (3 * t2 - 2 * t))
+    return w, dw
 
-    Cells outside the grid count as obstacles (v = 0). ``labels`` (int8 (ny, nx)) tells whether the point's cell is
-    a goal. ``reachable`` is False when all four samples are 0: no goal can be reached from here.
+
+def sample_field(v: np.ndarray, labels: np.ndarray, grid: GridSpec, point: tuple[float, float]) -> FieldSample:
+    """Sample ``v`` (float64 (ny, nx), 1 - phi) at world ``point`` (m).
+
+    The interpolant is Catmull-Rom bicubic on the cell centres: it passes through every cell's value and its gradient
+    is continuous, so a base that follows the gradient slides along a discrete ridge instead of flipping back and
+    forth across it, and the direction is the exact gradient of the V = phi that is reported. Cells outside the grid
+    count as obstacles (v = 0). ``labels`` (int8 (ny, nx)) tells whether the point's cell is a goal. ``reachable``
+    is False when the four nearest centres are all 0: no goal can be reached from here.
     """
     gx, gy = grid.to_grid_units(point)
     fx, fy = gx - 0.5, gy - 0.5  # continuous index of cell centres
     x0, y0 = math.floor(fx), math.floor(fy)
-    tx, ty = fx - x0, fy - y0
+    wx, dwx = _catmull_rom(fx - x0)
+    wy, dwy = _catmull_rom(fy - y0)
     ny, nx = v.shape
-
-    def at(ix: int, iy: int) -> float:
-        return float(v[iy, ix]) if 0 <= ix < nx and 0 <= iy < ny else 0.0
-
-    v00, v10, v01, v11 = at(x0, y0), at(x0 + 1, y0), at(x0, y0 + 1), at(x0 + 1, y0 + 1)
-    value = (1 - tx) * (1 - ty) * v00 + tx * (1 - ty) * v10 + (1 - tx) * ty * v01 + tx * ty * v11
-    dv_dx = ((1 - ty) * (v10 - v00) + ty * (v11 - v01)) / grid.resolution
-    dv_dy = ((1 - tx) * (v01 - v00) + tx * (v11 - v10)) / grid.resolution
-    vmax = max(v00, v10, v01, v11)
+    # The 4x4 neighbourhood, zero outside the grid (the border is a wall).
+    patch = np.zeros((4, 4))
+    ys0, ys1 = max(y0 - 1, 0), min(y0 + 3, ny)
+    xs0, xs1 = max(x0 - 1, 0), min(x0 + 3, nx)
+    if ys0 < ys1 and xs0 < xs1:
+        patch[ys0 - (y0 - 1) : ys1 - (y0 - 1), xs0 - (x0 - 1) : xs1 - (x0 - 1)] = v[ys0:ys1, xs0:xs1]
+    wx_, wy_, dwx_, dwy_ = np.array(wx), np.array(wy), np.array(dwx), np.array(dwy)
+    value = float(wy_ @ patch @ wx_)
+    dv_dx = float(wy_ @ patch @ dwx_) / grid.resolution
+    dv_dy = float(dwy_ @ patch @ wx_) / grid.resolution
+    vmax = float(patch[1:3, 1:3].max())
     cx, cy = int(math.floor(gx)), int(math.floor(gy))
-    at_goal = 0 <= cx < nx and 0 <= cy < ny and labels[cy, cx] == GOAL
+    # The bicubic may overshoot the goal value by a little next to a goal region: that is arrival too.
+    at_goal = (0 <= cx < nx and 0 <= cy < ny and labels[cy, cx] == GOAL) or value >= 1.0
     reachable = vmax > 0.0
     saddle = reachable and not at_goal and math.hypot(dv_dx, dv_dy) * grid.resolution <= SADDLE_RELATIVE_GRADIENT * vmax
     return FieldSample(
-        phi=1.0 - value, grad_phi=(-dv_dx, -dv_dy), at_goal=at_goal, reachable=reachable, saddle=saddle
+        phi=min(max(1.0 - value, 0.0), 1.0),
+        grad_phi=(-dv_dx, -dv_dy),
+        at_goal=at_goal,
+        reachable=reachable,
+        saddle=saddle,
     )
 
 
@@ -111,6 +130,11 @@ class BaseLimits:
     heading_gain: float = 2.5
 
 
+#: The base drives only while cos(angle between its travel and the steepest descent) is at least this. A margin
+#: above 0 keeps the travel direction descending while the base turns during one control period; it must stay
+#: below cos(cone) of the composition's equivalence class, or the null-space choice could never be driven.
+DESCENT_MARGIN = 0.2
+
 #: Hysteresis (rad) on the choice between driving forwards and backwards, so the base does not dither between them.
 REVERSE_HYSTERESIS = 0.2
 
@@ -129,7 +153,7 @@ def to_unicycle(
     A skid-steer base drives either way, so it goes forwards or backwards, whichever needs less turning (with
     hysteresis). Its speed scales with the cosine of the remaining heading error, and, when ``descent`` (the
     running controller's steepest-descent unit vector) is given, it moves only while its direction of travel itself
-    descends the potential; otherwise it turns in place. That keeps the actual motion in the equivalence class of
+    descends the potential (by at least ``DESCENT_MARGIN``); otherwise it turns in place. That keeps the actual motion in the equivalence class of
     Eq. 3, so the Lyapunov function cannot rise because the base is still turning.
     """
     vx, vy = velocity
@@ -142,9 +166,12 @@ def to_unicycle(
         direction = -1.0 if abs(err) > threshold else 1.0
         if direction < 0:
             err = wrap_angle(err - math.pi)
-        w_des = max(-limits.max_turn_rate, min(limits.max_turn_rate, limits.heading_gain * err))
+        # Turn no faster than the rate from which the base can still stop at the wanted heading, so the heading
+        # does not overshoot under the turn-acceleration limit (sqrt(2 a theta) is the braking-limited rate).
+        rate = min(limits.max_turn_rate, limits.heading_gain * abs(err), math.sqrt(2.0 * limits.max_turn_accel * abs(err)))
+        w_des = math.copysign(rate, err)
         v_des = direction * min(wanted, limits.max_speed) * max(math.cos(err), 0.0)
-        if descent is not None and direction * (descent[0] * math.cos(yaw) + descent[1] * math.sin(yaw)) <= 0.0:
+        if descent is not None and direction * (descent[0] * math.cos(yaw) + descent[1] * math.sin(yaw)) < DESCENT_MARGIN:
             v_des = 0.0
     dv = limits.max_accel * dt
     dw = limits.max_turn_accel * dt

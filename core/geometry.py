@@ -28,6 +28,8 @@ from core.grid import GridSpec
 #: Rays closer than this to parallel (|sin(gamma)|) give no fix. 1e-9 rad is far below any camera's resolution
 #: (0.25 deg per pixel at 1440 columns), so no usable geometry is rejected.
 MIN_SIN_GAMMA = 1e-9
+#: An observer closer than this (m) to the target coincides with it: bearings from it are undefined.
+MIN_RANGE = 1e-9
 
 
 class NoFix(ValueError):
@@ -84,7 +86,7 @@ def _ranges_and_gamma(c1, c2, target) -> tuple[float, float, float, float, float
     r1 = math.dist(_as_xy(c1), _as_xy(target))
     r2 = math.dist(_as_xy(c2), _as_xy(target))
     s = math.sin(b2 - b1)
-    if r1 == 0.0 or r2 == 0.0 or abs(s) < MIN_SIN_GAMMA:
+    if r1 < MIN_RANGE or r2 < MIN_RANGE or abs(s) < MIN_SIN_GAMMA:
         raise NoFix("target lies on the line through both observers: viewpoint Jacobian is singular")
     return b1, b2, r1, r2, s
 
@@ -144,6 +146,6 @@ def kappa_field(
     with np.errstate(divide="ignore", invalid="ignore"):
         sin_gamma = cross / (r1 * r2)
         values = r1 * r2 / sin_gamma
-    valid = (r2 > 0.0) & (r1 > 0.0) & (sin_gamma >= MIN_SIN_GAMMA) & np.isfinite(values)
+    valid = (r2 >= MIN_RANGE) & (r1 >= MIN_RANGE) & (sin_gamma >= MIN_SIN_GAMMA) & np.isfinite(values)
     fill = values[valid].max() if valid.any() else 1.0
     return np.where(valid, values, fill), valid

@@ -1,0 +1,121 @@
+"""Every leaf of the subject-to decision tree (core/compose.py), on hand-made fields with known gradients."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from core.compose import DEFAULT_CONE, Leaf, SolvedObjective, decide
+from core.grid import FREE, GOAL, GridSpec
+
+G = GridSpec(shape=(10, 10), resolution=1.0)
+XS, YS = np.meshgrid(np.arange(10), np.arange(10))
+P = (4.5, 4.5)  # a cell centre, so samples sit exactly on the cell
+
+
+def objective(v: np.ndarray, goal_cells=()) -> SolvedObjective:
+    labels = np.full(G.shape, FREE, dtype=np.int8)
+    for ix, iy in goal_cells:
+        labels[iy, ix] = GOAL
+    return SolvedObjective("o", labels, v.astype(np.float64))
+
+
+def ramp(dx: float, dy: float) -> np.ndarray:
+    """v rising along (dx, dy): phi descends that way."""
+    return np.clip(0.3 + 0.05 * (dx * XS + dy * YS), 1e-3, 1.0)
+
+
+EAST, NORTH, WEST = ramp(1, 0), ramp(0, 1), ramp(-1, 0)
+FLAT = np.full(G.shape, 0.4)
+ZERO = np.zeros(G.shape)
+HERE = [(4, 4), (5, 4), (4, 5), (5, 5), (3, 3), (3, 4), (4, 3), (5, 3), (3, 5)]
+
+
+def run(dominant, subordinate=None, within=None, previous=None):
+    return decide(G, P, dominant, subordinate, within, c=0.6, cone=DEFAULT_CONE, previous_velocity=previous)
+
+
+def direction(d) -> tuple[float, float]:
+    n = math.hypot(*d.velocity)
+    return (d.velocity[0] / n, d.velocity[1] / n)
+
+
+def test_single_running_is_steepest_descent_at_c_sqrt_phi():
+    d = run(objective(EAST))
+    assert d.leaf is Leaf.RUNNING
+    assert direction(d) == pytest.approx((1.0, 0.0))
+    phi = 1 - EAST[4, 4]
+    assert math.hypot(*d.velocity) == pytest.approx(0.6 * math.sqrt(phi))
+    assert d.lyapunov == pytest.approx(phi)
+
+
+def test_single_converged_blocked_and_saddle():
+    assert run(objective(EAST, HERE)).leaf is Leaf.CONVERGED
+    assert run(objective(ZERO)).leaf is Leaf.BLOCKED
+    saddle = run(objective(FLAT), previous=(0.1, -0.2))
+    assert saddle.leaf is Leaf.DOMINANT_SADDLE
+    assert saddle.velocity == (0.1, -0.2)  # K*-: the previous command is reused
+
+
+def test_both_converged():
+    assert run(objective(EAST, HERE), objective(NORTH), objective(NORTH, HERE)).leaf is Leaf.BOTH_CONVERGED
+
+
+def test_subordinate_runs_within_dominant_goal_set():
+    d = run(objective(EAST, HERE), objective(WEST), objective(NORTH))
+    assert d.leaf is Leaf.SUBORDINATE_RUNNING
+    assert direction(d) == pytest.approx((0.0, 1.0))  # phi_s|d, not the unconstrained phi_s
+    assert d.lyapunov == pytest.approx(1 - NORTH[4, 4])
+
+
+def test_subordinate_saddle_reuses_previous_command():
+    d = run(objective(EAST, HERE), objective(WEST), objective(FLAT), previous=(0.0, 0.3))
+    assert d.leaf is Leaf.SUBORDINATE_SADDLE and d.velocity == (0.0, 0.3)
+
+
+def test_subordinate_blocked_holds_still():
+    d = run(objective(EAST, HERE), objective(NORTH), objective(ZERO))
+    assert d.leaf is Leaf.SUBORDINATE_BLOCKED and d.velocity == (0.0, 0.0)
+
+
+def test_both_running_picks_subordinate_direction_inside_the_cone():
+    diagonal = ramp(1, 1)  # subordinate descends north-east: 45 degrees from the dominant's east
+    d = run(objective(EAST), objective(diagonal), objective(NORTH))
+    assert d.leaf is Leaf.BOTH_RUNNING
+    assert direction(d) == pytest.approx((math.sqrt(0.5), math.sqrt(0.5)))
+    assert d.descent == pytest.approx((1.0, 0.0))  # the base must still descend the dominant
+    assert math.hypot(*d.velocity) == pytest.approx(0.6 * math.sqrt(1 - EAST[4, 4]))  # dominant's speed
+
+
+def test_both_running_clips_to_the_cone_edge():
+    d = run(objective(EAST), objective(NORTH), objective(NORTH))
+    assert d.leaf is Leaf.BOTH_RUNNING
+    assert direction(d) == pytest.approx((math.cos(DEFAULT_CONE), math.sin(DEFAULT_CONE)))
+
+
+def test_dominant_only_when_subordinate_opposes():
+    d = run(objective(EAST), objective(WEST), objective(NORTH))
+    assert d.leaf is Leaf.DOMINANT_ONLY
+    assert direction(d) == pytest.approx((1.0, 0.0))
+
+
+def test_dominant_only_when_subordinate_has_no_direction():
+    assert run(objective(EAST), objective(ZERO), objective(NORTH)).leaf is Leaf.DOMINANT_ONLY
+
+
+def test_dominant_saddle_and_blocked_in_composition():
+    d = run(objective(FLAT), objective(NORTH), objective(NORTH), previous=(-0.1, 0.0))
+    assert d.leaf is Leaf.DOMINANT_SADDLE and d.velocity == (-0.1, 0.0)
+    assert run(objective(ZERO), objective(NORTH), objective(NORTH)).leaf is Leaf.DOMINANT_BLOCKED
+
+
+def test_every_leaf_has_a_test():
+    """A new leaf must come with a test above: this list is the tree."""
+    covered = {
+        Leaf.BOTH_CONVERGED, Leaf.SUBORDINATE_RUNNING, Leaf.SUBORDINATE_SADDLE, Leaf.SUBORDINATE_BLOCKED,
+        Leaf.BOTH_RUNNING, Leaf.DOMINANT_ONLY, Leaf.DOMINANT_SADDLE, Leaf.DOMINANT_BLOCKED, Leaf.CONVERGED,
+        Leaf.RUNNING, Leaf.BLOCKED, Leaf.NO_TARGET, Leaf.HOLD,
+    }
+    assert covered == set(Leaf)

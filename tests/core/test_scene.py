@@ -1,0 +1,126 @@
+"""Scene files: every shipped scene loads; every kind of bad file gives one line naming the file and the field."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from core.errors import SceneError
+from core.scene import SCENES_DIR, Ordering, load_scene, parse_scene
+
+SHIPPED = sorted(p.stem for p in SCENES_DIR.glob("*.toml"))
+
+BASE = """
+name = "t"
+[grid]
+resolution_m = 0.5
+cells = [10, 8]
+[[obstacles]]
+name = "box"
+rect_m = [2.0, 2.0, 3.0, 3.0]
+[stationary_camera]
+position_m = [0.75, 0.75]
+[robot]
+start_m = [4.0, 1.0]
+[subject]
+waypoints_m = [[1.0, 3.5], [4.5, 3.5]]
+"""
+
+
+def test_shipped_scenes_include_the_required_ones():
+    assert {"paper_room", "l_room", "two_rooms", "office"} <= set(SHIPPED)
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_scene_loads(name):
+    scene = load_scene(name)
+    assert scene.obstacle_mask().shape == scene.grid.shape
+    assert not scene.cspace_mask()[scene.grid.world_to_cell(scene.robot.start)[::-1]]
+
+
+def test_paper_room_matches_the_paper():
+    s = load_scene("paper_room")
+    assert s.grid.shape == (21, 21) and s.grid.resolution == pytest.approx(0.30)
+    assert s.grid.to_grid_units(s.camera.position) == pytest.approx((8, 3))
+    assert s.grid.to_grid_units(s.robot.start) == pytest.approx((14.5, 3))
+    assert s.planner.ordering is Ordering.PRECISION_SUBJECT_TO_VISIBILITY
+
+
+def test_office_is_12_m_at_5_cm():
+    s = load_scene("office")
+    assert s.grid.shape == (240, 240) and s.grid.resolution == pytest.approx(0.05)
+
+
+def test_base_scene_parses():
+    s = parse_scene(BASE, "base.toml")
+    assert s.name == "t" and s.obstacle_mask().sum() == 4
+
+
+def edit(old: str, new: str) -> str:
+    assert old in BASE
+    return BASE.replace(old, new)
+
+
+BAD = [
+    ("missing field", edit('name = "t"\n', ""), "name: missing required field"),
+    ("missing table", edit("[robot]\nstart_m = [4.0, 1.0]\n", ""), "robot: missing required field"),
+    ("wrong type", edit("resolution_m = 0.5", 'resolution_m = "half"'), "grid.resolution_m: expected a number"),
+    ("bool is not a number", edit("resolution_m = 0.5", "resolution_m = true"), "grid.resolution_m: expected a number"),
+    ("negative", edit("resolution_m = 0.5", "resolution_m = -1"), "grid.resolution_m: must be > 0"),
+    ("unknown key", edit("[robot]\n", "[robot]\nspeeed = 3\n"), "robot.speeed: unknown key"),
+    ("unknown top key", BASE + "\ncolour = 3\n", "colour: unknown key"),
+    ("bad list", edit("cells = [10, 8]", "cells = [10]"), "grid.cells: expected a list of 2 integers"),
+    ("outside", edit("position_m = [0.75, 0.75]", "position_m = [7.0, 0.75]"), "stationary_camera.position_m: [7, 0.75] is outside the map"),
+    ("waypoint outside", edit("[4.5, 3.5]]", "[4.5, 30.5]]"), "subject.waypoints_m[1]: [4.5, 30.5] is outside the map"),
+    ("obstacle outside", edit("rect_m = [2.0, 2.0, 3.0, 3.0]", "rect_m = [2.0, 2.0, 9.0, 3.0]"), "obstacles[0].rect_m: extends outside the map"),
+    ("inverted rect", edit("rect_m = [2.0, 2.0, 3.0, 3.0]", "rect_m = [3.0, 2.0, 2.0, 3.0]"), "obstacles[0].rect_m: expected [x0, y0, x1, y1]"),
+    ("two shapes", edit('name = "box"\n', 'name = "box"\ncircle_m = [1, 1, 0.2]\n'), "obstacles[0]: needs exactly one of"),
+    ("camera in obstacle", edit("position_m = [0.75, 0.75]", "position_m = [2.5, 2.5]"), "stationary_camera.position_m: the camera is inside an obstacle"),
+    ("robot in obstacle", edit("start_m = [4.0, 1.0]", "start_m = [2.5, 1.8]"), "robot.start_m: the robot's footprint overlaps an obstacle"),
+    ("path through wall", edit("waypoints_m = [[1.0, 3.5], [4.5, 3.5]]", "waypoints_m = [[1.0, 2.5], [4.5, 2.5]]"), "subject.waypoints_m[0]: the path to waypoints_m[1] goes through an obstacle"),
+    ("waypoint in obstacle", edit("[[1.0, 3.5], [4.5, 3.5]]", "[[1.0, 3.5], [2.5, 2.5]]"), "subject.waypoints_m[1]: the waypoint is inside an obstacle"),
+    ("bad ordering", BASE + '[planner]\nordering = "sideways"\n', "planner.ordering: unknown ordering 'sideways'"),
+    ("bad colour", edit('name = "box"\n', 'name = "box"\ncolor = [0, 0, 300]\n'), "obstacles[0].color: colour components must be in 0..255"),
+    ("not toml", "this is [not toml", "not valid TOML"),
+    ("cell outside", edit('rect_m = [2.0, 2.0, 3.0, 3.0]', 'cells = [[1, 1], [10, 1]]'), "obstacles[0].cells[1]: cell [10, 1] is outside the 10x8 grid"),
+]
+
+
+@pytest.mark.parametrize("case,text,expected", BAD, ids=[b[0] for b in BAD])
+def test_bad_scene_gives_one_line_naming_file_and_field(case, text, expected, tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(SceneError) as info:
+        load_scene(path)
+    message = str(info.value)
+    assert "\n" not in message
+    assert message.startswith(f"{path}: ")
+    assert expected in message
+
+
+def test_unreadable_files(tmp_path):
+    with pytest.raises(SceneError, match="file not found"):
+        load_scene(tmp_path / "absent.toml")
+    binary = tmp_path / "binary.toml"
+    binary.write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(SceneError, match="cannot read file"):
+        load_scene(binary)
+    with pytest.raises(SceneError, match="cannot read file"):
+        load_scene(tmp_path)  # a directory
+
+
+def test_check_scene_cli_exit_codes(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(edit("cells = [10, 8]", "cells = 10"))
+    run = [sys.executable, "-m", "app.cli", "check-scene"]
+    ok = subprocess.run(run + [str(SCENES_DIR / "paper_room.toml")], capture_output=True, text=True)
+    assert ok.returncode == 0 and "ok: paper_room" in ok.stdout
+    res = subprocess.run(run + [str(bad)], capture_output=True, text=True)
+    assert res.returncode == 2
+    assert res.stdout == ""
+    lines = res.stderr.strip().splitlines()
+    assert lines == [f"viewpoint: error: {bad}: grid.cells: expected a list of 2 integers, got int 10"]
+    assert "Traceback" not in res.stderr
