@@ -74,8 +74,13 @@ import numpy as np
 
 from core.grid import FREE, GOAL, LABEL_DTYPE, OBSTACLE
 
-# Relative size of an update below which it is treated as rounding noise and not written (about 4.5 ulps).
-_STILL = 1.0e-15
+# An update below this many rounding errors of the SOR formula (whose terms sum to (2 omega - 1) v) is treated as
+# noise and not written.
+_STILL_ULPS = 8.0
+
+# Values below this are flushed to 0: subnormal arithmetic is ~10x slower, and the cold-start front would otherwise
+# drag a tail of subnormals across the grid. It is the documented floor of v.
+_TINY = 1e-300
 
 # Lanczos iterations for rho_J: minimum, maximum, and how often the Ritz value is checked for convergence.
 _LANCZOS_MIN = 20
@@ -250,6 +255,7 @@ def _sor(v: np.ndarray, active: np.ndarray, omega: float, tol: float, max_sweeps
     nx = v.shape[1] - 2
     w4 = 0.25 * omega
     keep = 1.0 - omega
+    still = _STILL_ULPS * np.finfo(np.float64).eps * (2.0 * omega - 1.0)
     worst = np.inf
     for sweep in range(max_sweeps):
         ok = True
@@ -264,8 +270,10 @@ def _sor(v: np.ndarray, active: np.ndarray, omega: float, tol: float, max_sweeps
                             new = 0.5 * old
                         elif new > 1.0:
                             new = 1.0
+                        if new < _TINY:
+                            new = 0.0
                         d = abs(new - old)
-                        if d <= _STILL * old:
+                        if d <= still * old:
                             continue
                         v[iy, ix] = new
                         if not (d <= tol * new):
