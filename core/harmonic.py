@@ -30,7 +30,7 @@ Why v, and why the solver looks the way it does
   - *A rounding-noise floor.* Converged cells keep flipping by an ulp each sweep. SOR's error propagator has
     negative entries, so it carries such noise from large-v regions into regions with v 100 decades smaller
     without the attenuation the true solution has there; measured on the 1024**2 office map this left ~10 decades
-    of error at omega = 1.8 however long it ran. Updates smaller than a few ulps (``_STILL``) are therefore not
+    of error at omega = 1.8 however long it ran. Updates smaller than a few ulps (``_STILL_ULPS``) are therefore not
     written: converged regions become exactly stationary, the noise source disappears, and the far field
     converges to ~1e-13 relative error (the cost is a residual of a few ulps per cell, the same as rounding).
 
@@ -49,7 +49,7 @@ Relative accuracy everywhere costs more sweeps than the usual absolute test (max
 far field of an office map meaningless: a relative error injected near the goal travels outwards as a signed SOR
 transient before it decays, so the far field is final only once that transient has crossed the map. Moving the goal
 changes every far-field value by a finite factor, so a warm start after a goal move saves only a few per cent of
-the sweeps; re-solving an unchanged map from its previous field takes 1-3 sweeps. Point iterations that contract relative errors monotonically (Gauss-Seidel, omega <= 1) were measured too:
+the sweeps; re-solving an unchanged map from its previous field takes 1-16 sweeps (measured, 64**2 to 256**2). Point iterations that contract relative errors monotonically (Gauss-Seidel, omega <= 1) were measured too:
 they are 10x slower.
 
 Warm starts
