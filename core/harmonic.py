@@ -49,8 +49,9 @@ Relative accuracy everywhere costs more sweeps than the usual absolute test (max
 far field of an office map meaningless: a relative error injected near the goal travels outwards as a signed SOR
 transient before it decays, so the far field is final only once that transient has crossed the map. Moving the goal
 changes every far-field value by a finite factor, so a warm start after a goal move saves only a few per cent of
-the sweeps; re-solving an unchanged map from its previous field takes 1-16 sweeps (measured, 64**2 to 256**2). Point iterations that contract relative errors monotonically (Gauss-Seidel, omega <= 1) were measured too:
-they are 10x slower.
+the sweeps; re-solving an unchanged map from its previous field takes 1-16 sweeps (measured, 64**2 to 256**2).
+Point iterations that contract relative errors monotonically (Gauss-Seidel, omega <= 1) were measured too: they are
+10x slower.
 
 Warm starts
 -----------
