@@ -3,8 +3,8 @@
 Threads: viser's own (event loop and callback pool), the runtime's stage threads, and one updater thread here. viser
 callbacks only queue (operator commands to the runtime, UI actions to ``Console.actions``). The updater is the one
 writer of everything the console shows and of the per-tab panel state: it drains the action queue and pushes the
-latest snapshot to viser at ``POSE_HZ`` (poses, rays), ``STATUS_HZ`` (status, plots) and ``FIELD_HZ`` (ground
-images, trails, camera views). It never opens ``server.atomic()``: image encoding happens in the setters, and an
+latest snapshot to viser at ``POSE_HZ`` (poses, rays), every ``STATUS_EVERY``-th tick (status, plots) and every
+``FIELD_EVERY``-th tick or on an edit (ground images, trails, camera views). It never opens ``server.atomic()``: image encoding happens in the setters, and an
 atomic block would hold every client's messages while it ran.
 """
 
@@ -52,8 +52,9 @@ from core.scene import SCENES_DIR, Scene, parse_scene
 from core.scene import load_scene as read_scene
 
 POSE_HZ = 10.0
-STATUS_HZ = 5.0
-FIELD_HZ = 3.3
+#: Status and plots every 2nd tick (5 Hz), ground images, trails and camera views every 3rd (3.3 Hz).
+STATUS_EVERY = 2
+FIELD_EVERY = 3
 #: Obstacles are drawn as boxes this tall (m); clicks first try their tops so editing from an angle hits the cell seen.
 OBSTACLE_HEIGHT = 0.3
 #: Camera views are sent at most this wide (px) as JPEG: small enough that encoding stays well under a millisecond.
@@ -342,7 +343,7 @@ class Console:
     def _loop(self) -> None:
         period = 1.0 / POSE_HZ
         next_t = time.monotonic()
-        last_status = last_field = -math.inf
+        tick = 0
         while not self._stop.is_set():
             now = time.monotonic()
             self._drain()
@@ -351,17 +352,16 @@ class Console:
                 if snap is not None:
                     self._push_poses(snap)
                     self.rates["poses"].tick(now)
-                    if now - last_status >= 1.0 / STATUS_HZ:
-                        last_status = now
+                    if tick % STATUS_EVERY == 0:
                         self._push_status(snap)
                         self.rates["status"].tick(now)
-                    if self._redraw or now - last_field >= 1.0 / FIELD_HZ:
-                        last_field = now
+                    if self._redraw or tick % FIELD_EVERY == 0:
                         self._redraw = False
                         self._push_fields(snap)
                         self.rates["fields"].tick(now)
             except Exception as exc:  # viser hiccups (a client leaving mid-send) must not end the updates
                 print(f"viewpoint: console update failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+            tick += 1
             next_t += period
             if next_t < time.monotonic():
                 next_t = time.monotonic() + period

@@ -1,0 +1,199 @@
+"""The wall-clock runtime: stage threads at their rates, measured; the simulated set-up factory; E-STOP and deadman.
+
+These run real threads on the wall clock for a few seconds each, with ideal observations (the vision stage is the
+vision tests' business), on the default scene.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from app.pipeline import EStop, Pipeline, ResetEStop, SetTracking
+from app.runtime import TELEOP_DEADMAN_S, LoopMeter, Runtime, Setup, StageThread, build_setup, vision_available
+from core.errors import ViewpointError
+from core.scene import load_scene
+from drivers.sim.observations import SimulatedBearings
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return load_scene("paper_room")
+
+
+@pytest.fixture
+def runtime(scene):
+    rt = Runtime(build_setup(scene, observations="ideal"))
+    rt.start()
+    assert wait_for(lambda: rt.snapshot is not None, 2.0)
+    yield rt
+    rt.stop()
+
+
+def wait_for(predicate, timeout: float = 5.0, step: float = 0.02) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(step)
+    return predicate()
+
+
+def test_loop_meter_reports_rate_mean_and_p95():
+    meter = LoopMeter(window=50)
+    assert meter.summary() == (0.0, 0.0, 0.0, 0.0)
+    for k in range(50):
+        meter.record(start=k * 0.1, duration=0.001 if k < 45 else 0.010, overran=False)
+    hz, mean_ms, p95_ms, max_ms = meter.summary()
+    assert hz == pytest.approx(10.0)
+    assert mean_ms == pytest.approx(1.9)
+    assert 1.0 <= p95_ms <= 10.0 and max_ms == pytest.approx(10.0)
+
+
+def test_stage_thread_runs_at_its_rate_is_daemonic_and_stops():
+    calls: list[float] = []
+    t = StageThread("probe", 50.0, lambda now, dt: calls.append(now), time.monotonic)
+    assert t._thread.daemon
+    t.start()
+    time.sleep(1.0)
+    stats = t.stats()
+    t.stop()
+    t.join()
+    assert not t.alive
+    assert stats.hz == pytest.approx(50.0, rel=0.1)
+    assert stats.p95_ms < 5.0 and stats.errors == 0
+    n = len(calls)
+    time.sleep(0.1)
+    assert len(calls) == n, "a stopped stage must not run again"
+
+
+def test_stage_thread_survives_a_failing_step_and_reports_it():
+    failures: list[float] = []
+
+    def step(now: float, dt: float) -> None:
+        raise RuntimeError("boom")
+
+    t = StageThread("bad", 100.0, step, time.monotonic, on_error=failures.append)
+    t.start()
+    assert wait_for(lambda: t.stats().errors >= 5, 2.0)
+    t.stop()
+    t.join()
+    assert failures and "RuntimeError: boom" in t.stats().last_error
+
+
+def test_stage_thread_skips_missed_deadlines_instead_of_bursting():
+    starts: list[float] = []
+
+    def slow(now: float, dt: float) -> None:
+        starts.append(now)
+        if len(starts) == 3:
+            time.sleep(0.35)  # 3.5 periods: those deadlines are skipped, not replayed back to back
+
+    t = StageThread("slow", 10.0, slow, time.monotonic)
+    t.start()
+    time.sleep(1.0)
+    t.stop()
+    t.join()
+    gaps = [b - a for a, b in zip(starts, starts[1:])]
+    assert min(gaps[3:]) > 0.05
+    assert t.stats().overruns >= 1
+
+
+def test_build_setup_sim_with_ideal_bearings(scene):
+    setup = build_setup(scene, robot="sim", observations="ideal")
+    assert isinstance(setup, Setup)
+    assert isinstance(setup.bearings, SimulatedBearings)
+    assert setup.world is not None and setup.truth is not None
+    assert setup.observations == "ideal" and setup.notes == ()
+
+
+@pytest.mark.parametrize(
+    "kwargs, words",
+    [({"robot": "sim-rflex"}, "--robot sim-rflex"), ({"rig": "lab.toml"}, "--rig lab.toml"),
+     ({"observations": "sonar"}, "--observations sonar")],
+)
+def test_build_setup_refuses_options_not_available_in_one_line(scene, kwargs, words):
+    with pytest.raises(ViewpointError) as err:
+        build_setup(scene, **kwargs)
+    assert words in str(err.value) and "\n" not in str(err.value)
+
+
+def test_build_setup_vision_uses_the_vision_source_or_says_why_not(scene):
+    setup = build_setup(scene, observations="vision")
+    if vision_available() and setup.observations == "vision":
+        from app.vision import VisionBearings
+
+        assert isinstance(setup.bearings, VisionBearings) and setup.vision is setup.bearings
+    else:
+        assert setup.observations == "ideal" and any("ideal bearings" in n for n in setup.notes)
+
+
+def test_runtime_uses_the_one_pipeline_and_runs_every_stage_at_its_rate(runtime, scene):
+    assert type(runtime.pipeline) is Pipeline
+    time.sleep(5.5)
+    stats = runtime.stats()
+    assert set(stats) == {"physics", "sense", "plan", "control"}
+    spec = scene.planner
+    assert stats["control"].hz == pytest.approx(spec.control_rate_hz, rel=0.1)
+    assert stats["sense"].hz == pytest.approx(spec.control_rate_hz, rel=0.1)
+    assert stats["plan"].hz == pytest.approx(spec.plan_rate_hz, rel=0.15)
+    assert stats["physics"].hz == pytest.approx(scene.simulation.physics_rate_hz, rel=0.15)
+    assert all(s.errors == 0 for s in stats.values())
+    # The simulated world keeps to the runtime's clock (so the base's command timeout means what it says).
+    assert abs(runtime.setup.world.t - runtime.now()) < 0.2
+    assert runtime.snapshot is not None and runtime.snapshot.plan is not None
+
+
+def test_tracking_moves_the_robot_and_estop_stops_it_within_one_cycle(runtime):
+    world = runtime.setup.world
+    start = (world.pose.x, world.pose.y)
+    runtime.submit(SetTracking(True))
+    assert wait_for(lambda: abs(world.v) > 0.05, 8.0), "tracking should drive the simulated base"
+    assert wait_for(lambda: ((world.pose.x - start[0]) ** 2 + (world.pose.y - start[1]) ** 2) ** 0.5 > 0.05, 5.0)
+    t0 = runtime.now()
+    runtime.submit(EStop())
+    period = 1.0 / runtime.scene.planner.control_rate_hz
+    assert wait_for(lambda: runtime.snapshot.estopped, 2 * period + 0.05)
+    snap = runtime.snapshot
+    assert (snap.command.v, snap.command.omega) == (0.0, 0.0)
+    assert snap.stamp - t0 <= period + 0.05, "the stop command goes out in the next control cycle"
+    assert wait_for(lambda: abs(world.v) < 1e-6, 3.0), "the base decelerates to rest"
+    # E-STOP latches: Start does nothing until Reset.
+    runtime.submit(SetTracking(True))
+    time.sleep(3 * period)
+    assert not runtime.snapshot.tracking and runtime.snapshot.estopped
+    runtime.submit(ResetEStop())
+    runtime.submit(SetTracking(True))
+    assert wait_for(lambda: runtime.snapshot.tracking and not runtime.snapshot.estopped, 1.0)
+
+
+def test_teleop_drives_while_refreshed_and_the_deadman_stops_it(runtime):
+    world = runtime.setup.world
+    runtime.teleop(0.3, 0.0)
+    assert wait_for(lambda: runtime.snapshot.command.v == pytest.approx(0.3), 1.0)
+    # Refreshing keeps it driving past the deadman time...
+    t_end = time.monotonic() + 2 * TELEOP_DEADMAN_S
+    while time.monotonic() < t_end:
+        runtime.teleop(0.3, 0.0)
+        time.sleep(0.1)
+    assert runtime.snapshot.command.v == pytest.approx(0.3) and world.v > 0.1
+    # ...and a lost release (no refresh, no Teleop(0, 0)) ends hand drive within the deadman time plus a cycle,
+    # after which the command ramps down within the base's deceleration limit.
+    lost = time.monotonic()
+    assert wait_for(lambda: runtime.pipeline.teleop is None, TELEOP_DEADMAN_S + 0.5)
+    assert time.monotonic() - lost < TELEOP_DEADMAN_S + 0.25
+    assert wait_for(lambda: runtime.snapshot.command.v == 0.0, 1.0)
+
+
+def test_stop_ends_every_thread_and_stops_the_base(scene):
+    rt = Runtime(build_setup(scene, observations="ideal"))
+    before = threading.active_count()
+    rt.start()
+    assert threading.active_count() == before + 4
+    rt.teleop(0.3, 0.0)
+    time.sleep(0.3)
+    rt.stop()
+    assert all(not t.alive for t in rt.threads)
+    assert (rt.setup.world.command.v, rt.setup.world.command.omega) == (0.0, 0.0)
