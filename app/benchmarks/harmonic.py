@@ -26,7 +26,7 @@ _BIG = 1024
 
 
 def rooms_map(n: int) -> np.ndarray:
-    """Office grid ``(n, n)``: 32-cell rooms, 2-cell walls, a 4-cell door centred in every wall, goal at (4..7, 4..7)."""
+    """Office grid ``(n, n)``: 32-cell rooms, 2-cell walls, a 4-cell door mid-wall, goal cells [4:8, 4:8]."""
     labels = np.zeros((n, n), dtype=LABEL_DTYPE)
     period = ROOM + WALL
     walls = range(ROOM, n, period)

@@ -145,8 +145,8 @@ def test_maximum_principle(labels):
     field = harmonic.solve(labels)
     check_range(field)
     connected = goal_connected(labels)
-    # A component bounded only by goals is identically 1 (to tolerance); every other connected component also touches a wall
-    # (the map border counts), so its values lie strictly between the obstacle value 0 and the goal value 1.
+    # A component bounded only by goals is identically 1 (to tolerance). Every other connected component also touches
+    # a wall (the map border counts), so its values lie strictly between the obstacle value 0 and the goal value 1.
     comp, _ = ndi.label(labels == FREE)
     touches_wall = ndi.binary_dilation(np.pad(labels == OBSTACLE, 1, constant_values=True))[1:-1, 1:-1]
     walled = np.isin(comp, np.unique(comp[touches_wall & (labels == FREE)]))
