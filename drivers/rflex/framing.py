@@ -119,8 +119,7 @@ class FrameDecoder:
         self._buf = bytearray()
 
     def reset(self) -> None:
-        """Forget any partial frame (e.g. after the port is reopened)."""
-        self.stats.bytes_in -= len(self._buf)
+        """Forget any partial frame (e.g. after the port is reopened); its bytes count as discarded."""
         self._buf.clear()
 
     def feed(self, chunk: bytes | bytearray | memoryview) -> list[Frame]:
@@ -154,8 +153,10 @@ class FrameDecoder:
 
     def _try(self, buf: bytearray, j: int):
         """Decode a frame starting at ``buf[j]`` (a ``1B 02``): (Frame, end index), _WAIT or _FAIL."""
-        by_length = self._try_length(buf, j) if self.family is not Family.ESCAPE else _FAIL
         by_escape = self._try_escape(buf, j) if self.family is not Family.LENGTH else _FAIL
+        if by_escape is not _WAIT and by_escape is not _FAIL and j + buf[j + 5] + OVERHEAD >= by_escape[1]:
+            return by_escape  # the length reading could not end sooner, so it could not win (see below)
+        by_length = self._try_length(buf, j) if self.family is not Family.ESCAPE else _FAIL
         found = [r for r in (by_escape, by_length) if r is not _WAIT and r is not _FAIL]
         if found:
             # Both readings can pass by coincidence: XOR ignores the 00 that 1B 00 inserts, so an escaped ident 1B

@@ -21,7 +21,6 @@ import time
 import tty
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 from core.errors import LinkError
 from core.messages import Pose2D
@@ -263,8 +262,10 @@ class SimRflexBase:
     """:class:`SimRflexModel` on a thread behind a pseudo-terminal, with fault injection.
 
     ``path`` is a symlink to the current pty slave; ``unplug`` removes it and closes the pty, and the replug makes a
-    new pty and points the same symlink at it, as udev would for a USB adapter. Use as a context manager, or call
-    :meth:`start` and :meth:`stop`.
+    new pty and points the same symlink at it, as udev would for a USB adapter. Without ``link_path`` the symlink
+    lives in a temporary directory the base removes on :meth:`stop`. ``model_options`` go to
+    :class:`SimRflexModel` (initial_pose, initial_counters, battery_v, brake_on, failsafe_timeout_s, sonar_source,
+    escape_output). Use as a context manager, or call :meth:`start` and :meth:`stop`.
     """
 
     def __init__(self, config: RflexConfig = ATRV_MINI, *, link_path: str | os.PathLike | None = None,
@@ -329,6 +330,10 @@ class SimRflexBase:
         """Every host frame received (monotonic time, frame)."""
         with self._lock:
             return list(self.model.log)
+
+    def brake_on(self) -> bool:
+        with self._lock:
+            return self.model.brake_on
 
     def set_battery(self, volts: float) -> None:
         with self._lock:

@@ -281,5 +281,5 @@ def test_close_sends_the_shutdown_sequence(make_base) -> None:
     robot.close()
     robot.close()  # idempotent
     wait_for(lambda: ops(base)[-len(SHUTDOWN_OPS):] == SHUTDOWN_OPS, 1.0, "the shutdown sequence at the base")
-    assert base.model.brake_on
+    assert base.brake_on()
     assert not robot.status().link_ok
