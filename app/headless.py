@@ -10,12 +10,60 @@ from typing import Callable, TextIO
 import numpy as np
 
 from app.metrics import RunMetrics
-from app.pipeline import Pipeline
+from app.pipeline import BearingSource, Pipeline
+from app.vision import VisionBearings
 from app.warmup import warmup
+from core.correspondence import TrackState
+from core.geometry import bearing
+from core.messages import Bearing, Pose2D
+from core.panorama import PanoramaCalibration
 from core.scene import Ordering, Scene
 from drivers.sim.observations import SimulatedBearings
+from drivers.sim.panoramic import Lighting, PanoramaRenderer, SimPanoramicCamera
 from drivers.sim.robot import SimRobot
 from drivers.sim.world import SimWorld
+
+#: Empty-room frames the stationary camera learns its background from before the run (5 s at 10 Hz).
+BACKGROUND_FRAMES = 50
+
+
+class BearingTap:
+    """A BearingSource that passes another's bearings through and keeps the last pair (for the metrics)."""
+
+    def __init__(self, inner: BearingSource):
+        self.inner = inner
+        self.last: tuple[Bearing | None, Bearing | None] = (None, None)
+
+    def step(self, robot_pose: Pose2D, now: float) -> tuple[Bearing | None, Bearing | None]:
+        self.last = self.inner.step(robot_pose, now)
+        return self.last
+
+
+def vision_bearings(
+    world: SimWorld,
+    seed: int,
+    lighting: Lighting = Lighting(),
+    calibration: PanoramaCalibration = PanoramaCalibration(),
+) -> tuple[VisionBearings, SimPanoramicCamera, SimPanoramicCamera]:
+    """Rendered cameras on ``world`` and the vision stage on them, with the stationary background learnt.
+
+    Both cameras share one renderer (one room, one light); each draws its own sensor noise from a generator seeded
+    by ``seed``. Returns the stage and the (stationary, mobile) cameras.
+    """
+    scene = world.scene
+    renderer = PanoramaRenderer(scene, calibration, lighting=lighting, seed=seed)
+    stationary_rng, mobile_rng = np.random.default_rng([seed, 1]), np.random.default_rng([seed, 2])
+    stationary = SimPanoramicCamera.stationary(world, renderer, stationary_rng)
+    mobile = SimPanoramicCamera.mobile(world, renderer, mobile_rng)
+    vision = VisionBearings(
+        scene, stationary, mobile, stationary_calibration=calibration, mobile_calibration=calibration
+    )
+    # The stationary camera idles in the empty room before the person walks in (at times before the run's t = 0).
+    stationary.subject_visible = False
+    dt = 1.0 / scene.planner.control_rate_hz
+    vision.learn_background([stationary.render((k - BACKGROUND_FRAMES) * dt) for k in range(BACKGROUND_FRAMES)])
+    stationary.subject_visible = True
+    return vision, stationary, mobile
 
 
 class ProgressBar:
@@ -59,9 +107,13 @@ def run_headless(
     Stages run at the scene's rates on a simulated clock: physics at ``simulation.physics_rate_hz``, sensing and
     control at ``planner.control_rate_hz``, planning at ``planner.plan_rate_hz``. ``on_cycle`` is called after every
     control cycle (tests use it to observe the run).
+
+    ``observations``: "vision" renders both cameras' images and runs the correspondence on them (the bearings come
+    from real pixels, under drifting light); "ideal" takes the true bearings plus Gaussian noise. The summary adds
+    heading errors against the true bearings, and for vision the fraction of cycles LOST and the acquisitions.
     """
-    if observations != "ideal":
-        raise NotImplementedError("vision observations are wired in by the vision integration")
+    if observations not in ("vision", "ideal"):
+        raise ValueError(f"unknown observations {observations!r} (vision or ideal)")
     if robot != "sim":
         raise NotImplementedError("the rFLEX pty robot is wired in by the hardware integration")
     if ordering is not None:
@@ -70,7 +122,12 @@ def run_headless(
     rng = np.random.default_rng(seed)
     world = SimWorld(scene)
     robot = SimRobot(world)
-    bearings = SimulatedBearings(world, scene.simulation.bearing_noise, rng)
+    vision = None
+    if observations == "vision":
+        vision, _, _ = vision_bearings(world, seed)
+        bearings = BearingTap(vision)
+    else:
+        bearings = BearingTap(SimulatedBearings(world, scene.simulation.bearing_noise, rng))
 
     def map_changed(occupied: np.ndarray) -> None:
         world.occupied = occupied.copy()
@@ -90,6 +147,16 @@ def run_headless(
         if now + eps >= next_control:
             t0 = time.perf_counter()
             estimate = pipeline.sense(now)
+            subject = world.subject_position()
+            truth = {
+                "stationary": bearing(scene.camera.position, subject),
+                "mobile": bearing((world.pose.x, world.pose.y), subject),
+            }
+            stationary, mobile = bearings.last
+            measured = {"stationary": stationary, "mobile": mobile}
+            metrics.bearings({k: None if b is None else b.bearing for k, b in measured.items()}, truth)
+            if vision is not None:
+                metrics.tracking(vision.status.state is TrackState.LOST, vision.status.acquisitions)
             if now + eps >= next_plan:
                 t_plan = time.perf_counter()
                 if pipeline.plan(now) is not None:

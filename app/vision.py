@@ -173,7 +173,8 @@ class VisionBearings:
         """This step's (stationary, mobile) world bearings at ``now`` (s), each None when that camera has no fix.
 
         The mobile bearing's origin is the robot's reported position and its bearing the reported yaw plus the
-        camera-frame heading; the stationary one's is the scene's camera position and mount yaw.
+        camera-frame heading; the stationary one's is the scene's camera position and mount yaw. The mobile bearing
+        is None while the track is LOST; both are None while either camera gives no usable frame.
         """
         images: dict[str, np.ndarray | None] = {}
         problems: list[str] = []
@@ -204,6 +205,11 @@ class VisionBearings:
         if mobile_heading is not None and result.state is not TrackState.LOST:
             bearing = world_bearing(robot_pose.yaw, mobile_heading)
             mobile = Bearing("mobile", (robot_pose.x, robot_pose.y), bearing, now, result.mobile.score)
+        if problems and stationary is not None:
+            # A camera is down: report no target at all, so the pipeline holds the robot still (a missing mobile
+            # bearing alone means "hidden from the robot", and the robot would drive on to its last vantage point).
+            stationary = None
+            problems.append("holding: no bearings while a camera is down")
 
         found = result.search
         W = self._calibrations["mobile"].width

@@ -7,7 +7,10 @@ import functools
 
 @functools.cache
 def warmup() -> None:
-    from core import harmonic, visibility
+    from core import harmonic, visibility, window_search
+    from drivers.sim import panoramic
 
     harmonic.warmup()
     visibility.warmup()
+    window_search.warmup()  # also compiles the rg binning kernel
+    panoramic.warmup()

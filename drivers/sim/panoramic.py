@@ -163,6 +163,14 @@ def _trace_columns(
         along[u] = (eye_y + d * dy) if x_face else (eye_x + d * dx)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _put(out: np.ndarray, v: int, u: int, r: float, g: float, b: float, light: float, noise: np.ndarray) -> None:
+    """Write one lit, noisy pixel; ``noise`` is this pixel's (3,) int8 noise."""
+    out[v, u, 0] = min(max(r * light + noise[0] + 0.5, 0.0), 255.0)
+    out[v, u, 1] = min(max(g * light + noise[1] + 0.5, 0.0), 255.0)
+    out[v, u, 2] = min(max(b * light + noise[2] + 0.5, 0.0), 255.0)
+
+
 @njit(cache=True, nogil=True)
 def _compose(
     out: np.ndarray,
@@ -200,80 +208,90 @@ def _compose(
 ) -> None:
     """Shade every pixel of ``out`` (H, W, 3) uint8 from the traced columns (see the module docstring).
 
-    ``tan_elev`` (H,) is tan(elevation) of each row; per column (W,): ray direction, wall range and surface, and the
-    subject's range (inf where the ray misses it) and signed lateral offset (m). ``surface_colors`` (S, 3) and
-    ``surface_textures`` (S, T, T, 3) are per surface; ``person_colors`` (3, 3) are trousers, shirt, head.
-    ``noise`` (H, W, 3) int8 is added at circular offset (``noise_dy``, ``noise_dx``).
+    ``tan_elev`` (H,) is tan(elevation) of each row, decreasing down the image; per column (W,): ray direction, wall
+    range and surface, and the subject's range (inf where the ray misses it) and signed lateral offset (m).
+    ``surface_colors`` (S, 3) and ``surface_textures`` (S, T, T, 3) are per surface (T a power of two);
+    ``person_colors`` (3, 3) are trousers, shirt, head. ``noise`` (H, W, 3) int8 is added at circular offset
+    (``noise_dy``, ``noise_dx``). ``gradient`` is the gradient amplitude per metre along (``grad_ux``, ``grad_uy``).
     """
     H, W = out.shape[0], out.shape[1]
-    T = surface_textures.shape[1]
+    mask = surface_textures.shape[1] - 1
     P0 = person_texture.shape[0]
     P1 = person_texture.shape[1]
     trousers_top = 0.46 * subject_height
     head_bottom = 0.83 * subject_height
+    # Per row: where the floor and the ceiling are met (m along the ray), and which noise row applies.
+    floor_range = np.full(H, np.inf)
+    ceiling_range = np.full(H, np.inf)
+    noise_rows = np.empty(H, dtype=np.int64)
+    for v in range(H):
+        te = tan_elev[v]
+        if te < 0.0:
+            floor_range[v] = -eye_z / te
+        elif te > 0.0:
+            ceiling_range[v] = (ceiling - eye_z) / te
+        noise_rows[v] = (v + noise_dy) % H
+    lit = gradient != 0.0
     for u in range(W):
         cx, sy = cos_az[u], sin_az[u]
+        nu = (u + noise_dx) % W
         d = dist[u]
         sid = surface[u]
-        face_shade = 0.8 if across_x[u] else 1.0
-        stripe = 1.0 + 0.08 * math.sin(TWO_PI * along[u] / stripe_wavelengths[sid])
-        tex_i = int(math.floor(along[u] / _TEXEL_M)) % T
-        wall_x, wall_y = eye_x + d * cx, eye_y + d * sy
+        shade = (0.8 if across_x[u] else 1.0) * (1.0 + 0.08 * math.sin(TWO_PI * along[u] / stripe_wavelengths[sid]))
+        wr = surface_colors[sid, 0] * shade
+        wg = surface_colors[sid, 1] * shade
+        wb = surface_colors[sid, 2] * shade
+        tex_i = int(math.floor(along[u] / _TEXEL_M)) & mask
+        wall_light = gain
+        if lit:
+            wall_light *= 1.0 + gradient * ((eye_x + d * cx - grad_cx) * grad_ux + (eye_y + d * sy - grad_cy) * grad_uy)
         ts = subject_dist[u]
         sees_subject = ts < d
         b = subject_offset[u] / subject_radius  # -1 … 1 across the body
         body_shade = 0.55 + 0.45 * math.sqrt(max(0.0, 1.0 - b * b))
         pi = min(int((b + 1.0) * 0.5 * P0), P0 - 1)
+        has_head = abs(b) < 0.55
+        subject_light = gain
+        if lit and sees_subject:
+            subject_light *= 1.0 + gradient * (
+                (eye_x + ts * cx - grad_cx) * grad_ux + (eye_y + ts * sy - grad_cy) * grad_uy
+            )
         for v in range(H):
             te = tan_elev[v]
-            r = 0.0
-            g = 0.0
-            bl = 0.0
-            drawn = False
+            pixel_noise = noise[noise_rows[v], nu]
             if sees_subject:
                 z = eye_z + ts * te
                 if 0.0 <= z <= subject_height:
                     part = 0 if z < trousers_top else (1 if z < head_bottom else 2)
-                    if part < 2 or abs(b) < 0.55:
-                        pj = min(int(z / subject_height * P1), P1 - 1)
-                        k = body_shade * person_texture[pi, pj]
-                        r = person_colors[part, 0] * k
-                        g = person_colors[part, 1] * k
-                        bl = person_colors[part, 2] * k
-                        px, py = eye_x + ts * cx, eye_y + ts * sy
-                        drawn = True
-            if not drawn:
-                z = eye_z + d * te
-                if z < 0.0:
-                    df = -eye_z / te
-                    px, py = eye_x + df * cx, eye_y + df * sy
-                    tile = (int(math.floor(px / _FLOOR_TILE_M)) + int(math.floor(py / _FLOOR_TILE_M))) & 1
-                    ti = int(math.floor(px / _TEXEL_M)) % T
-                    tj = int(math.floor(py / _TEXEL_M)) % T
-                    r = floor_colors[tile, 0] * surface_textures[0, ti, tj, 0]
-                    g = floor_colors[tile, 1] * surface_textures[0, ti, tj, 1]
-                    bl = floor_colors[tile, 2] * surface_textures[0, ti, tj, 2]
-                elif z > ceiling:
-                    dc = (ceiling - eye_z) / te
-                    px, py = eye_x + dc * cx, eye_y + dc * sy
-                    r = ceiling_color[0]
-                    g = ceiling_color[1]
-                    bl = ceiling_color[2]
-                else:
-                    px, py = wall_x, wall_y
-                    tex_j = int(math.floor(z / _TEXEL_M)) % T
-                    k = face_shade * stripe
-                    r = surface_colors[sid, 0] * k * surface_textures[sid, tex_i, tex_j, 0]
-                    g = surface_colors[sid, 1] * k * surface_textures[sid, tex_i, tex_j, 1]
-                    bl = surface_colors[sid, 2] * k * surface_textures[sid, tex_i, tex_j, 2]
-            light = gain
-            if gradient != 0.0:
-                light *= 1.0 + gradient * ((px - grad_cx) * grad_ux + (py - grad_cy) * grad_uy)
-            nv = (v + noise_dy) % H
-            nu = (u + noise_dx) % W
-            out[v, u, 0] = min(max(r * light + noise[nv, nu, 0] + 0.5, 0.0), 255.0)
-            out[v, u, 1] = min(max(g * light + noise[nv, nu, 1] + 0.5, 0.0), 255.0)
-            out[v, u, 2] = min(max(bl * light + noise[nv, nu, 2] + 0.5, 0.0), 255.0)
+                    if part < 2 or has_head:
+                        k = body_shade * person_texture[pi, min(int(z / subject_height * P1), P1 - 1)]
+                        _put(
+                            out, v, u, person_colors[part, 0] * k, person_colors[part, 1] * k,
+                            person_colors[part, 2] * k, subject_light, pixel_noise,
+                        )  # fmt: skip
+                        continue
+            if ceiling_range[v] < d:
+                light = gain
+                if lit:
+                    r = ceiling_range[v]
+                    light *= 1.0 + gradient * ((eye_x + r * cx - grad_cx) * grad_ux + (eye_y + r * sy - grad_cy) * grad_uy)
+                _put(out, v, u, ceiling_color[0], ceiling_color[1], ceiling_color[2], light, pixel_noise)
+            elif floor_range[v] < d:
+                r = floor_range[v]
+                px, py = eye_x + r * cx, eye_y + r * sy
+                fx, fy = math.floor(px / _TEXEL_M), math.floor(py / _TEXEL_M)
+                tile = (int(math.floor(px / _FLOOR_TILE_M)) + int(math.floor(py / _FLOOR_TILE_M))) & 1
+                texel = surface_textures[0, int(fx) & mask, int(fy) & mask]
+                light = gain
+                if lit:
+                    light *= 1.0 + gradient * ((px - grad_cx) * grad_ux + (py - grad_cy) * grad_uy)
+                _put(
+                    out, v, u, floor_colors[tile, 0] * texel[0], floor_colors[tile, 1] * texel[1],
+                    floor_colors[tile, 2] * texel[2], light, pixel_noise,
+                )  # fmt: skip
+            else:
+                texel = surface_textures[sid, tex_i, int(math.floor((eye_z + d * te) / _TEXEL_M)) & mask]
+                _put(out, v, u, wr * texel[0], wg * texel[1], wb * texel[2], wall_light, pixel_noise)
 
 
 def _subject_hits(
