@@ -124,6 +124,7 @@ class Pipeline:
         # Latest values, one writer each: sense -> pose/estimate, plan -> plan, control -> output/snapshot.
         self.pose: Pose2D | None = robot.pose()
         self.estimate: TargetEstimate | None = None
+        self.holding = False  # sense -> control: hold still, the target is not seen
         self.latest_plan: Plan | None = None
         self.output: ControlOutput | None = None
         self.snapshot: Snapshot | None = None
@@ -144,9 +145,10 @@ class Pipeline:
             self.estopped = False
             self.controller.reset(now)
         elif isinstance(cmd, SetTracking):
+            if cmd.on and not self.tracking:
+                self.controller.reset(now)  # start from rest; stopping keeps the history so the base decelerates
             self.tracking = cmd.on and not self.estopped
             self.teleop = None
-            self.controller.reset(now)
         elif isinstance(cmd, ChangeSettings):
             self.settings = replace(self.settings, **dict(cmd.changes))
         elif isinstance(cmd, EditCells):
@@ -183,6 +185,10 @@ class Pipeline:
             stationary, mobile = self.bearings.step(self.pose, now)
             estimate = self.estimator.step(stationary, mobile, now)
             self.estimate = estimate
+            # No fix and no stationary bearing: nobody sees the target (or a camera is down), so hold still until it
+            # is found again. With only the mobile bearing missing (the target hidden from the robot) the robot goes
+            # on towards the vantage point planned from the last fix, which is how it regains sight.
+            self.holding = not estimate.ok and stationary is None
         self.timings_ms["sense"] = (time.perf_counter() - t0) * 1e3
         return estimate
 
@@ -213,6 +219,8 @@ class Pipeline:
             output = ControlOutput(self.controller.step(None, pose, self.settings.c, now, dt).command, _hold(Leaf.HOLD))
         else:
             plan = self.latest_plan if (self.estimate is not None and self.estimate.position is not None) else None
+            if self.holding:
+                plan = None
             output = self.controller.step(plan, pose, self.settings.c, now, dt)
         self.robot.send(output.command)
         self.output = output
