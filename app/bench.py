@@ -1,0 +1,37 @@
+"""``viewpoint bench``: run the benchmark modules in ``app.benchmarks`` and print their figures as a table."""
+
+from __future__ import annotations
+
+import importlib
+import pkgutil
+import sys
+
+from core.errors import ViewpointError
+
+import app.benchmarks as benchmarks
+
+
+def available() -> list[str]:
+    return sorted(m.name for m in pkgutil.iter_modules(benchmarks.__path__))
+
+
+def _format(value: object) -> str:
+    return f"{value:.4g}" if isinstance(value, float) else str(value)
+
+
+def run_benchmarks(only: list[str] | None = None, quick: bool = False) -> list[dict]:
+    """Run the named benchmark modules (all by default); print a table to stderr as results arrive; return them."""
+    names = available()
+    unknown = sorted(set(only or ()) - set(names))
+    if unknown:
+        raise ViewpointError(f"bench: unknown benchmark {unknown[0]!r} (available: {', '.join(names)})")
+    results: list[dict] = []
+    for name in only or names:
+        module = importlib.import_module(f"app.benchmarks.{name}")
+        print(f"== {name}{' (quick)' if quick else ''}", file=sys.stderr, flush=True)
+        for row in module.run(quick=quick):
+            row = {"benchmark": name} | row
+            results.append(row)
+            extras = "  ".join(f"{k}={_format(v)}" for k, v in row.items() if k not in {"benchmark", "name", "value", "unit"})
+            print(f"  {row['name']:<44} {_format(row['value']):>10} {row['unit']:<6} {extras}", file=sys.stderr, flush=True)
+    return results

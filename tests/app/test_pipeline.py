@@ -1,0 +1,115 @@
+"""Operator commands through the pipeline: E-STOP, tracking, teleop, settings and map edits, on a simulated clock."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from app.pipeline import ChangeSettings, EditCells, EStop, Pipeline, ResetEStop, SetTracking, Teleop
+from core.compose import Leaf
+from core.scene import Ordering, load_scene
+from drivers.sim.observations import SimulatedBearings
+from drivers.sim.robot import SimRobot
+from drivers.sim.world import SimWorld
+
+
+class Rig:
+    """A pipeline on a simulated world, stepped by hand at 10 Hz control / 50 Hz physics."""
+
+    def __init__(self, name="paper_room"):
+        self.scene = load_scene(name)
+        self.world = SimWorld(self.scene)
+        self.pipeline = Pipeline(
+            self.scene,
+            SimRobot(self.world),
+            SimulatedBearings(self.world, 0.0, np.random.default_rng(0)),
+            truth=self.world.subject_position,
+            on_map_changed=lambda occ: setattr(self.world, "occupied", occ.copy()),
+        )
+        self.t = 0.0
+
+    def cycle(self, plan=True):
+        p = self.pipeline
+        p.sense(self.t)
+        if plan:
+            p.plan(self.t)
+        out = p.control(self.t, 0.1)
+        for _ in range(5):
+            self.world.step(0.02)
+        self.t += 0.1
+        return out
+
+    def run(self, seconds):
+        out = None
+        for _ in range(int(round(seconds * 10))):
+            out = self.cycle()
+        return out
+
+
+def test_tracking_moves_the_robot_and_estop_stops_within_one_cycle():
+    rig = Rig()
+    rig.run(3.0)
+    assert rig.world.v > 0.2, "tracking should have the robot moving"
+    rig.pipeline.submit(EStop())
+    out = rig.cycle()
+    assert out.command.v == 0.0 and out.command.omega == 0.0  # no rate limit on an E-STOP
+    assert out.decision.leaf is Leaf.HOLD and rig.pipeline.snapshot.estopped
+    rig.pipeline.submit(SetTracking(True))  # tracking cannot resume without a reset
+    assert rig.run(1.0).command.v == 0.0
+    rig.pipeline.submit(ResetEStop())
+    rig.pipeline.submit(SetTracking(True))
+    rig.run(1.5)
+    assert abs(rig.pipeline.output.command.v) > 0.0
+
+
+def test_stop_tracking_decelerates_and_holds():
+    rig = Rig()
+    rig.run(3.0)
+    v0 = rig.pipeline.output.command.v
+    rig.pipeline.submit(SetTracking(False))
+    out = rig.cycle()
+    assert out.decision.leaf is Leaf.HOLD
+    assert abs(out.command.v) == pytest.approx(max(abs(v0) - 0.07, 0.0), abs=1e-9)
+    assert rig.run(2.0).command.v == 0.0
+
+
+def test_no_estimate_means_no_target():
+    rig = Rig()
+    out = rig.pipeline.control(0.0, 0.1)  # before any sensing
+    assert out.decision.leaf is Leaf.NO_TARGET and out.command.v == 0.0
+
+
+def test_teleop_drives_and_release_stops():
+    rig = Rig()
+    rig.pipeline.submit(Teleop(0.3, 0.0))
+    out = rig.cycle()
+    assert out.command.v == 0.3 and not rig.pipeline.tracking
+    rig.pipeline.submit(Teleop(0.0, 0.0))
+    out = rig.cycle()
+    assert out.decision.leaf is Leaf.HOLD
+
+
+def test_settings_change_the_ordering_and_the_tree():
+    rig = Rig()
+    rig.run(1.0)
+    rig.pipeline.submit(ChangeSettings((("ordering", Ordering.PRECISION_ONLY), ("precision_goals", 3))))
+    out = rig.run(0.5)
+    assert rig.pipeline.settings.ordering is Ordering.PRECISION_ONLY
+    assert rig.pipeline.latest_plan.ordering is Ordering.PRECISION_ONLY
+    assert out.decision.leaf in {Leaf.RUNNING, Leaf.CONVERGED, Leaf.BLOCKED}
+
+
+def test_edited_cells_reach_the_plan_and_the_world():
+    rig = Rig()
+    rig.run(0.5)
+    before = rig.pipeline.latest_plan.cspace.sum()
+    cells = tuple((ix, 14) for ix in range(8, 13))  # free cells across the middle of the room
+    assert not any(rig.world.occupied[iy, ix] for ix, iy in cells)
+    rig.pipeline.submit(EditCells(cells, True))
+    rig.run(0.5)
+    plan = rig.pipeline.latest_plan
+    assert all(rig.world.occupied[iy, ix] for ix, iy in cells)
+    assert plan.cspace.sum() > before
+    rig.pipeline.submit(EditCells(cells, False))
+    rig.run(0.5)
+    assert rig.pipeline.latest_plan.cspace.sum() == before

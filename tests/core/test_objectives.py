@@ -1,0 +1,111 @@
+"""Boundary conditions of the visibility and precision objectives and the subject-to mapping."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from core.geometry import kappa_field
+from core.grid import FREE, GOAL, OBSTACLE, GridSpec
+from core.objectives import (
+    component_of,
+    disc_mask,
+    distance_to,
+    line_band_mask,
+    precision_objective,
+    visibility_objective,
+)
+from core.planner import Planner
+from core.scene import Ordering, load_scene
+from core.visibility import visible_from
+
+G = GridSpec(shape=(20, 30), resolution=0.2)
+
+
+def test_visibility_labels_follow_section_5():
+    occupied = np.zeros(G.shape, bool)
+    occupied[8:12, 14:16] = True  # a pillar casting a shadow
+    cspace = occupied.copy()
+    target = (1.0, 2.0)
+    visible = visible_from(occupied, G, target)
+    keepout = disc_mask(G, target, 0.5)
+    obj = visibility_objective(cspace, visible, keepout, margin=0.4, resolution=G.resolution)
+    labels = obj.labels
+    assert labels.dtype == np.int8
+    invisible = ~visible & ~cspace & ~keepout
+    assert invisible.any()
+    assert np.all(labels[invisible] == OBSTACLE)
+    assert np.all(labels[cspace | keepout] == OBSTACLE)
+    goals = labels == GOAL
+    assert goals.any() and np.all(visible[goals])
+    # Goals keep the margin from every invisible cell; visible cells inside the margin are free, not goals.
+    assert distance_to(invisible, G.resolution)[goals].min() >= 0.4
+    near_shadow = visible & ~keepout & (distance_to(invisible, G.resolution) < 0.4)
+    assert near_shadow.any() and np.all(labels[near_shadow] == FREE)
+
+
+def test_robot_in_shadow_is_released():
+    occupied = np.zeros(G.shape, bool)
+    occupied[:, 15] = True
+    occupied[8:12, 15] = False
+    cspace = occupied.copy()
+    target = (1.0, 2.0)
+    visible = visible_from(occupied, G, target)
+    robot = (28, 1)  # far corner, in shadow
+    assert not visible[robot[1], robot[0]]
+    none = np.zeros(G.shape, bool)
+    held = visibility_objective(cspace, visible, none, 0.2, G.resolution)
+    released = visibility_objective(cspace, visible, none, 0.2, G.resolution, robot_cell=robot)
+    assert held.labels[robot[1], robot[0]] == OBSTACLE
+    assert released.labels[robot[1], robot[0]] == FREE
+    # The whole shadow the robot stands in is free, so a path leads out of it; walls stay obstacles.
+    shadow = component_of(~visible & ~cspace, robot)
+    assert np.all(released.labels[shadow] == FREE)
+    assert np.all(released.labels[cspace] == OBSTACLE)
+
+
+def test_precision_goals_are_the_n_lowest_kappa_cells():
+    cam, target = (0.5, 0.5), (4.0, 2.0)
+    kappa, valid = kappa_field(G, cam, target)
+    cspace = np.zeros(G.shape, bool)
+    keep = disc_mask(G, target, 0.3)
+    band = line_band_mask(G, cam, target, 0.1)
+    disc = disc_mask(G, target, 0.8)
+    obj = precision_objective(kappa, valid, cspace, keep, band, disc, n_goals=7)
+    goals = obj.labels == GOAL
+    assert goals.sum() == 7
+    candidates = ~(keep | band | disc | ~valid)
+    threshold = np.sort(kappa[candidates])[6]
+    assert np.all(kappa[goals] <= threshold)
+    assert np.all(obj.labels[band | disc] == OBSTACLE)
+    # The band follows the line through camera and target, beyond the target too.
+    ix, iy = G.world_to_cell((5.4, 2.6))
+    assert band[iy, ix]
+
+
+def test_precision_goals_stay_on_the_robots_side_of_the_band():
+    cam, target = (0.5, 2.0), (5.5, 2.0)  # a horizontal singular line splits the grid
+    kappa, valid = kappa_field(G, cam, target)
+    cspace = np.zeros(G.shape, bool)
+    none = np.zeros(G.shape, bool)
+    band = line_band_mask(G, cam, target, 0.1)
+    below = G.world_to_cell((3.0, 0.5))
+    obj = precision_objective(kappa, valid, cspace, none, band, disc_mask(G, target, 0.6), 10, robot_cell=below)
+    ys = np.nonzero(obj.labels == GOAL)[0]
+    assert ys.size == 10 and ys.max() * G.resolution < 2.0
+
+
+def test_subject_to_mapping_puts_precision_goals_inside_visibility_goals():
+    scene = load_scene("paper_room")
+    planner = Planner(scene)
+    target = scene.subject.waypoints[-1]
+    for ordering in Ordering:
+        plan = planner.step(target, (2.6, 4.6), scene.obstacle_mask(), scene.planner.__class__(ordering=ordering), 0.0)
+        if plan.subordinate_within is None:
+            assert plan.subordinate is None
+            continue
+        dominant_goals = plan.dominant.labels == GOAL
+        within = plan.subordinate_within.labels
+        assert np.any(within == GOAL)
+        # Everything outside the dominant's goal set is an obstacle of phi_s|d (Section 7's mapping).
+        assert np.all(within[~dominant_goals] == OBSTACLE)
+        assert np.all(dominant_goals[within == GOAL])
