@@ -21,6 +21,8 @@ import numpy as np
 from core.errors import SceneError
 from core.footprint import footprint_collides
 from core.grid import GridSpec, inflate
+from core.toml_fields import Table
+from core.toml_fields import describe as _describe
 
 #: Where ``load_scene("paper_room")`` looks for scenes given by name.
 SCENES_DIR = Path(__file__).resolve().parents[1] / "static_scenes"
@@ -198,106 +200,10 @@ def rasterize(
 # Loading and validation
 
 
-_MISSING = object()
+class _Table(Table):
+    """A scene table: problems are one-line SceneErrors naming the file and the field."""
 
-
-class _Table:
-    """Typed access to one TOML table; every problem becomes a one-line SceneError naming the file and the field."""
-
-    def __init__(self, source: str, prefix: str, data: Any):
-        self.source = source
-        self.prefix = prefix
-        if not isinstance(data, dict):
-            self.fail("", f"must be a table, got {type(data).__name__}")
-        self.data = dict(data)
-        self.used: set[str] = set()
-
-    def where(self, key: str) -> str:
-        return f"{self.prefix}.{key}" if self.prefix and key else (self.prefix or key)
-
-    def fail(self, key: str, message: str) -> None:
-        raise SceneError(f"{self.source}: {self.where(key)}: {message}")
-
-    def _raw(self, key: str, default: Any) -> Any:
-        self.used.add(key)
-        if key not in self.data:
-            if default is _MISSING:
-                self.fail(key, "missing required field")
-            return default
-        return self.data[key]
-
-    def number(self, key: str, default: Any = _MISSING, *, positive: bool = False, minimum: float | None = None):
-        value = self._raw(key, default)
-        if value is default and default is not _MISSING:
-            return default
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            self.fail(key, f"expected a number, got {_describe(value)}")
-        value = float(value)
-        if not math.isfinite(value):
-            self.fail(key, f"must be finite, got {value}")
-        if positive and value <= 0.0:
-            self.fail(key, f"must be > 0, got {value:g}")
-        if minimum is not None and value < minimum:
-            self.fail(key, f"must be >= {minimum:g}, got {value:g}")
-        return value
-
-    def integer(self, key: str, default: Any = _MISSING, *, minimum: int | None = None) -> int:
-        value = self._raw(key, default)
-        if value is default and default is not _MISSING:
-            return default
-        if isinstance(value, bool) or not isinstance(value, int):
-            self.fail(key, f"expected an integer, got {_describe(value)}")
-        if minimum is not None and value < minimum:
-            self.fail(key, f"must be >= {minimum}, got {value}")
-        return value
-
-    def string(self, key: str, default: Any = _MISSING) -> str:
-        value = self._raw(key, default)
-        if not isinstance(value, str):
-            self.fail(key, f"expected a string, got {_describe(value)}")
-        return value
-
-    def numbers(self, key: str, count: int, default: Any = _MISSING, *, integer: bool = False) -> tuple:
-        value = self._raw(key, default)
-        if value is default and default is not _MISSING:
-            return default
-        return self.vector(key, value, count, integer=integer)
-
-    def vector(self, key: str, value: Any, count: int, *, integer: bool = False) -> tuple:
-        kind = "integers" if integer else "numbers"
-        if not isinstance(value, list) or len(value) != count:
-            self.fail(key, f"expected a list of {count} {kind}, got {_describe(value)}")
-        for item in value:
-            ok = isinstance(item, int) if integer else isinstance(item, (int, float))
-            if isinstance(item, bool) or not ok or (not integer and not math.isfinite(item)):
-                self.fail(key, f"expected a list of {count} {kind}, got {_describe(value)}")
-        return tuple(int(v) for v in value) if integer else tuple(float(v) for v in value)
-
-    def points(self, key: str, *, integer: bool = False, minimum: int = 1) -> tuple:
-        value = self._raw(key, _MISSING)
-        if not isinstance(value, list) or len(value) < minimum:
-            self.fail(key, f"expected a list of at least {minimum} [x, y] pairs, got {_describe(value)}")
-        return tuple(self.vector(f"{key}[{i}]", p, 2, integer=integer) for i, p in enumerate(value))
-
-    def color(self, key: str, default: tuple[int, int, int]) -> tuple[int, int, int]:
-        value = self.numbers(key, 3, default, integer=True)
-        if any(not 0 <= c <= 255 for c in value):
-            self.fail(key, f"colour components must be in 0..255, got {list(value)}")
-        return value
-
-    def table(self, key: str, required: bool = True) -> "_Table | None":
-        value = self._raw(key, _MISSING if required else None)
-        return None if value is None else _Table(self.source, self.where(key), value)
-
-    def finish(self) -> None:
-        unknown = sorted(set(self.data) - self.used)
-        if unknown:
-            self.fail(unknown[0], "unknown key" + (f" (known: {', '.join(sorted(self.used))})" if self.used else ""))
-
-
-def _describe(value: Any) -> str:
-    text = repr(value)
-    return f"{type(value).__name__} {text if len(text) <= 40 else text[:37] + '...'}"
+    error = SceneError
 
 
 def resolve_scene_path(name_or_path: str | Path) -> Path:
@@ -407,7 +313,7 @@ def parse_scene(text: str, source: str | Path = "<scene>") -> Scene:
 
 
 def _array(top: _Table, key: str) -> list:
-    value = top._raw(key, [])
+    value = top.raw(key, [])
     if not isinstance(value, list):
         top.fail(key, f"expected an array of tables ([[{key}]]), got {_describe(value)}")
     return value
