@@ -24,6 +24,13 @@ class RflexConfig:
     trans_torque: int = 30000
     rot_acc_ticks: int = 100000  # STD_ROT_ACC, about 1.55 rad/s^2 with ticks_per_rad above (§5.3)
     rot_torque: int = 35000
+    # Stops that nobody ramped (the host watchdog's zero, E-STOP, shutdown) brake harder than the controller accelerates,
+    # so a frozen or stopped runtime leaves the base at rest sooner. Our choice, not a source's: 1.0 m/s^2 is the
+    # largest translational acceleration a driver sends (CARMEN, §4.3) and 2.6 rad/s^2 is U's rot_acc (ATRV-Jr,
+    # U cfg/AtrvjrParams.cfg). CARMEN also decelerates with a separate value (§4.3). Check on the real robot that
+    # the base neither skids nor pitches at these.
+    stop_trans_acc_mps2: float = 1.0
+    stop_rot_acc_rps2: float = 2.6
     # §5.3: no firmware limit is known; these are V ATRVmini_joy.cpp's "turbo" teleop values (l.206-207),
     # the fastest anyone drove an ATRV-Mini. Commands beyond them are clamped.
     max_v_mps: float = 1.3
@@ -68,7 +75,8 @@ class RflexConfig:
         return self.sonar_max_raw / self.sonar_raw_per_m
 
     def __post_init__(self) -> None:
-        for name in ("ticks_per_m", "ticks_per_rad", "trans_acc_mps2", "max_v_mps", "max_omega_rps",
+        for name in ("ticks_per_m", "ticks_per_rad", "trans_acc_mps2", "stop_trans_acc_mps2", "stop_rot_acc_rps2",
+                     "max_v_mps", "max_omega_rps",
                      "odometry_max_speed_mps", "odometry_max_rate_rps", "sonar_raw_per_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):

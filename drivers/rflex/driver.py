@@ -3,7 +3,8 @@
 Two threads: a reader that owns the port's life cycle (open, parse, detect LINK LOST, reconnect with exponential
 back-off) and a watchdog that re-sends the current velocity at a steady rate, sends zero once the runtime's last
 command is older than ``command_timeout_s`` (U's host watchdog, §4.8) and sends nothing while the link is down, so
-the base's own failsafe stops it. Pose comes from host-side integration of the cumulative counters (§4.4).
+the base's own failsafe stops it. Stops nobody ramped (that stale zero, an exact zero command such as E-STOP's)
+go out at the configured stop accelerations, so the base is at rest sooner than at its driving acceleration. Pose comes from host-side integration of the cumulative counters (§4.4).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from drivers.rflex.protocol import (
     shutdown_sequence,
     startup_sequence,
     status_request,
+    stop_commands,
     velocity_commands,
 )
 from drivers.robot import RobotStatus
@@ -328,8 +330,12 @@ class RflexRobot:
             next_send = now + self._period_s
             if not link_ok:
                 continue  # stop commanding: the base's failsafe (§4.8) stops it if the link is really gone
-            frames = list(velocity_commands(command.v, command.omega, self.config) if fresh
-                          else velocity_commands(0.0, 0.0, self.config))
+            # A stale command (the runtime froze) and an exact zero (E-STOP; the controller's own stops ramp down
+            # to it, so only unramped stops arrive as a jump to zero) stop at the stop accelerations.
+            if fresh and (command.v, command.omega) != (0.0, 0.0):
+                frames = list(velocity_commands(command.v, command.omega, self.config))
+            else:
+                frames = list(stop_commands(self.config))
             if now >= next_status:
                 frames.append(status_request())  # §4.6: not too often, it "overwhelms" the base
                 next_status = now + self._status_period_s

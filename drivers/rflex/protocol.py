@@ -289,6 +289,18 @@ def velocity_commands(v_mps: float, omega_rps: float, config: RflexConfig) -> tu
     return trans.encode(), rot.encode()
 
 
+def stop_commands(config: RflexConfig) -> tuple[bytes, bytes]:
+    """Zero velocity on both axes at the stop accelerations (``config.stop_*``), for unramped stops.
+
+    The acceleration field is what the base ramps with (§4.3), so a stop sent with a larger one comes to rest sooner.
+    """
+    trans = axis_velocity(Axis.TRANSLATION, 0.0, esc_free(round(config.stop_trans_acc_mps2 * config.ticks_per_m)),
+                          esc_free(config.trans_torque))
+    rot = axis_velocity(Axis.ROTATION, 0.0, esc_free(round(config.stop_rot_acc_rps2 * config.ticks_per_rad)),
+                        esc_free(config.rot_torque))
+    return trans.encode(), rot.encode()
+
+
 def axis_init(config: RflexConfig) -> tuple[bytes, bytes]:
     """§4.1 init variant: velocity 0, torque 0, direction 0, with the accelerations, on both axes."""
     return (AxisVelocity(Axis.TRANSLATION, 0, _trans_acc(config), 0, 0).encode(),
@@ -339,8 +351,9 @@ def startup_sequence(config: RflexConfig, *, release_brake: bool = True, sonar_o
 
 
 def shutdown_sequence(config: RflexConfig, *, set_brake: bool = True) -> list[bytes]:
-    """Shutdown, after Player (§4.1): zero velocity, brake set, SET_DEFAULTS, odometry off, sonar off."""
-    frames = list(velocity_commands(0.0, 0.0, config))
+    """Shutdown, after Player (§4.1): zero velocity (stop accelerations), brake set, SET_DEFAULTS, odometry off,
+    sonar off."""
+    frames = list(stop_commands(config))
     if set_brake:
         frames.append(brake(True))
     frames += [set_defaults(), odometry(False, config), sonar(False, config)]

@@ -45,6 +45,9 @@ from drivers.rflex.protocol import (
 SonarSource = Callable[[int, Pose2D], float]
 """Range (m) seen by sonar ``id`` from the base's true pose; ``math.inf`` means no echo."""
 
+ContactCheck = Callable[[Pose2D, Pose2D], bool]
+"""True when the move from the first true pose to the second is blocked (the bumper is hit): the base halts."""
+
 _SUBSTEP_S = 0.005  # kinematics step; well below the 0.1 s report period
 
 
@@ -101,14 +104,18 @@ class SimRflexModel:
     Ground truth is a world-frame pose integrated from the actual velocities, which follow the commanded ones under
     the commanded accelerations. The counters advance by the same motion (ticks = m x ticks_per_m, rad x
     ticks_per_rad) and are reported as wrapped int32. The rFLEX failsafe (§4.8) zeroes the targets when no
-    AXIS_SET_DIR has arrived for ``failsafe_timeout_s``; the brake (§4.2) holds the base still.
+    AXIS_SET_DIR has arrived for ``failsafe_timeout_s``; the brake (§4.2) holds the base still. ``contact``, when
+    given, puts the base in a world: a blocked step halts it where it is (both velocities zero, the counters do not
+    advance, as with stalled wheels) and counts in :attr:`bumps`.
     """
 
     def __init__(self, config: RflexConfig = ATRV_MINI, *, initial_pose: Pose2D = Pose2D(0.0, 0.0, 0.0),
                  initial_counters: tuple[int, int] = (0, 0), battery_v: float = 25.2, brake_on: bool = True,
                  failsafe_timeout_s: float = 0.5, sonar_source: SonarSource | None = None,
-                 escape_output: bool = True, start_time: float = 0.0) -> None:
+                 escape_output: bool = True, start_time: float = 0.0, contact: ContactCheck | None = None) -> None:
         self.config = config
+        self.contact = contact
+        self.bumps = 0  # steps refused by ``contact``
         self.battery_v = battery_v
         self.brake_on = brake_on
         self.failsafe_timeout_s = failsafe_timeout_s
@@ -225,8 +232,13 @@ class SimRflexModel:
                 avg[axis] = 0.5 * (old + new)
             distance, turn = avg[0] * dt, avg[1] * dt
             heading = self._yaw + 0.5 * turn
-            self._x += distance * math.cos(heading)
-            self._y += distance * math.sin(heading)
+            x, y = self._x + distance * math.cos(heading), self._y + distance * math.sin(heading)
+            if self.contact is not None and (distance or turn) and self.contact(
+                    Pose2D(self._x, self._y, self._yaw), Pose2D(x, y, self._yaw + turn)):
+                self._velocity = [0.0, 0.0]
+                self.bumps += 1
+                continue
+            self._x, self._y = x, y
             self._yaw += turn
             self._counters[0] += distance * self.config.ticks_per_m
             self._counters[1] += turn * self.config.ticks_per_rad
@@ -265,7 +277,7 @@ class SimRflexBase:
     new pty and points the same symlink at it, as udev would for a USB adapter. Without ``link_path`` the symlink
     lives in a temporary directory the base removes on :meth:`stop`. ``model_options`` go to
     :class:`SimRflexModel` (initial_pose, initial_counters, battery_v, brake_on, failsafe_timeout_s, sonar_source,
-    escape_output). Use as a context manager, or call :meth:`start` and :meth:`stop`.
+    escape_output, contact; ``contact`` and ``sonar_source`` are called on the base's thread). Use as a context manager, or call :meth:`start` and :meth:`stop`.
     """
 
     def __init__(self, config: RflexConfig = ATRV_MINI, *, link_path: str | os.PathLike | None = None,
@@ -334,6 +346,11 @@ class SimRflexBase:
     def brake_on(self) -> bool:
         with self._lock:
             return self.model.brake_on
+
+    def bumps(self) -> int:
+        """Steps the model's ``contact`` check refused so far."""
+        with self._lock:
+            return self.model.bumps
 
     def set_battery(self, volts: float) -> None:
         with self._lock:
