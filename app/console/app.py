@@ -192,16 +192,20 @@ class Console:
         size = max(xmax - xmin, ymax - ymin)
         cx, cy = (xmin + xmax) / 2.0, (ymin + ymax) / 2.0
         cam = self.server.initial_camera
-        cam.look_at = (cx, cy - 0.04 * size, 0.0)
-        cam.position = (cx, cy - 0.42 * size, 1.05 * size)
+        # From above and a little south, aimed right of centre so the room sits clear of the control panel.
+        cam.look_at = (cx + 0.14 * size, cy - 0.03 * size, 0.0)
+        cam.position = (cx + 0.14 * size, cy - 0.34 * size, 0.86 * size)
         cam.up = (0.0, 0.0, 1.0)
         border = np.array([[xmin, ymin], [xmax, ymin], [xmax, ymax], [xmin, ymax], [xmin, ymin]])
         sc.add_line_segments("/world/border", polyline_segments(border, 0.005), (60, 60, 68), thickness=3.0,
                              thickness_units="screen")
         cpos = scene.camera.position
+        # viser's cylinder stands along its local y: turn it upright (z up).
         sc.add_cylinder("/world/camera", radius=0.1, height=scene.camera.height, color=CAMERA,
-                        position=(cpos[0], cpos[1], scene.camera.height / 2.0))
-        sc.add_label("/world/camera/label", "stationary camera", position=(0.0, 0.0, scene.camera.height / 2 + 0.15))
+                        position=(cpos[0], cpos[1], scene.camera.height / 2.0),
+                        wxyz=(math.cos(math.pi / 4), math.sin(math.pi / 4), 0.0, 0.0))
+        sc.add_label("/world/camera_label", "stationary camera",
+                     position=(cpos[0], cpos[1], scene.camera.height + 0.15))
         r = scene.robot
         self.robot_frame = sc.add_frame("/robot", show_axes=False, position=(r.start[0], r.start[1], 0.0),
                                         wxyz=_yaw_wxyz(r.yaw))

@@ -65,15 +65,19 @@ def _colormap(t: np.ndarray, cmap: int) -> np.ndarray:
     return cv2.applyColorMap(u8, cmap)[..., ::-1]
 
 
-def _log_normalised(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """log10 of positive ``values`` scaled to [0, 1] over the ``valid`` cells (0 elsewhere)."""
+def _log_normalised(values: np.ndarray, valid: np.ndarray, top: float | None = None) -> np.ndarray:
+    """log10 of positive ``values`` scaled to [0, 1] over the ``valid`` cells (0 elsewhere).
+
+    ``top`` fixes the value mapped to 1 (else the largest valid value); a field that is flat at ``top`` maps to 1.
+    """
     out = np.zeros(values.shape, dtype=np.float64)
     ok = valid & (values > 0) & np.isfinite(values)
     if not ok.any():
         return out
     logs = np.log10(values[ok])
-    lo, hi = float(logs.min()), float(logs.max())
-    out[ok] = (logs - lo) / (hi - lo) if hi > lo else 0.0
+    lo = float(logs.min())
+    hi = float(logs.max()) if top is None else math.log10(top)
+    out[ok] = np.clip((logs - lo) / (hi - lo), 0.0, 1.0) if hi > lo else 1.0
     return out
 
 
@@ -98,7 +102,7 @@ def field_values(plan: Plan, which: Field, running: str) -> tuple[np.ndarray, np
         return None
     # Cells with v = 0 cannot reach a goal: left uncoloured rather than shown as "far".
     reachable = (chosen.labels != 1) & (chosen.v > 0)
-    t = 1.0 - _log_normalised(chosen.v, reachable)
+    t = 1.0 - _log_normalised(chosen.v, reachable, top=1.0)
     return t, reachable
 
 
