@@ -200,10 +200,8 @@ class Console:
         sc.add_line_segments("/world/border", polyline_segments(border, 0.005), (60, 60, 68), thickness=3.0,
                              thickness_units="screen")
         cpos = scene.camera.position
-        # viser's cylinder stands along its local y: turn it upright (z up).
         sc.add_cylinder("/world/camera", radius=0.1, height=scene.camera.height, color=CAMERA,
-                        position=(cpos[0], cpos[1], scene.camera.height / 2.0),
-                        wxyz=(math.cos(math.pi / 4), math.sin(math.pi / 4), 0.0, 0.0))
+                        position=(cpos[0], cpos[1], scene.camera.height / 2.0))
         sc.add_label("/world/camera_label", "stationary camera",
                      position=(cpos[0], cpos[1], scene.camera.height + 0.15))
         r = scene.robot
