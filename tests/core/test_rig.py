@@ -1,0 +1,126 @@
+"""Rig files: the shipped ATRV-Mini rig loads with the fact sheet's constants; every bad file is one line naming the
+file and the field."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from core.errors import RigError, SceneError
+from core.rig import load_rig, parse_rig
+from core.scene import SCENES_DIR
+
+SHIPPED_RIG = SCENES_DIR / "rigs" / "atrv_mini.rig.toml"
+
+
+def test_shipped_rig_loads_with_the_fact_sheet_constants() -> None:
+    rig = load_rig(SHIPPED_RIG)
+    assert (rig.port, rig.baud) == ("/dev/ttyS1", 115200)
+    r = rig.robot
+    assert (r.ticks_per_m, r.ticks_per_rad) == (194232.294147, 64501.69726)  # §5.1 UMass custom drive train
+    assert (r.trans_torque, r.rot_torque, r.rot_acc_ticks, r.trans_acc_mps2) == (30000, 35000, 100000, 0.7)
+    assert (r.length_m, r.width_m, r.sonar_banks, r.sonar_raw_per_m) == (0.63, 0.54, (6, 6, 6, 6), 1550.0)
+    assert (rig.stationary.source, rig.mobile.source) == ("/dev/video0", "/dev/video1")
+    assert rig.stationary.calibration.donut is not None and rig.mobile.calibration.donut is not None
+    assert rig.scene_path == SCENES_DIR / "paper_room.toml"
+    scene = rig.run_scene()
+    assert scene.camera.position == rig.stationary.position
+    assert scene.robot.footprint == (0.63, 0.54)
+
+
+def test_scene_discovery_never_sees_rig_files() -> None:
+    """Scenes are static_scenes/*.toml (what tests, the CLI and the console glob); rigs live one folder down."""
+    assert SHIPPED_RIG.is_file()
+    assert all(not p.name.endswith(".rig.toml") for p in SCENES_DIR.glob("*.toml"))
+
+
+def test_relative_paths_resolve_against_the_rig_folder(tmp_path: Path) -> None:
+    (tmp_path / "maps").mkdir()
+    (tmp_path / "maps" / "room.toml").write_text((SCENES_DIR / "paper_room.toml").read_text())
+    text = SHIPPED_RIG.read_text().replace('scene = "paper_room"', 'scene = "maps/room.toml"')
+    text = text.replace('source = "/dev/video1"', 'source = "clips/mobile.avi"')
+    text = text.replace('source = "/dev/video0"', "source = 2")
+    rig_path = tmp_path / "lab.rig.toml"
+    rig_path.write_text(text)
+    rig = load_rig(rig_path)
+    assert rig.scene_path == tmp_path / "maps" / "room.toml"
+    assert rig.mobile.source == str(tmp_path / "clips" / "mobile.avi")
+    assert rig.stationary.source == 2
+    url = text.replace("source = 2", 'source = "rtsp://10.0.0.5/cam"')
+    assert parse_rig(url, source=rig_path).stationary.source == "rtsp://10.0.0.5/cam"
+
+
+def _edit(pattern: str, replacement: str) -> str:
+    text = SHIPPED_RIG.read_text()
+    new = re.sub(pattern, replacement, text, count=1, flags=re.MULTILINE)
+    assert new != text, pattern
+    return new
+
+
+BAD = [
+    # (what, edit pattern, replacement, field named in the message)
+    ("unknown top key", r"^name = ", "nmae = 1\nname = ", "nmae"),
+    ("unknown robot key", r"^ticks_per_rad = ", "ticks_per_radian = 1\nticks_per_rad = ", "robot.ticks_per_radian"),
+    ("missing port", r'^port = "/dev/ttyS1".*$', "", "serial.port"),
+    ("empty port", r'^port = "/dev/ttyS1"', 'port = ""', "serial.port"),
+    ("wrong baud", r"^baud = 115200", "baud = 9600", "serial.baud"),
+    ("baud as string", r"^baud = 115200", 'baud = "115200"', "serial.baud"),
+    ("ticks not a number", r"^ticks_per_m = .*$", 'ticks_per_m = "lots"', "robot.ticks_per_m"),
+    ("negative ticks", r"^ticks_per_rad = .*$", "ticks_per_rad = -1.0", "robot.ticks_per_rad"),
+    ("missing acceleration", r"^trans_acc_mps2 = .*$", "", "robot.trans_acc_mps2"),
+    ("float torque", r"^trans_torque = .*$", "trans_torque = 3e4", "robot.trans_torque"),
+    ("zero torque", r"^rot_torque = .*$", "rot_torque = 0", "robot.rot_torque"),
+    ("torque beyond 32 bits", r"^rot_torque = .*$", "rot_torque = 5000000000", "robot.rot_torque"),
+    ("bool speed", r"^max_speed_mps = .*$", "max_speed_mps = true", "robot.max_speed_mps"),
+    ("footprint of 3", r"^footprint_m = .*$", "footprint_m = [0.63, 0.54, 0.4]", "robot.footprint_m"),
+    ("zero footprint", r"^footprint_m = .*$", "footprint_m = [0.63, 0.0]", "robot.footprint_m"),
+    ("empty banks", r"^sonar_banks = .*$", "sonar_banks = []", "robot.sonar_banks"),
+    ("bank of 17", r"^sonar_banks = .*$", "sonar_banks = [6, 17]", "robot.sonar_banks"),
+    ("missing cameras", r"^\[cameras\.mobile\]\nsource = .*$", "[cameras.mobile]", "cameras.mobile.source"),
+    ("source as list", r'^source = "/dev/video0"', 'source = ["/dev/video0"]', "cameras.stationary.source"),
+    ("negative index", r'^source = "/dev/video0"', "source = -1", "cameras.stationary.source"),
+    ("missing position", r"^position_m = .*$", "", "cameras.stationary.position_m"),
+    ("mobile has a pose", r'^source = "/dev/video1"', 'source = "/dev/video1"\nyaw_rad = 0.0', "cameras.mobile.yaw_rad"),
+    ("camera outside the map", r"^position_m = .*$", "position_m = [9.0, 0.9]", "cameras.stationary.position_m"),
+    ("camera in an obstacle", r"^position_m = .*$", "position_m = [3.0, 3.0]", "cameras.stationary.position_m"),
+    ("bad direction", r"^direction = 1", "direction = 0", "cameras.stationary.calibration.direction"),
+    ("zero width", r"^width = 1440", "width = 0", "cameras.stationary.calibration.width"),
+    ("radii swapped", r"^r_inner = 60.0", "r_inner = 300.0", "cameras.stationary.calibration.donut.r_inner"),
+    ("centre outside", r"^cx = 320.0", "cx = 700.0", "cameras.stationary.calibration.donut.cx"),
+    ("unknown donut key", r"^cy = 240.0", "cy = 240.0\nradius = 3", "cameras.stationary.calibration.donut.radius"),
+    ("missing scene", r'^scene = "paper_room"', 'scene = "nowhere.toml"', "scene"),
+    ("scene not a string", r'^scene = "paper_room"', "scene = 3", "scene"),
+]
+
+
+@pytest.mark.parametrize("what, pattern, replacement, field", BAD, ids=[b[0] for b in BAD])
+def test_bad_rig_is_one_line_naming_file_and_field(tmp_path: Path, what: str, pattern: str, replacement: str,
+                                                    field: str) -> None:
+    path = tmp_path / "bad.rig.toml"
+    path.write_text(_edit(pattern, replacement))
+    with pytest.raises(RigError) as info:
+        load_rig(path)
+    message = str(info.value)
+    assert "\n" not in message
+    assert message.startswith(f"{path}: {field}: "), message
+
+
+def test_unreadable_and_invalid_files(tmp_path: Path) -> None:
+    with pytest.raises(RigError, match=r"missing\.rig\.toml: file not found$"):
+        load_rig(tmp_path / "missing.rig.toml")
+    broken = tmp_path / "broken.rig.toml"
+    broken.write_text("name = [")
+    with pytest.raises(RigError) as info:
+        load_rig(broken)
+    assert str(info.value).startswith(f"{broken}: not valid TOML: ") and "\n" not in str(info.value)
+
+
+def test_a_broken_scene_is_the_scene_s_own_one_line_error(tmp_path: Path) -> None:
+    (tmp_path / "room.toml").write_text('name = "room"\n')
+    path = tmp_path / "lab.rig.toml"
+    path.write_text(SHIPPED_RIG.read_text().replace('scene = "paper_room"', 'scene = "room.toml"'))
+    with pytest.raises(SceneError) as info:
+        load_rig(path)
+    assert str(info.value).startswith(f"{tmp_path / 'room.toml'}: grid: ") and "\n" not in str(info.value)
