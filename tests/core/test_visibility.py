@@ -14,17 +14,13 @@ from core.visibility import line_of_sight, visible_from
 def sampled_clear(occupied, g, a, b, n=4000) -> bool:
     """Reference: sample the open segment densely; blocked if any sample lies strictly inside an obstacle cell."""
     a, b = np.asarray(a), np.asarray(b)
-    for t in np.linspace(0, 1, n)[1:-1]:
-        p = a + t * (b - a)
-        u = g.to_grid_units(p)
-        ix, iy = int(np.floor(u[0])), int(np.floor(u[1]))
-        frac = u - np.floor(u)
-        # Skip samples within rounding distance of a cell edge, where the two methods may legitimately differ.
-        if min(frac.min(), 1 - frac.max()) < 1e-6:
-            continue
-        if occupied[iy, ix]:
-            return False
-    return True
+    t = np.linspace(0, 1, n)[1:-1, None]
+    u = g.to_grid_units(a + t * (b - a))
+    frac = u - np.floor(u)
+    # Skip samples within rounding distance of a cell edge, where the two methods may legitimately differ.
+    interior = np.minimum(frac.min(axis=1), 1 - frac.max(axis=1)) >= 1e-6
+    cells = np.floor(u[interior]).astype(int)
+    return not occupied[cells[:, 1], cells[:, 0]].any()
 
 
 @given(st.integers(0, 10_000))
