@@ -34,7 +34,7 @@ import numpy as np
 
 from core.correspondence import Correspondence, CorrespondenceConfig, CorrespondenceResult, TrackState
 from core.frames import Frame
-from core.histogram import DARK, DEFAULT_SPEC, RgSpec, rg_bins
+from core.histogram import DARK, DEFAULT_SPEC, RgSpec, counts_from_bins, normalise, rg_bins
 from core.messages import Bearing, Pose2D
 from core.motion import Blob, MotionDetector
 from core.panorama import PanoramaCalibration, Unwarper, world_bearing
@@ -113,6 +113,17 @@ class VisionStatus:
     result: CorrespondenceResult | None = field(default=None, repr=False)
 
 
+#: The stationary tracking window is at least this many px on a side, and its area this much larger (w, h) px than
+#: the window: room for a person who walks about 1 m/s at 1 m between two steps at 10 Hz.
+_MIN_WINDOW = 8
+_TRACK_MARGIN = (150, 100)
+
+#: MOG2's learning rate (per frame) in the stationary camera. A motionless person is absorbed into the background
+#: after about 0.1 / rate frames (MOG2's background ratio 0.9), 20 s at 10 Hz; any faster and a person who waits a
+#: few seconds before walking off leaves a ghost blob that pulls the detection off them. Exposure normalisation
+#: takes care of the light, which is what a faster rate would otherwise be needed for.
+MOTION_LEARNING_RATE = 0.0005
+
 #: The stage's defaults: the paper's 50×50 windows and 200×150 tracking area. A window over a person half its width
 #: scores about one half (the rest is background), so the acceptance threshold sits below that; a false match on
 #: clutter scores far less because the model's shirt and skin bins are rare in a room.
@@ -147,7 +158,9 @@ class VisionBearings:
             name: Unwarper.build(cal) for name, cal in self._calibrations.items() if cal.donut is not None
         }
         cylinders = {name: replace(cal, donut=None) for name, cal in self._calibrations.items()}
-        self.motion = motion if motion is not None else ExposureNormalisedMotion(spec=config.spec)
+        if motion is None:
+            motion = ExposureNormalisedMotion(learning_rate=MOTION_LEARNING_RATE, spec=config.spec)
+        self.motion = motion
         self.correspondence = Correspondence(cylinders["stationary"], cylinders["mobile"], config, self.motion)
         self.config = config
         self._stale_after = stale_after
@@ -156,6 +169,7 @@ class VisionBearings:
         self._frames: dict[str, Frame | None] = {name: None for name in CAMERAS}
         self._model: np.ndarray | None = None  # the last motion blob's counts, for stationary tracking
         self._stationary_xy: tuple[int, int] | None = None  # top-left of the window on the last stationary fix
+        self._stationary_window = config.window  # (w, h) px of the still-person window: the last blob's size
         self._acquisitions = 0
         self.status = VisionStatus()
 
@@ -243,15 +257,22 @@ class VisionBearings:
     ) -> tuple[float | None, tuple[int, int, int, int] | None, str]:
         """The stationary heading (rad), detection box and how it was found: the motion blob, else tracking."""
         cal = self._calibrations["stationary"]
-        w, h = self.config.window
         if result.blob is not None:
             self._model = result.blob.counts
-            cx, cy = result.blob.centroid
-            self._stationary_xy = (round(cx - (w - 1) / 2) % cal.width, min(max(round(cy - (h - 1) / 2), 0), cal.height - h))
-            return result.stationary.heading_rad, result.blob.bbox, "motion"
+            x, y, w, h = result.blob.bbox
+            # A still person keeps the size they had when they stopped: track them with a window of that size, so a
+            # far, narrow person still fills it (a 50-px window over a 17-px person scores under 0.3).
+            self._stationary_window = (min(max(w, _MIN_WINDOW), cal.width), min(max(h, _MIN_WINDOW), cal.height))
+            w, h = self._stationary_window
+            self._stationary_xy = (x % cal.width, min(y, cal.height - h))
+            # The blob's centroid is off when the blob is part of the person (a person being absorbed into the
+            # background, a ghost merged with them); the colour run through the box is the whole person.
+            column = refine_column(image, self._model, x % cal.width, min(y, cal.height - h), (w, h), self.config.spec)
+            return float(cal.column_to_heading(column)), result.blob.bbox, "motion"
         if image is None or self._model is None or self._stationary_xy is None:
             return None, None, ""
-        area = tracking_area(cal.width, cal.height, self._stationary_xy, (w, h), self.config.search_area)
+        w, h = self._stationary_window
+        area = tracking_area(cal.width, cal.height, self._stationary_xy, (w, h), (w + _TRACK_MARGIN[0], h + _TRACK_MARGIN[1]))
         found = search(rg_bins(image, self.config.spec), self._model, (w, h), area)
         if found.score < self.config.min_score:
             notes.append(f"stationary tracking score {found.score:.2f} is below {self.config.min_score:.2f}")
@@ -309,40 +330,43 @@ def refine_column(
 ) -> float:
     """The person's centre column (fractional, [0, W)) near a best window at top-left (``x``, ``y``) of size ``window``.
 
-    ``image`` is the (H, W, 3) uint8 RGB cylinder, ``model`` the (2B,) model histogram (any mass) binned by ``spec``. Each
-    pixel of the window's rows, from one window width left of it to one right (wrapping the seam), is weighted by
-    how typical its colour is of the model: min(M_r / max M_r, M_g / max M_g) over its r and g bins (0 for dark
-    pixels). The column profile (mean weight per column) is followed from its peak inside the window outwards while
-    it stays above ``threshold`` × the peak; the result is the profile-weighted centroid of that run. This is the
-    person's centre whether they are narrower than the window (then the window's position inside the plateau of
-    equal scores does not matter) or wider.
+    ``image`` is the (H, W, 3) uint8 RGB cylinder, ``model`` the (2B,) model histogram (any mass) binned by
+    ``spec``. The pixels of the window's rows, from one window width left of it to one right (wrapping the seam), are
+    back-projected through Swain & Ballard's ratio histogram R = min(M / I, 1), M the model and I the histogram of
+    those pixels, both at unit mass: colours of the person score near 1, colours the surroundings have more of than
+    the person (a wall, a floor) near 0. A pixel weighs min(R[r bin], R[g bin]) (0 when dark). The column profile
+    (mean weight per column) is followed from its peak inside the window outwards while it stays above
+    ``threshold`` × the peak, and the result is the profile-weighted centroid of that run. This finds the person's
+    centre whether they are narrower than the window (where the window's place in the plateau of equal scores is
+    arbitrary) or wider; a run that reaches the end of the span is looked at again over twice the span.
     """
     W = image.shape[1]
     w, h = window
-    model = np.ravel(model).astype(np.float64)
-    half = model.shape[0] // 2
-    peak_r, peak_g = model[:half].max(), model[half:].max()
-    if peak_r <= 0 or peak_g <= 0:
-        return (x + (w - 1) / 2.0) % W
-    typical = np.concatenate([model[:half] / peak_r, model[half:] / peak_g])
+    model = normalise(np.ravel(model))
     span = min(W, 3 * w)
-    start = x - (span - w) // 2
-    columns = np.arange(start, start + span) % W
-    patch = rg_bins(image[y : y + h][:, columns], spec)  # (h, span, 2): only the pixels looked at are binned
-    usable = patch[..., 0] != DARK
-    weight = np.where(usable, np.minimum(typical[np.maximum(patch[..., 0], 0)], typical[np.maximum(patch[..., 1], 0)]), 0.0)
-    profile = weight.mean(axis=0)  # (span,)
-    inside = slice(x - start, x - start + w)
-    seed = (x - start) + int(np.argmax(profile[inside]))
-    level = threshold * profile[seed]
-    if profile[seed] <= 0.0:
-        return (x + (w - 1) / 2.0) % W
-    lo = seed
-    while lo > 0 and profile[lo - 1] >= level:
-        lo -= 1
-    hi = seed
-    while hi < span - 1 and profile[hi + 1] >= level:
-        hi += 1
+    while True:
+        start = x - (span - w) // 2
+        columns = np.arange(start, start + span) % W
+        patch = rg_bins(image[y : y + h][:, columns], spec)  # (h, span, 2): only the pixels looked at are binned
+        region = normalise(counts_from_bins(patch, spec.n_bins))
+        ratio = np.minimum(np.divide(model, region, out=np.zeros_like(model), where=region > 0), 1.0)
+        usable = patch[..., 0] != DARK
+        r_weight = ratio[np.maximum(patch[..., 0], 0)]
+        g_weight = ratio[np.maximum(patch[..., 1], 0)]
+        profile = np.where(usable, np.minimum(r_weight, g_weight), 0.0).mean(axis=0)  # (span,)
+        seed = (x - start) + int(np.argmax(profile[x - start : x - start + w]))
+        if profile[seed] <= 0.0:
+            return (x + (w - 1) / 2.0) % W
+        level = threshold * profile[seed]
+        lo = seed
+        while lo > 0 and profile[lo - 1] >= level:
+            lo -= 1
+        hi = seed
+        while hi < span - 1 and profile[hi + 1] >= level:
+            hi += 1
+        if (lo > 0 and hi < span - 1) or span == W:
+            break
+        span = min(W, 2 * span)
     run = profile[lo : hi + 1]
     centre = lo + float(np.dot(np.arange(run.shape[0]), run) / run.sum())
     return (start + centre) % W
