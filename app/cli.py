@@ -1,4 +1,4 @@
-"""The ``viewpoint`` command line: console, headless, bench, check-scene.
+"""The ``viewpoint`` command line: console, headless, bench, check-scene, check-rig.
 
 User errors (``ViewpointError``) print one line on stderr and exit with status 2, without a traceback.
 """
@@ -67,6 +67,15 @@ def _cmd_check_scene(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_check_rig(args: argparse.Namespace) -> int:
+    from app.rig import check_rig
+
+    results = check_rig(args.path, timeout_s=args.timeout)
+    for result in results:
+        print(result.line)
+    return 0 if all(r.ok for r in results) else 2
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from app.bench import run_benchmarks
 
@@ -110,6 +119,12 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("check-scene", help="validate scene files")
     c.add_argument("paths", nargs="+", metavar="PATH")
     c.set_defaults(func=_cmd_check_scene)
+
+    r = sub.add_parser("check-rig", help="validate a rig file and probe its serial port and cameras")
+    r.add_argument("path", metavar="PATH", help="the rig file (TOML), e.g. static_scenes/rigs/atrv_mini.rig.toml")
+    r.add_argument("--timeout", type=_positive, default=3.0, metavar="S",
+                   help="seconds to wait for the base's status and for each camera's first frame (default: %(default)s)")
+    r.set_defaults(func=_cmd_check_rig)
 
     b = sub.add_parser("bench", help="run the benchmarks and print their figures")
     b.add_argument("only", nargs="*", help="benchmark modules to run (default: all)")

@@ -1,0 +1,93 @@
+"""``viewpoint check-rig`` against the simulated rFLEX base on a pty and a video file standing in for both cameras."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from app.cli import main
+from app.rig import check_rig
+from core.scene import SCENES_DIR
+from drivers.rflex.sim_base import SimRflexBase
+
+SHIPPED_RIG = SCENES_DIR / "rigs" / "atrv_mini.rig.toml"
+
+
+@pytest.fixture
+def base(tmp_path: Path):
+    with SimRflexBase(link_path=tmp_path / "ttyRFLEX", battery_v=24.6) as sim:
+        yield sim
+
+
+@pytest.fixture
+def video(tmp_path: Path) -> Path:
+    """A 640x480 MJPG clip: the size of the shipped rig's donut calibrations."""
+    path = tmp_path / "donut.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (640, 480))
+    assert writer.isOpened()
+    for k in range(20):
+        frame = np.full((480, 640, 3), 40, np.uint8)
+        cv2.circle(frame, (320, 240), 230, (80 + 5 * k, 120, 160), thickness=170)
+        writer.write(frame)
+    writer.release()
+    return path
+
+
+def write_rig(tmp_path: Path, port: str, stationary: str, mobile: str) -> Path:
+    text = SHIPPED_RIG.read_text()
+    text = text.replace('port = "/dev/ttyS1"', f'port = "{port}"')
+    text = text.replace('source = "/dev/video0"', f'source = "{stationary}"')
+    text = text.replace('source = "/dev/video1"', f'source = "{mobile}"')
+    path = tmp_path / "lab.rig.toml"
+    path.write_text(text)
+    return path
+
+
+def test_all_checks_pass_on_the_simulated_base_and_a_video_file(tmp_path, base, video, capsys) -> None:
+    rig = write_rig(tmp_path, base.path, str(video), "donut.avi")  # the mobile one relative to the rig's folder
+    results = check_rig(rig, timeout_s=3.0)
+    assert [r.ok for r in results] == [True] * 4, [r.line for r in results]
+    assert results[1].line == f"OK   serial {base.path}: rFLEX answering: battery 24.6 V, brake on, odometry streaming"
+    assert results[3].line == f"OK   camera mobile ({video}): 640x480 px frame, matches the donut calibration"
+    assert base.brake_on(), "the probe releases nothing: the base keeps its brake on"
+    assert main(["check-rig", str(rig), "--timeout", "3"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 4 and all(line.startswith("OK   ") for line in lines)
+
+
+def test_missing_port_and_camera_fail_clearly_and_exit_2(tmp_path, video, capsys) -> None:
+    missing_port = tmp_path / "ttyNOPE"
+    missing_camera = tmp_path / "nope.avi"
+    rig = write_rig(tmp_path, str(missing_port), str(video), str(missing_camera))
+    assert main(["check-rig", str(rig), "--timeout", "1"]) == 2
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith(f"OK   rig {rig}: ")
+    assert lines[1] == f"FAIL serial {missing_port}: cannot open: [Errno 2] No such file or directory"
+    assert lines[2].startswith("OK   camera stationary")
+    assert lines[3] == f"FAIL camera mobile ({missing_camera}): cannot open (missing, busy or unsupported)"
+
+
+def test_silent_port_and_wrong_frame_size(tmp_path, base, capsys) -> None:
+    """A port where nothing answers, and a camera whose frames do not fit the calibration."""
+    small = tmp_path / "small.avi"
+    writer = cv2.VideoWriter(str(small), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (320, 240))
+    for _ in range(10):
+        writer.write(np.zeros((240, 320, 3), np.uint8))
+    writer.release()
+    base.silence(10.0)
+    results = check_rig(write_rig(tmp_path, base.path, str(small), str(small)), timeout_s=1.0)
+    assert results[1].line == (f"FAIL serial {base.path}: opened, but no valid rFLEX frame within 1 s "
+                               f"(is the base powered, on this port, at 115200 baud?)")
+    assert results[2].line == (f"FAIL camera stationary ({small}): frames are 320x240 px, the donut calibration "
+                               f"expects 640x480")
+
+
+def test_a_bad_rig_file_is_one_fail_line(tmp_path, capsys) -> None:
+    path = tmp_path / "bad.rig.toml"
+    path.write_text(SHIPPED_RIG.read_text().replace("baud = 115200", "baud = 9600"))
+    assert main(["check-rig", str(path)]) == 2
+    out = capsys.readouterr().out.splitlines()
+    assert out == [f"FAIL rig {path}: {path}: serial.baud: the rFLEX only speaks 115200 baud (fact sheet §1), got 9600"]
