@@ -11,7 +11,7 @@ import numpy as np
 
 from app.metrics import RunMetrics
 from app.pipeline import BearingSource, Pipeline
-from app.vision import VisionBearings
+from app.vision import FrameSource, VisionBearings
 from app.warmup import warmup
 from core.correspondence import TrackState
 from core.geometry import bearing
@@ -44,19 +44,26 @@ def vision_bearings(
     seed: int,
     lighting: Lighting = Lighting(),
     calibration: PanoramaCalibration = PanoramaCalibration(),
+    cameras: Callable[[str, FrameSource], FrameSource] | None = None,
 ) -> tuple[VisionBearings, SimPanoramicCamera, SimPanoramicCamera]:
     """Rendered cameras on ``world`` and the vision stage on them, with the stationary background learnt.
 
     Both cameras share one renderer (one room, one light); each draws its own sensor noise from a generator seeded
-    by ``seed``. Returns the stage and the (stationary, mobile) cameras.
+    by ``seed``. ``cameras`` optionally wraps each camera (see :func:`run_headless`). Returns the stage and the
+    (stationary, mobile) rendered cameras.
     """
     scene = world.scene
     renderer = PanoramaRenderer(scene, calibration, lighting=lighting, seed=seed)
     stationary_rng, mobile_rng = np.random.default_rng([seed, 1]), np.random.default_rng([seed, 2])
     stationary = SimPanoramicCamera.stationary(world, renderer, stationary_rng)
     mobile = SimPanoramicCamera.mobile(world, renderer, mobile_rng)
+    wrap = cameras if cameras is not None else (lambda name, camera: camera)
     vision = VisionBearings(
-        scene, stationary, mobile, stationary_calibration=calibration, mobile_calibration=calibration
+        scene,
+        wrap("stationary", stationary),
+        wrap("mobile", mobile),
+        stationary_calibration=calibration,
+        mobile_calibration=calibration,
     )
     # The stationary camera idles in the empty room before the person walks in (at times before the run's t = 0).
     stationary.subject_visible = False
@@ -101,6 +108,7 @@ def run_headless(
     on_cycle: Callable[[Pipeline, SimWorld], None] | None = None,
     observations: str = "ideal",
     robot: str = "sim",
+    cameras: Callable[[str, FrameSource], FrameSource] | None = None,
 ) -> dict:
     """Run ``scene`` for ``duration`` simulated seconds and return the summary metrics (see ``RunMetrics.summary``).
 
@@ -111,6 +119,8 @@ def run_headless(
     ``observations``: "vision" renders both cameras' images and runs the correspondence on them (the bearings come
     from real pixels, under drifting light); "ideal" takes the true bearings plus Gaussian noise. The summary adds
     heading errors against the true bearings, and for vision the fraction of cycles LOST and the acquisitions.
+    ``cameras``, if given, wraps each rendered camera (called with its name and the camera) before the vision stage
+    sees it: tests use it to feed bad frames or make a camera vanish.
     """
     if observations not in ("vision", "ideal"):
         raise ValueError(f"unknown observations {observations!r} (vision or ideal)")
@@ -124,7 +134,7 @@ def run_headless(
     robot = SimRobot(world)
     vision = None
     if observations == "vision":
-        vision, _, _ = vision_bearings(world, seed)
+        vision, _, _ = vision_bearings(world, seed, cameras=cameras)
         bearings = BearingTap(vision)
     else:
         bearings = BearingTap(SimulatedBearings(world, scene.simulation.bearing_noise, rng))

@@ -192,9 +192,11 @@ class VisionBearings:
         """
         images: dict[str, np.ndarray | None] = {}
         problems: list[str] = []
+        down = False
         for name in CAMERAS:
-            image, problem = self._read(name)
+            image, problem, failed = self._read(name)
             images[name] = image
+            down |= failed
             if problem is not None:
                 problems.append(problem)
         result = self.correspondence.step(images["stationary"], images["mobile"], now)
@@ -219,7 +221,7 @@ class VisionBearings:
         if mobile_heading is not None and result.state is not TrackState.LOST:
             bearing = world_bearing(robot_pose.yaw, mobile_heading)
             mobile = Bearing("mobile", (robot_pose.x, robot_pose.y), bearing, now, result.mobile.score)
-        if problems and stationary is not None:
+        if down and stationary is not None:
             # A camera is down: report no target at all, so the pipeline holds the robot still (a missing mobile
             # bearing alone means "hidden from the robot", and the robot would drive on to its last vantage point).
             stationary = None
@@ -282,26 +284,30 @@ class VisionBearings:
         column = refine_column(image, self._model, found.x, found.y, found.window, self.config.spec)
         return float(cal.column_to_heading(column)), (found.x, found.y) + found.window, "tracking"
 
-    def _read(self, name: str) -> tuple[np.ndarray | None, str | None]:
-        """The latest frame of camera ``name`` as a cylinder image, or None and a one-line reason."""
+    def _read(self, name: str) -> tuple[np.ndarray | None, str | None, bool]:
+        """The latest frame of camera ``name`` as a cylinder image, or None and a one-line reason.
+
+        The flag says whether the camera counts as down (everything but a frame repeated fewer than ``stale_after``
+        times, which only carries nothing new: an old mobile frame with a new robot pose would give a wrong bearing).
+        """
         try:
             frame = self._sources[name].latest()
         except Exception as exc:  # a driver failing must not take the control loop down with it
-            return None, f"{name} camera failed: {type(exc).__name__}: {exc}"
+            return None, f"{name} camera failed: {type(exc).__name__}: {exc}", True
         if frame is None:
-            return None, f"{name} camera delivers no frames"
+            return None, f"{name} camera delivers no frames", True
         if not isinstance(frame, Frame):
-            return None, f"{name} camera delivered a {type(frame).__name__}, not a Frame"
+            return None, f"{name} camera delivered a {type(frame).__name__}, not a Frame", True
         if frame.seq == self._last_seq[name]:
             self._repeats[name] += 1
             if self._repeats[name] >= self._stale_after:
-                return None, f"{name} camera: no new frame for {self._repeats[name]} steps"
-        else:
-            self._last_seq[name], self._repeats[name] = frame.seq, 0
+                return None, f"{name} camera: no new frame for {self._repeats[name]} steps", True
+            return None, f"{name} camera repeated its last frame", False
+        self._last_seq[name], self._repeats[name] = frame.seq, 0
         image, problem = self._check(name, frame)
         if problem is None:
             self._frames[name] = frame if name not in self._unwarpers else replace(frame, image=image)
-        return image, problem
+        return image, problem, problem is not None
 
     def _check(self, name: str, frame: Frame) -> tuple[np.ndarray | None, str | None]:
         """Validate a frame's image against camera ``name``'s calibration and unwarp it if it is a donut."""
