@@ -121,7 +121,8 @@ class RunMetrics:
         out: dict[str, float | None] = {}
         for q in (50, 95):
             per_camera = {
-                name: float(np.percentile(errors, q)) if errors else None for name, errors in self.heading_errors.items()
+                name: float(np.percentile(errors, q)) if errors else None
+                for name, errors in self.heading_errors.items()
             }
             known = [v for v in per_camera.values() if v is not None]
             out[f"heading_error_deg_p{q}"] = round(max(known), 4) if known else None

@@ -274,7 +274,8 @@ class VisionBearings:
         if image is None or self._model is None or self._stationary_xy is None:
             return None, None, ""
         w, h = self._stationary_window
-        area = tracking_area(cal.width, cal.height, self._stationary_xy, (w, h), (w + _TRACK_MARGIN[0], h + _TRACK_MARGIN[1]))
+        size = (w + _TRACK_MARGIN[0], h + _TRACK_MARGIN[1])
+        area = tracking_area(cal.width, cal.height, self._stationary_xy, (w, h), size)
         found = search(rg_bins(image, self.config.spec), self._model, (w, h), area)
         if found.score < self.config.min_score:
             notes.append(f"stationary tracking score {found.score:.2f} is below {self.config.min_score:.2f}")

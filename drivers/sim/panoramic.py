@@ -83,7 +83,7 @@ class Lighting:
 
     def __post_init__(self) -> None:
         if not 0.0 < self.gain_min <= self.gain_max:
-            raise ValueError(f"lighting gains must satisfy 0 < gain_min <= gain_max, got {self.gain_min}, {self.gain_max}")
+            raise ValueError(f"need 0 < gain_min <= gain_max, got {self.gain_min}, {self.gain_max}")
         if self.period <= 0.0 or self.gradient_period <= 0.0:
             raise ValueError("lighting periods must be > 0 s")
         if not 0.0 <= self.gradient < 1.0:
@@ -274,7 +274,8 @@ def _compose(
                 light = gain
                 if lit:
                     r = ceiling_range[v]
-                    light *= 1.0 + gradient * ((eye_x + r * cx - grad_cx) * grad_ux + (eye_y + r * sy - grad_cy) * grad_uy)
+                    px, py = eye_x + r * cx, eye_y + r * sy
+                    light *= 1.0 + gradient * ((px - grad_cx) * grad_ux + (py - grad_cy) * grad_uy)
                 _put(out, v, u, ceiling_color[0], ceiling_color[1], ceiling_color[2], light, pixel_noise)
             elif floor_range[v] < d:
                 r = floor_range[v]
@@ -431,7 +432,7 @@ def _donut_maps(calibration: PanoramaCalibration) -> tuple[np.ndarray, np.ndarra
     """``cv2.remap`` maps from a raw donut pixel to the (one-column-padded) cylinder: the inverse of ``Unwarper``.
 
     A donut pixel at azimuth a = atan2(y − cy, x − cx) ∈ [0, 2π) and radius r reads cylinder column
-    u = a·W/2π − 0.5 and row v = (r_out − r)·H/(r_out − r_in) − 0.5; pixels off the ring read outside (black).
+    u = a·W/2π − 0.5 and row v = (r_out − r)·H/(r_out − r_in) − 0.5; pixels off the ring read black.
     """
     donut = calibration.donut
     W, H = calibration.width, calibration.height

@@ -191,8 +191,8 @@ def test_status_holds_what_the_console_draws() -> None:
     assert status.score_map.shape == (101, 151) and status.score_map.max() == pytest.approx(status.best_score)
     assert mobile.origin == (world.pose.x, world.pose.y) and stationary.origin == PAPER.camera.position
     subject = world.subject_position()
-    assert abs(math.remainder(mobile.bearing - bearing(mobile.origin, subject), 2 * math.pi)) < math.radians(0.5)
-    assert abs(math.remainder(stationary.bearing - bearing(stationary.origin, subject), 2 * math.pi)) < math.radians(0.5)
+    for b in (stationary, mobile):
+        assert abs(math.remainder(b.bearing - bearing(b.origin, subject), 2 * math.pi)) < math.radians(0.5)
 
 
 def test_donut_cameras_give_the_same_bearings() -> None:

@@ -141,7 +141,8 @@ def test_moving_gradient_is_multiplicative_and_moves() -> None:
     rng = np.random.default_rng(0)
     a = renderer.render(eye, 0.0, 1.2, None, 0.0, occupied, rng).astype(float)
     b = renderer.render(eye, 0.0, 1.2, None, 20.0, occupied, rng).astype(float)  # the ramp has turned by π
-    flat = PanoramaRenderer(SCENE, CAL, lighting=STEADY, noise_sigma=0.0).render(eye, 0.0, 1.2, None, 0.0, occupied, rng)
+    steady = PanoramaRenderer(SCENE, CAL, lighting=STEADY, noise_sigma=0.0)
+    flat = steady.render(eye, 0.0, 1.2, None, 0.0, occupied, rng)
     column_gain = (a / np.maximum(flat, 1)).mean(axis=(0, 2))
     assert column_gain.max() - column_gain.min() > 0.2  # a gradient round the room
     assert np.corrcoef((a - b).mean(axis=(0, 2)), column_gain)[0, 1] > 0.9  # and it has moved
