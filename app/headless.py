@@ -10,21 +10,16 @@ import numpy as np
 
 from app.metrics import RunMetrics
 from app.pipeline import BearingSource, Pipeline
-from app.vision import FrameSource, VisionBearings
+from app.robots import make_robot, make_world, pacer
+from app.vision import FrameSource, simulated_vision
 from app.warmup import warmup
 from core.correspondence import TrackState
 from core.geometry import bearing
 from core.messages import Bearing, Pose2D
-from core.panorama import PanoramaCalibration
 from core.scene import Ordering, Scene
 from drivers.sim.observations import SimulatedBearings
-from drivers.sim.panoramic import Lighting, PanoramaRenderer, SimPanoramicCamera
-from drivers.sim.robot import SimRobot
+from drivers.robot import Robot
 from drivers.sim.world import SimWorld
-
-#: Empty-room frames the stationary camera learns its background from before the run (5 s at 10 Hz).
-BACKGROUND_FRAMES = 50
-
 
 class BearingTap:
     """A BearingSource that passes another's bearings through and keeps the last pair (for the metrics)."""
@@ -36,40 +31,6 @@ class BearingTap:
     def step(self, robot_pose: Pose2D, now: float) -> tuple[Bearing | None, Bearing | None]:
         self.last = self.inner.step(robot_pose, now)
         return self.last
-
-
-def vision_bearings(
-    world: SimWorld,
-    seed: int,
-    lighting: Lighting = Lighting(),
-    calibration: PanoramaCalibration = PanoramaCalibration(),
-    cameras: Callable[[str, FrameSource], FrameSource] | None = None,
-) -> tuple[VisionBearings, SimPanoramicCamera, SimPanoramicCamera]:
-    """Rendered cameras on ``world`` and the vision stage on them, with the stationary background learnt.
-
-    Both cameras share one renderer (one room, one light); each draws its own sensor noise from a generator seeded
-    by ``seed``. ``cameras`` optionally wraps each camera (see :func:`run_headless`). Returns the stage and the
-    (stationary, mobile) rendered cameras.
-    """
-    scene = world.scene
-    renderer = PanoramaRenderer(scene, calibration, lighting=lighting, seed=seed)
-    stationary_rng, mobile_rng = np.random.default_rng([seed, 1]), np.random.default_rng([seed, 2])
-    stationary = SimPanoramicCamera.stationary(world, renderer, stationary_rng)
-    mobile = SimPanoramicCamera.mobile(world, renderer, mobile_rng)
-    wrap = cameras if cameras is not None else (lambda name, camera: camera)
-    vision = VisionBearings(
-        scene,
-        wrap("stationary", stationary),
-        wrap("mobile", mobile),
-        stationary_calibration=calibration,
-        mobile_calibration=calibration,
-    )
-    # The stationary camera idles in the empty room before the person walks in (at times before the run's t = 0).
-    stationary.subject_visible = False
-    dt = 1.0 / scene.planner.control_rate_hz
-    vision.learn_background([stationary.render((k - BACKGROUND_FRAMES) * dt) for k in range(BACKGROUND_FRAMES)])
-    stationary.subject_visible = True
-    return vision, stationary, mobile
 
 
 class ProgressBar:
@@ -123,20 +84,36 @@ def run_headless(
     """
     if observations not in ("vision", "ideal"):
         raise ValueError(f"unknown observations {observations!r} (vision or ideal)")
-    if robot != "sim":
-        raise NotImplementedError("the rFLEX pty robot is wired in by the hardware integration")
     if ordering is not None:
         scene = scene.with_planner(ordering=ordering)
     warmup()
-    rng = np.random.default_rng(seed)
-    world = SimWorld(scene)
-    robot = SimRobot(world)
+    world = make_world(robot, scene)
+    base, close_base = make_robot(robot, world, seed=seed)
+    try:
+        return _loop(scene, world, base, pacer(robot), duration, seed, progress, on_cycle, observations, cameras)
+    finally:
+        close_base()
+
+
+def _loop(
+    scene: Scene,
+    world: SimWorld,
+    robot: Robot,
+    pace: Callable[[float], None],
+    duration: float,
+    seed: int,
+    progress: bool,
+    on_cycle: Callable[[Pipeline, SimWorld], None] | None,
+    observations: str,
+    cameras: Callable[[str, FrameSource], FrameSource] | None,
+) -> dict:
+    """The body of :func:`run_headless` once the world and the robot exist (it closes the robot either way)."""
     vision = None
     if observations == "vision":
-        vision, _, _ = vision_bearings(world, seed, cameras=cameras)
+        vision, _, _ = simulated_vision(world, seed, cameras=cameras)
         bearings = BearingTap(vision)
     else:
-        bearings = BearingTap(SimulatedBearings(world, scene.simulation.bearing_noise, rng))
+        bearings = BearingTap(SimulatedBearings(world, scene.simulation.bearing_noise, np.random.default_rng(seed)))
 
     def map_changed(occupied: np.ndarray) -> None:
         world.occupied = occupied.copy()
@@ -153,6 +130,7 @@ def run_headless(
     eps = 1e-9
     for k in range(steps + 1):
         now = k * physics_dt
+        pace(now)
         if now + eps >= next_control:
             t0 = time.perf_counter()
             estimate = pipeline.sense(now)

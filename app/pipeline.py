@@ -206,6 +206,11 @@ class Pipeline:
         t0 = time.perf_counter()
         self.drain(now)
         pose = self.pose
+        status = self.robot.status()
+        if not status.link_ok and (self.tracking or self.teleop is not None):
+            # A lost link ends autonomy and hand drive: when it comes back the base must not drive off on its own.
+            self.tracking = False
+            self.teleop = None
         if self.estopped or pose is None:
             # E-STOP bypasses the rate limits: zero now, and forget the motion history.
             self.controller.reset(now)
@@ -234,7 +239,7 @@ class Pipeline:
             command=output.command,
             tracking=self.tracking,
             estopped=self.estopped,
-            robot_status=self.robot.status(),
+            robot_status=status,
             settings=self.settings,
             timings_ms=dict(self.timings_ms),
             truth_subject=self.truth() if self.truth is not None else None,

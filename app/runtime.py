@@ -14,7 +14,6 @@ stall a stage. The simulated set-up is built by ``build_setup``, the one place r
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import sys
 import threading
@@ -26,19 +25,19 @@ from typing import Callable
 import numpy as np
 
 from app.pipeline import BearingSource, OperatorCommand, Pipeline, Snapshot, Teleop
+from app.robots import ROBOT_KINDS, make_robot, make_world, robot_from_rig
+from app.vision import simulated_vision
 from app.warmup import warmup
 from core.errors import ViewpointError
-from core.messages import Command
+from core.messages import Command, Pose2D
+from core.rig import load_rig
 from core.scene import Scene
 from drivers.robot import Robot
 from drivers.sim.observations import SimulatedBearings
-from drivers.sim.robot import SimRobot
 from drivers.sim.world import SimWorld
 
 #: A hand-drive command that has not been refreshed for this long (s) is replaced by a stop (lost release, lost tab).
 TELEOP_DEADMAN_S = 0.5
-#: Empty-room frames the simulated stationary camera learns its background from (5 s at 10 Hz), as in headless.
-BACKGROUND_FRAMES = 50
 
 
 @dataclass(frozen=True, slots=True)
@@ -165,8 +164,7 @@ class StageThread:
 class Setup:
     """What a runtime drives: a robot and a bearing source, plus the simulated world when there is one.
 
-    ``observations`` says which bearing source is really in use; ``notes`` are one-line remarks for the operator
-    (e.g. a fallback). ``vision`` is the vision bearing source (its ``status`` holds the camera views) when
+    ``observations`` says which bearing source is in use; ``notes`` are one-line remarks for the operator. ``vision`` is the vision bearing source (its ``status`` holds the camera views) when
     ``observations == "vision"``.
     """
 
@@ -177,6 +175,8 @@ class Setup:
     observations: str
     notes: tuple[str, ...] = ()
     vision: object | None = None
+    #: Called after the robot is closed (cameras of a rig).
+    closers: tuple[Callable[[], None], ...] = ()
 
     @property
     def truth(self) -> Callable[[], tuple[float, float]] | None:
@@ -188,11 +188,6 @@ class Setup:
             self.world.occupied = occupied.copy()
 
 
-def vision_available() -> bool:
-    """Whether the vision integration (``app.vision``) is installed in this tree."""
-    return importlib.util.find_spec("app.vision") is not None
-
-
 def build_setup(
     scene: Scene,
     robot: str = "sim",
@@ -202,50 +197,56 @@ def build_setup(
 ) -> Setup:
     """Build the robot, bearing source and world for the options ``--robot``, ``--rig`` and ``--observations``.
 
-    Raises ``ViewpointError`` (one line) for options not available yet.
+    With ``rig`` (a rig file) the robot is the rFLEX base on the rig's serial port and the bearings come from its two
+    cameras through the vision stage; there is no simulated world, and ``scene`` is replaced by the rig's. Otherwise
+    the world is simulated and ``robot`` picks the simulated base ("sim") or the same base behind the rFLEX protocol
+    on a pseudo-terminal ("sim-rflex"). Raises ``ViewpointError`` (one line) for a bad option or a rig that cannot be
+    opened.
     """
-    if rig is not None:
-        raise ViewpointError(f"--rig {rig}: running on a real rig is not available in the console yet")
-    if robot != "sim":
-        raise ViewpointError(f"--robot {robot}: not available in the console yet (use --robot sim)")
     if observations not in ("ideal", "vision"):
         raise ViewpointError(f"--observations {observations}: unknown (one of: ideal, vision)")
-    rng = np.random.default_rng(seed)
-    world = SimWorld(scene)
-    base = SimRobot(world)
-    notes: list[str] = []
+    if robot not in ROBOT_KINDS:
+        raise ViewpointError(f"--robot {robot}: unknown (one of: {', '.join(ROBOT_KINDS)})")
+    if rig is not None:
+        return _rig_setup(rig)
+    world = make_world(robot, scene)
+    base, _ = make_robot(robot, world, seed=seed)
     if observations == "vision":
-        if vision_available():
-            try:
-                vision = _vision_bearings(world, seed)
-                return Setup(scene, base, vision, world, "vision", (), vision)
-            except Exception as exc:  # an unfinished vision module must not keep the console from starting
-                notes.append(f"vision bearings failed to start ({type(exc).__name__}: {exc}); using ideal bearings")
-        else:
-            notes.append("vision observations are not available (app/vision.py missing): using ideal bearings")
-    bearings = SimulatedBearings(world, scene.simulation.bearing_noise, rng)
-    return Setup(scene, base, bearings, world, "ideal", tuple(notes))
+        vision, _, _ = simulated_vision(world, seed)
+        return Setup(scene, base, vision, world, "vision", (), vision)
+    bearings = SimulatedBearings(world, scene.simulation.bearing_noise, np.random.default_rng(seed))
+    return Setup(scene, base, bearings, world, "ideal")
 
 
-def _vision_bearings(world: SimWorld, seed: int) -> BearingSource:
-    """Rendered panoramic cameras on ``world`` with the vision stage on them, background learnt (as headless does).
-
-    The stationary camera idles in the empty room for ``BACKGROUND_FRAMES`` frames before the person walks in, so
-    the motion detector does not take the person for background. Its ``status`` is the console's camera views.
-    """
+def _rig_setup(path: str) -> Setup:
+    """The real robot and cameras a rig file names, with the vision stage on the cameras."""
     from app.vision import VisionBearings
-    from drivers.sim.panoramic import PanoramaRenderer, SimPanoramicCamera
+    from drivers.camera_opencv import OpenCVCamera
 
-    scene = world.scene
-    renderer = PanoramaRenderer(scene, seed=seed)
-    stationary = SimPanoramicCamera.stationary(world, renderer, np.random.default_rng([seed, 1]))
-    mobile = SimPanoramicCamera.mobile(world, renderer, np.random.default_rng([seed, 2]))
-    vision = VisionBearings(scene, stationary, mobile)
-    stationary.subject_visible = False
-    dt = 1.0 / scene.planner.control_rate_hz
-    vision.learn_background([stationary.render((k - BACKGROUND_FRAMES) * dt) for k in range(BACKGROUND_FRAMES)])
-    stationary.subject_visible = True
-    return vision
+    rig = load_rig(path)
+    scene = rig.run_scene()
+    stationary = OpenCVCamera(rig.stationary.source, name="stationary")
+    try:
+        mobile = OpenCVCamera(rig.mobile.source, name="mobile")
+    except BaseException:
+        stationary.close()
+        raise
+    cameras = (stationary, mobile)
+    try:
+        base = robot_from_rig(rig, initial_pose=Pose2D(scene.robot.start[0], scene.robot.start[1], scene.robot.yaw))
+    except BaseException:
+        for camera in cameras:
+            camera.close()
+        raise
+    vision = VisionBearings(
+        scene,
+        stationary,
+        mobile,
+        stationary_calibration=rig.stationary.calibration,
+        mobile_calibration=rig.mobile.calibration,
+    )
+    note = f"rig {rig.name}: serial {rig.port}"
+    return Setup(scene, base, vision, None, "vision", (note,), vision, closers=tuple(c.close for c in cameras))
 
 
 # ---------------------------------------------------------------------------------------------------------------------
@@ -355,6 +356,8 @@ class Runtime:
             self.setup.robot.send(Command.stop(self.now()))
         finally:
             self.setup.robot.close()
+            for close in self.setup.closers:
+                close()
 
     def stats(self) -> dict[str, LoopStats]:
         return {t.name: t.stats() for t in self.threads}

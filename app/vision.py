@@ -27,7 +27,7 @@ Around the core stage it adds four things, each because the closed loop needs it
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Protocol
+from typing import TYPE_CHECKING, Callable, Protocol
 
 import cv2
 import numpy as np
@@ -40,6 +40,10 @@ from core.motion import Blob, MotionDetector
 from core.panorama import PanoramaCalibration, Unwarper, world_bearing
 from core.scene import Scene
 from core.window_search import search, tracking_area
+
+if TYPE_CHECKING:
+    from drivers.sim.panoramic import Lighting, SimPanoramicCamera
+    from drivers.sim.world import SimWorld
 
 CAMERAS = ("stationary", "mobile")
 
@@ -377,3 +381,44 @@ def refine_column(
     run = profile[lo : hi + 1]
     centre = lo + float(np.dot(np.arange(run.shape[0]), run) / run.sum())
     return (start + centre) % W
+
+
+#: Empty-room frames a simulated stationary camera learns its background from before a run (5 s at 10 Hz).
+BACKGROUND_FRAMES = 50
+
+
+def simulated_vision(
+    world: "SimWorld",
+    seed: int,
+    lighting: "Lighting | None" = None,
+    calibration: PanoramaCalibration = PanoramaCalibration(),
+    cameras: Callable[[str, FrameSource], FrameSource] | None = None,
+) -> tuple[VisionBearings, "SimPanoramicCamera", "SimPanoramicCamera"]:
+    """Rendered cameras on a simulated ``world`` and the vision stage on them, with the stationary background learnt.
+
+    The one set-up of simulated vision, for the headless runner and the console alike. Both cameras share one
+    renderer (one room, one light); each draws its own sensor noise from a generator seeded by ``seed``.
+    ``lighting`` defaults to the renderer's drifting light. ``cameras`` optionally wraps each camera (called with its
+    name and the camera: tests feed bad frames or make a camera vanish). Returns the stage and the (stationary,
+    mobile) rendered cameras.
+    """
+    from drivers.sim.panoramic import Lighting, PanoramaRenderer, SimPanoramicCamera
+
+    scene = world.scene
+    renderer = PanoramaRenderer(scene, calibration, lighting=lighting or Lighting(), seed=seed)
+    stationary = SimPanoramicCamera.stationary(world, renderer, np.random.default_rng([seed, 1]))
+    mobile = SimPanoramicCamera.mobile(world, renderer, np.random.default_rng([seed, 2]))
+    wrap = cameras if cameras is not None else (lambda name, camera: camera)
+    vision = VisionBearings(
+        scene,
+        wrap("stationary", stationary),
+        wrap("mobile", mobile),
+        stationary_calibration=calibration,
+        mobile_calibration=calibration,
+    )
+    # The stationary camera idles in the empty room before the person walks in (at times before the run's t = 0).
+    stationary.subject_visible = False
+    dt = 1.0 / scene.planner.control_rate_hz
+    vision.learn_background([stationary.render((k - BACKGROUND_FRAMES) * dt) for k in range(BACKGROUND_FRAMES)])
+    stationary.subject_visible = True
+    return vision, stationary, mobile

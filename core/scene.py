@@ -169,6 +169,10 @@ class Scene:
         return replace(self, planner=replace(self.planner, **changes))
 
 
+#: Overlaps thinner than this fraction of a cell are rounding, not coverage.
+_EDGE_TOLERANCE = 1e-6
+
+
 def rasterize(
     grid: GridSpec, obstacles: tuple[Obstacle, ...], cleared: tuple[tuple[int, int], ...] = ()
 ) -> np.ndarray:
@@ -179,13 +183,15 @@ def rasterize(
     for k, ob in enumerate(obstacles, start=1):
         if ob.rect is not None:
             x0, y0, x1, y1 = ob.rect
-            hit = (xs + half > x0) & (xs - half < x1) & (ys + half > y0) & (ys - half < y1)
+            # A rectangle edge on a cell boundary must not claim the next cell through rounding (14 * 0.3 > 4.2).
+            e = _EDGE_TOLERANCE * grid.resolution
+            hit = (xs + half > x0 + e) & (xs - half < x1 - e) & (ys + half > y0 + e) & (ys - half < y1 - e)
         elif ob.circle is not None:
             cx, cy, r = ob.circle
             # Distance from the disc centre to the nearest point of each cell square.
             dx = np.maximum(np.abs(xs - cx) - half, 0.0)
             dy = np.maximum(np.abs(ys - cy) - half, 0.0)
-            hit = np.hypot(dx, dy) < r
+            hit = np.hypot(dx, dy) < r - _EDGE_TOLERANCE * grid.resolution
         else:
             hit = np.zeros(grid.shape, dtype=bool)
             for ix, iy in ob.cells or ():

@@ -510,8 +510,10 @@ def camera_views(vision: object) -> dict[str, dict[str, Any]]:
 def serve(args: Any) -> int:
     """``viewpoint console``: serve the console for ``args.scene`` until interrupted."""
     from app.runtime import build_setup
+    from core.rig import load_rig
 
-    scene = read_scene(args.scene)
+    # A rig names the map it runs in; the console draws that one.
+    scene = load_rig(args.rig).run_scene() if args.rig else read_scene(args.scene)
     options = {"robot": args.robot, "rig": args.rig, "observations": args.observations}
 
     def make_runtime(s: Scene) -> Runtime:

@@ -91,3 +91,32 @@ def test_a_bad_rig_file_is_one_fail_line(tmp_path, capsys) -> None:
     assert main(["check-rig", str(path)]) == 2
     out = capsys.readouterr().out.splitlines()
     assert out == [f"FAIL rig {path}: {path}: serial.baud: the rFLEX only speaks 115200 baud (fact sheet §1), got 9600"]
+
+
+def test_console_runtime_on_a_rig_drives_the_rflex_link_and_reads_the_cameras(tmp_path, base, video) -> None:
+    """``viewpoint console --rig``: the runtime talks rFLEX on the rig's port and reads frames from its cameras."""
+    import time
+
+    from app.runtime import Runtime, build_setup
+    from app.vision import VisionBearings
+    from core.rig import load_rig
+
+    rig_path = write_rig(tmp_path, base.path, str(video), str(video))
+    scene = load_rig(rig_path).run_scene()
+    setup = build_setup(scene, rig=str(rig_path))
+    assert setup.world is None and setup.truth is None
+    assert isinstance(setup.bearings, VisionBearings)
+    runtime = Runtime(setup)
+    runtime.start()
+    try:
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline and (
+            runtime.pipeline.snapshot is None or setup.vision.status.mobile_frame is None
+        ):
+            time.sleep(0.05)
+        snapshot = runtime.pipeline.snapshot
+        assert snapshot is not None and snapshot.robot_status.link_ok, snapshot
+        assert setup.vision.status.mobile_frame is not None, setup.vision.status.reason
+        assert base.motion_commands(), "the runtime must be commanding the base (zero while idle)"
+    finally:
+        runtime.stop()

@@ -6,13 +6,14 @@ vision tests' business), on the default scene.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 
 import pytest
 
 from app.pipeline import EStop, Pipeline, ResetEStop, SetTracking
-from app.runtime import TELEOP_DEADMAN_S, LoopMeter, Runtime, Setup, StageThread, build_setup, vision_available
+from app.runtime import TELEOP_DEADMAN_S, LoopMeter, Runtime, Setup, StageThread, build_setup
 from core.errors import ViewpointError
 from core.scene import load_scene
 from drivers.sim.observations import SimulatedBearings
@@ -111,7 +112,7 @@ def test_build_setup_sim_with_ideal_bearings(scene):
 
 @pytest.mark.parametrize(
     "kwargs, words",
-    [({"robot": "sim-rflex"}, "--robot sim-rflex"), ({"rig": "lab.toml"}, "--rig lab.toml"),
+    [({"robot": "roomba"}, "--robot roomba: unknown"), ({"rig": "lab.toml"}, "lab.toml: file not found"),
      ({"observations": "sonar"}, "--observations sonar")],
 )
 def test_build_setup_refuses_options_not_available_in_one_line(scene, kwargs, words):
@@ -120,14 +121,29 @@ def test_build_setup_refuses_options_not_available_in_one_line(scene, kwargs, wo
     assert words in str(err.value) and "\n" not in str(err.value)
 
 
-def test_build_setup_vision_uses_the_vision_source_or_says_why_not(scene):
-    setup = build_setup(scene, observations="vision")
-    if vision_available() and setup.observations == "vision":
-        from app.vision import VisionBearings
+def test_build_setup_vision_uses_the_vision_source(scene):
+    from app.vision import VisionBearings
 
-        assert isinstance(setup.bearings, VisionBearings) and setup.vision is setup.bearings
-    else:
-        assert setup.observations == "ideal" and any("ideal bearings" in n for n in setup.notes)
+    setup = build_setup(scene, observations="vision")
+    assert setup.observations == "vision"
+    assert isinstance(setup.bearings, VisionBearings) and setup.vision is setup.bearings
+
+
+def test_build_setup_sim_rflex_drives_the_world_through_the_serial_link(scene):
+    from app.robots import SimRflexRobot
+
+    rt = Runtime(build_setup(scene, robot="sim-rflex", observations="ideal"))
+    assert isinstance(rt.setup.robot, SimRflexRobot)
+    rt.start()
+    try:
+        rt.submit(SetTracking(True))
+        start = (rt.setup.world.pose.x, rt.setup.world.pose.y)
+        time.sleep(4.0)
+        moved = math.dist(start, (rt.setup.world.pose.x, rt.setup.world.pose.y))
+        assert moved > 0.3, "the robot should move under tracking through the rFLEX link"
+        assert rt.pipeline.snapshot.robot_status.link_ok
+    finally:
+        rt.stop()
 
 
 def test_runtime_uses_the_one_pipeline_and_runs_every_stage_at_its_rate(runtime, scene):

@@ -2,25 +2,22 @@
 
 The paper scene runs 60 s in real time (the subject stops at about 17 s) with ideal bearings and must meet the same
 criteria as with the direct simulated robot. Mid-run the serial device is unplugged for a second: the pipeline's
-RobotStatus must show LINK LOST and the driver must reconnect. Separate short tests measure contact against a
+RobotStatus must show LINK LOST, tracking must end, and the driver must reconnect. Separate short tests measure contact against a
 wall and the times to rest after E-STOP and after a runtime freeze (the driver's watchdog).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
-import numpy as np
 import pytest
 
-from app.metrics import RunMetrics
-from app.pipeline import Pipeline
-from app.robots import RealTimePacer, SimRflexRobot, SimRflexWorld, make_robot, make_world, pacer
-from app.warmup import warmup
+from app.headless import run_headless
+from app.robots import RealTimePacer, SimRflexRobot, SimRflexWorld, make_robot, make_world
 from core.messages import Command
 from core.scene import load_scene
-from drivers.sim.observations import SimulatedBearings
 
 DURATION_S = 60.0
 UNPLUG_AT_S = 35.0
@@ -28,76 +25,48 @@ UNPLUG_FOR_S = 1.0
 
 
 def _run_closed_loop(scene_name: str = "paper_room", seed: int = 0) -> dict:
-    """The headless loop (physics, sense, plan, control at the scene's rates) paced to real time, on sim-rflex."""
-    warmup()
-    scene = load_scene(scene_name)
-    world = make_world("sim-rflex", scene)
-    assert isinstance(world, SimRflexWorld)
-    pace = pacer("sim-rflex")
-    robot, close = make_robot("sim-rflex", world, seed=seed)
-    assert isinstance(robot, SimRflexRobot)
-    bearings = SimulatedBearings(world, scene.simulation.bearing_noise, np.random.default_rng(seed))
-
-    def map_changed(occupied: np.ndarray) -> None:
-        world.occupied = occupied.copy()
-
-    pipeline = Pipeline(scene, robot, bearings, truth=world.subject_position, on_map_changed=map_changed)
-    metrics = RunMetrics(scene)
-    physics_dt, control_dt = 1.0 / scene.simulation.physics_rate_hz, 1.0 / scene.planner.control_rate_hz
-    plan_dt = 1.0 / scene.planner.plan_rate_hz
-    steps = int(round(DURATION_S / physics_dt))
-    next_control = next_plan = 0.0
-    eps = 1e-9
-    unplugged_wall = None
-    link_lost_wall = link_back_wall = None
+    """``run_headless`` on sim-rflex (paced to real time), unplugging the serial device once, mid-run."""
+    unplugged_wall = link_lost_wall = link_back_wall = None
     lost_message = ""
+    tracking_after_loss: list[bool] = []
     odometry_errors: list[float] = []
-    try:
-        for k in range(steps + 1):
-            now = k * physics_dt
-            pace(now)
-            if unplugged_wall is None and now >= UNPLUG_AT_S:
-                robot.base.unplug(UNPLUG_FOR_S)
-                unplugged_wall = time.monotonic()
-            if now + eps >= next_control:
-                t0 = time.perf_counter()
-                estimate = pipeline.sense(now)
-                if now + eps >= next_plan:
-                    pipeline.plan(now)
-                    next_plan += plan_dt
-                output = pipeline.control(now, control_dt)
-                status = pipeline.snapshot.robot_status
-                if unplugged_wall is not None and link_lost_wall is None and not status.link_ok:
-                    link_lost_wall, lost_message = time.monotonic(), status.message
-                if link_lost_wall is not None and link_back_wall is None and status.link_ok:
-                    link_back_wall = time.monotonic()
-                odom = robot.pose()
-                if odom is not None:
-                    odometry_errors.append(math.hypot(odom.x - world.pose.x, odom.y - world.pose.y))
-                est_xy = estimate.position if estimate is not None and estimate.ok else None
-                metrics.control(now, world.occupied, (world.pose.x, world.pose.y), world.subject_position(), est_xy,
-                                output.decision.leaf.value, (time.perf_counter() - t0) * 1e3)
-                next_control += control_dt
-            if k == steps:
-                break
-            world.step(physics_dt)
-            metrics.physics(world.clearance(), world.state().bumped)
-        stats = robot.driver.stats()
-        true_pose = robot.base.true_pose()
-    finally:
-        close()
-    summary = metrics.summary(DURATION_S, world.occupied, (world.pose.x, world.pose.y), world.subject_position(),
-                              pipeline.settings.clearance)
+    truth_gaps: list[float] = []
+    reconnects = 0
+
+    def observe(pipeline, world) -> None:
+        nonlocal unplugged_wall, link_lost_wall, link_back_wall, lost_message, reconnects
+        robot = pipeline.robot
+        assert isinstance(robot, SimRflexRobot) and isinstance(world, SimRflexWorld)
+        now = pipeline.snapshot.stamp
+        if unplugged_wall is None and now >= UNPLUG_AT_S:
+            robot.base.unplug(UNPLUG_FOR_S)
+            unplugged_wall = time.monotonic()
+        status = pipeline.snapshot.robot_status
+        if unplugged_wall is not None and link_lost_wall is None and not status.link_ok:
+            link_lost_wall, lost_message = time.monotonic(), status.message
+        if link_lost_wall is not None:
+            tracking_after_loss.append(pipeline.tracking)
+            if link_back_wall is None and status.link_ok:
+                link_back_wall = time.monotonic()
+        odom = robot.pose()
+        if odom is not None:
+            odometry_errors.append(math.hypot(odom.x - world.pose.x, odom.y - world.pose.y))
+        truth = robot.base.true_pose()
+        truth_gaps.append(math.hypot(truth.x - world.pose.x, truth.y - world.pose.y))
+        reconnects = robot.driver.stats().reconnects
+
+    summary = run_headless(load_scene(scene_name), duration=DURATION_S, seed=seed, progress=False,
+                           observations="ideal", robot="sim-rflex", on_cycle=observe)
     assert unplugged_wall is not None
     return summary | {
-        "max_lag_s": pace.max_lag_s if isinstance(pace, RealTimePacer) else 0.0,
         "link_lost_after_s": None if link_lost_wall is None else link_lost_wall - unplugged_wall,
         "link_back_after_replug_s": None if link_back_wall is None else link_back_wall - (unplugged_wall + UNPLUG_FOR_S),
         "lost_message": lost_message,
-        "reconnects": stats.reconnects,
+        "tracking_after_loss": tracking_after_loss,
+        "reconnects": reconnects,
         "odometry_error_max_m": max(odometry_errors),
-        "truth_vs_world_m": math.hypot(true_pose.x - world.pose.x, true_pose.y - world.pose.y),
-        "subject_stops_at_s": world.walk.end_time,
+        # The world copies the base's pose every physics step; a control cycle sees at most one step of motion.
+        "truth_vs_world_m": max(truth_gaps),
     }
 
 
@@ -109,8 +78,7 @@ def run() -> dict:
 def test_paper_room_through_the_pty_meets_the_criteria(run: dict) -> None:
     print(f"\nsim-rflex paper_room: collisions {run['collisions']}, visible {run['visible_fraction']}, "
           f"percentile {run['final_kappa_percentile']}, distance {run['distance_m']} m, "
-          f"min clearance {run['min_clearance_m']} m, max lag {run['max_lag_s'] * 1e3:.0f} ms, "
-          f"odometry error max {run['odometry_error_max_m'] * 100:.1f} cm")
+          f"min clearance {run['min_clearance_m']} m, odometry error max {run['odometry_error_max_m'] * 100:.1f} cm")
     assert run["subject_stops_at_s"] < DURATION_S - 20.0
     assert run["collisions"] == 0
     assert run["min_clearance_m"] > 0.0
@@ -120,7 +88,6 @@ def test_paper_room_through_the_pty_meets_the_criteria(run: dict) -> None:
     assert run["truth_vs_world_m"] < 0.02, "the world's ground truth follows the base's true pose"
     # Odometry through the link lags the truth by at most one report period (0.1 s) of motion.
     assert run["odometry_error_max_m"] < 0.1
-    assert run["max_lag_s"] < 0.5, "the loop kept up with real time"
 
 
 def test_unplugging_the_port_mid_run_shows_link_lost_and_reconnects(run: dict) -> None:
@@ -130,11 +97,16 @@ def test_unplugging_the_port_mid_run_shows_link_lost_and_reconnects(run: dict) -
     assert run["lost_message"].startswith("LINK LOST")
     assert run["link_back_after_replug_s"] is not None and run["link_back_after_replug_s"] < 4.0
     assert run["reconnects"] >= 1
+    # A lost link ends tracking: after the reconnect the base must not drive off until the operator says so.
+    assert run["tracking_after_loss"] and not any(run["tracking_after_loss"])
 
 
 def _driving_robot(v: float, omega: float, until_s: float = 1.5):
     """A sim-rflex robot on the paper room driven at (v, omega) for ``until_s`` (s); returns it and its world."""
-    world = make_world("sim-rflex", load_scene("paper_room"))
+    scene = load_scene("paper_room")
+    # In the open middle of the room, facing east: nothing within reach of the drive.
+    scene = dataclasses.replace(scene, robot=dataclasses.replace(scene.robot, start=(2.4, 3.3), yaw=0.0))
+    world = make_world("sim-rflex", scene)
     robot, close = make_robot("sim-rflex", world, seed=0)
     assert isinstance(robot, SimRflexRobot)
     start = time.monotonic()

@@ -22,7 +22,7 @@ if not Path(CHROMIUM).exists():
 
 from app.console import Console  # noqa: E402
 from app.pipeline import ResetEStop, SetTracking  # noqa: E402
-from app.runtime import Runtime, build_setup, vision_available  # noqa: E402
+from app.runtime import Runtime, build_setup  # noqa: E402
 from core.compose import Leaf  # noqa: E402
 from core.scene import Ordering, load_scene  # noqa: E402
 
@@ -184,8 +184,6 @@ def test_the_ordering_dropdown_changes_the_decision_tree_mode(page, console):
 
 
 def test_camera_views_show_images(browser, tmp_path):
-    if not vision_available():
-        pytest.skip("app/vision.py is not available: the console runs on ideal bearings and has no images")
     console = _serve("vision", tmp_path)
     try:
         if console.runtime.setup.observations != "vision":

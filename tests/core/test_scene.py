@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from core.errors import SceneError
@@ -124,3 +125,14 @@ def test_check_scene_cli_exit_codes(tmp_path):
     lines = res.stderr.strip().splitlines()
     assert lines == [f"viewpoint: error: {bad}: grid.cells: expected a list of 2 integers, got int 10"]
     assert "Traceback" not in res.stderr
+
+
+def test_rect_on_cell_boundaries_covers_exactly_its_cells():
+    """Edges on cell boundaries must not leak into the next cell through rounding (14 * 0.3 > 4.2 in floats)."""
+    text = BASE.replace("resolution_m = 0.5", "resolution_m = 0.3").replace(
+        "rect_m = [2.0, 2.0, 3.0, 3.0]", "rect_m = [0.9, 1.2, 2.1, 1.5]"
+    ).replace("start_m = [4.0, 1.0]", "start_m = [2.5, 0.6]").replace(
+        "waypoints_m = [[1.0, 3.5], [4.5, 3.5]]", "waypoints_m = [[1.0, 2.0], [2.5, 2.0]]"
+    )
+    mask = parse_scene(text, "edges.toml").obstacle_mask()
+    assert sorted(map(tuple, np.argwhere(mask))) == [(4, 3), (4, 4), (4, 5), (4, 6)]
