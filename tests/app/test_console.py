@@ -334,7 +334,8 @@ def test_ground_image_layers_and_colours(scene):
         return tuple(int(v) for v in img[iy * px + px // 2, ix * px + px // 2])
 
     assert at(10, 14) == EDITED
-    assert sum(at(10, 9)) < 3 * 90, "obstacles are dark"
+    iy, ix = np.argwhere(scene.obstacle_mask())[0]
+    assert sum(at(ix, iy)) < 3 * 90, "obstacles are dark"
     cspace_only = scene.cspace_mask(occupied) & ~occupied
     iy, ix = np.argwhere(cspace_only)[0]
     assert sum(at(ix, iy)) > 3 * 150 and at(ix, iy) != FLOOR, "c-space is lighter than obstacles and not floor"

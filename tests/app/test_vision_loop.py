@@ -8,7 +8,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from app.headless import run_headless, vision_bearings
+from app.headless import run_headless
+from app.vision import simulated_vision
 from app.vision import FrameSource, VisionBearings, refine_column
 from core.correspondence import TrackState
 from core.frames import Frame
@@ -176,7 +177,7 @@ def test_vanishing_stationary_camera_holds_the_robot_until_it_returns() -> None:
 
 def test_status_holds_what_the_console_draws() -> None:
     world = SimWorld(PAPER)
-    vision, _, _ = vision_bearings(world, seed=1)
+    vision, _, _ = simulated_vision(world, seed=1)
     for _ in range(10):
         stationary, mobile = vision.step(world.pose, world.t)
         for _ in range(5):
@@ -200,7 +201,7 @@ def test_donut_cameras_give_the_same_bearings() -> None:
     donut = DonutGeometry(image_width=900, image_height=900, cx=449.5, cy=449.5, r_inner=235.0, r_outer=445.0)
     calibration = PanoramaCalibration(theta0=0.3, direction=-1, donut=donut)
     world = SimWorld(PAPER)
-    vision, _, mobile_camera = vision_bearings(world, seed=2, calibration=calibration)
+    vision, _, mobile_camera = simulated_vision(world, seed=2, calibration=calibration)
     assert mobile_camera.latest().image.shape == (900, 900, 3)
     errors = []
     for _ in range(10):

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,12 +23,14 @@ from core.compose import DEFAULT_CONE, decide
 from core.planner import Planner
 from core.scene import Ordering, load_scene
 
+#: The fixture room with a cabinet in the middle, for which the targets and starts below were chosen.
+CABINET_ROOM = Path(__file__).resolve().parents[1] / "data" / "cabinet_room.toml"
 SOLVER_TOLERANCE = 1e-6
 DYNAMIC_TOLERANCE = 1e-4
 
 
 def static_scene(target, start, ordering):
-    base = load_scene("paper_room")
+    base = load_scene(CABINET_ROOM)
     return dataclasses.replace(
         base,
         subject=dataclasses.replace(base.subject, waypoints=(target,), start_delay=0.0),

@@ -84,7 +84,7 @@ BAD = [
     ("missing position", r"^position_m = .*$", "", "cameras.stationary.position_m"),
     ("mobile has a pose", r'^source = "/dev/video1"', 'source = "/dev/video1"\nyaw_rad = 0.0', "cameras.mobile.yaw_rad"),
     ("camera outside the map", r"^position_m = .*$", "position_m = [9.0, 0.9]", "cameras.stationary.position_m"),
-    ("camera in an obstacle", r"^position_m = .*$", "position_m = [3.0, 3.0]", "cameras.stationary.position_m"),
+    ("camera in an obstacle", r"^position_m = .*$", "position_m = [3.8, 1.95]", "cameras.stationary.position_m"),
     ("bad direction", r"^direction = 1", "direction = 0", "cameras.stationary.calibration.direction"),
     ("zero width", r"^width = 1440", "width = 0", "cameras.stationary.calibration.width"),
     ("radii swapped", r"^r_inner = 60.0", "r_inner = 300.0", "cameras.stationary.calibration.donut.r_inner"),

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import math
 import time
 
@@ -17,7 +19,8 @@ from core.visibility import line_of_sight
 from drivers.sim.panoramic import STEADY, Lighting, PanoramaRenderer, SimPanoramicCamera, warmup
 from drivers.sim.world import SimWorld
 
-SCENE = load_scene("paper_room")
+# The fixture room with a cabinet in the middle: a fixed occluder at known coordinates.
+SCENE = load_scene(Path(__file__).resolve().parents[1] / "data" / "cabinet_room.toml")
 CAL = PanoramaCalibration()
 
 
