@@ -20,7 +20,7 @@ from core.controller import ControlOutput, Controller
 from core.estimator import TriangulationEstimator
 from core.messages import Bearing, Command, Pose2D, TargetEstimate
 from core.planner import Plan, Planner
-from core.scene import Ordering, PlannerSpec, Scene
+from core.scene import PlannerSpec, Scene
 from drivers.robot import Robot, RobotStatus
 
 
@@ -245,9 +245,6 @@ class Pipeline:
             truth_subject=self.truth() if self.truth is not None else None,
         )
         return output
-
-    def set_ordering(self, ordering: Ordering) -> None:
-        self.submit(ChangeSettings((("ordering", ordering),)))
 
 
 def _hold(leaf: Leaf) -> Decision:
