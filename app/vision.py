@@ -139,7 +139,7 @@ class VisionBearings:
 
     ``scene`` gives the stationary camera's position and mount yaw. ``stationary``/``mobile`` are the frame sources,
     ``*_calibration`` their calibrations (a donut calibration means raw donut frames). ``config`` parameterises the
-    correspondence; ``motion`` replaces the exposure-normalised MOG2 detector; ``stale_after`` is how many steps in a
+    correspondence (default: ``DEFAULT_CONFIG`` scaled to the mobile cylinder's width); ``motion`` replaces the exposure-normalised MOG2 detector; ``stale_after`` is how many steps in a
     row the same frame (same ``seq``) may come back before its camera counts as gone.
     """
 
@@ -151,7 +151,7 @@ class VisionBearings:
         *,
         stationary_calibration: PanoramaCalibration = PanoramaCalibration(),
         mobile_calibration: PanoramaCalibration = PanoramaCalibration(),
-        config: CorrespondenceConfig = DEFAULT_CONFIG,
+        config: CorrespondenceConfig | None = None,
         motion: MotionDetector | None = None,
         stale_after: int = 3,
     ) -> None:
@@ -162,6 +162,9 @@ class VisionBearings:
             name: Unwarper.build(cal) for name, cal in self._calibrations.items() if cal.donut is not None
         }
         cylinders = {name: replace(cal, donut=None) for name, cal in self._calibrations.items()}
+        if config is None:
+            # The paper's 50x50 windows and 200x150 area are for a 1440-column cylinder; keep the same angles.
+            config = DEFAULT_CONFIG.scaled_to(cylinders["mobile"])
         if motion is None:
             motion = ExposureNormalisedMotion(learning_rate=MOTION_LEARNING_RATE, spec=config.spec)
         self.motion = motion

@@ -13,7 +13,7 @@ Bad frames never raise: the result's ``reason`` says what was wrong, and a bad m
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -77,6 +77,10 @@ class CorrespondenceResult:
         return self.stationary is not None and self.mobile is not None
 
 
+#: The cylinder width (columns) at which the paper's window sizes are given: 0.25 degrees per column.
+REFERENCE_WIDTH = 1440
+
+
 @dataclass(frozen=True, slots=True)
 class CorrespondenceConfig:
     """Parameters of the stage: ``window`` and ``search_area`` are (width, height) px; ``min_score`` ∈ [0, 1]."""
@@ -86,6 +90,20 @@ class CorrespondenceConfig:
     min_score: float = 0.5
     lost_after: int = 5
     spec: RgSpec = DEFAULT_SPEC
+
+    def scaled_to(self, calibration: PanoramaCalibration, reference_width: int = REFERENCE_WIDTH) -> "CorrespondenceConfig":
+        """The same settings for a cylinder of ``calibration.width`` columns: pixel sizes scale with the angular
+        resolution, so a window spans the same angle (50 px = 12.5 degrees at the reference 1440 columns).
+
+        Sizes stay at least 8 px and within the image.
+        """
+        k = calibration.width / reference_width
+
+        def scale(size: tuple[int, int]) -> tuple[int, int]:
+            w, h = (max(8, round(v * k)) for v in size)
+            return (min(w, calibration.width), min(h, calibration.height))
+
+        return replace(self, window=scale(self.window), search_area=scale(self.search_area))
 
 
 class Correspondence:

@@ -149,3 +149,17 @@ def test_frames_and_donut_input() -> None:
 def test_window_must_fit() -> None:
     with pytest.raises(ValueError):
         Correspondence(STATIONARY, PanoramaCalibration(width=40, height=30))
+
+
+def test_window_sizes_scale_with_the_cylinder_resolution():
+    from core.correspondence import CorrespondenceConfig
+    from core.panorama import PanoramaCalibration
+
+    base = CorrespondenceConfig()
+    assert base.scaled_to(PanoramaCalibration(width=1440, height=360)) == base
+    half = base.scaled_to(PanoramaCalibration(width=720, height=180))
+    assert half.window == (25, 25) and half.search_area == (100, 75)
+    double = base.scaled_to(PanoramaCalibration(width=2880, height=720))
+    assert double.window == (100, 100) and double.search_area == (400, 300)
+    tiny = base.scaled_to(PanoramaCalibration(width=160, height=40))
+    assert tiny.window == (8, 8) and tiny.search_area == (22, 17)
