@@ -38,8 +38,10 @@ from app.console.layers import (
     draw_camera_view,
     obstacle_mesh,
     polyline_segments,
+    quad_cells,
     ray_to_ground,
     rectangle_cells,
+    screen_rect_to_ground,
 )
 from app.console.panel import ClientPanel
 from app.console.scenefile import save_path, scene_to_toml
@@ -120,6 +122,7 @@ class Console:
         self._build_shared_gui()
         self._build_scene()
         self.server.scene.on_click()(self._on_click)
+        self.server.scene.on_rect_select(modifier="shift")(self._on_rect_select)
         self.server.on_client_connect(self._on_connect)
         self.server.on_client_disconnect(self._on_disconnect)
 
@@ -245,6 +248,16 @@ class Console:
             return
         self.actions.put(lambda: self._apply_click(event.client_id, event.ray_origin, event.ray_direction))
 
+    def _on_rect_select(self, event: viser.SceneRectSelectEvent) -> None:
+        """A shift-drag on the 3-D view. The camera is read now, as it was for the gesture (viser locks the camera
+        while a rect-select is dragged); the edit itself is made on the updater thread."""
+        if not self.access.allowed(event.client_id):
+            self.actions.put(lambda: self._refuse(event.client_id))
+            return
+        cam = event.client.camera
+        view = (tuple(cam.position), tuple(cam.wxyz), float(cam.fov), float(cam.aspect))
+        self.actions.put(lambda: self._apply_rect(event.client_id, view, event.screen_min, event.screen_max))
+
     # ---- UI actions (updater thread)
 
     def request_redraw(self) -> None:
@@ -277,6 +290,32 @@ class Console:
         else:
             self.runtime.submit(EditCells(rectangle_cells(panel.corner, cell), adding))
             panel.corner = None
+        self._redraw = True
+
+    def _refuse(self, client_id: int) -> None:
+        panel = self.panels.get(client_id)
+        if panel is not None:
+            panel._refuse()
+
+    def _apply_rect(self, client_id: int, view: tuple, screen_min: tuple, screen_max: tuple) -> None:
+        """Turn a shift-drag box into one edit: the cells whose centres lie inside the box's footprint on the floor
+        (its four corners cast onto z = 0 with the tab's camera), added or removed by the Map tab's tool."""
+        panel = self.panels.get(client_id)
+        if panel is None:
+            return
+        if panel.tool == "off":
+            panel.client.add_notification("Map edit", "Choose an add or remove tool in the Map tab, then shift-drag.",
+                                          auto_close_seconds=4.0, color="gray")
+            return
+        quad = screen_rect_to_ground(*view, screen_min, screen_max)
+        if quad is None:
+            panel.client.add_notification("Map edit", "Part of the box is above the horizon: drag over the floor.",
+                                          auto_close_seconds=4.0, color="gray")
+            return
+        cells = quad_cells(self.scene.grid, quad)
+        if not cells:
+            return
+        self.runtime.submit(EditCells(cells, panel.tool.startswith("add")))
         self._redraw = True
 
     def save_scene(self, client: viser.ClientHandle, file_name: str) -> Path | None:

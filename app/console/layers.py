@@ -182,6 +182,84 @@ def ray_to_ground(origin: tuple[float, float, float], direction: tuple[float, fl
     return (origin[0] + s * direction[0], origin[1] + s * direction[1])
 
 
+def screen_ray(
+    position: tuple[float, float, float] | np.ndarray,
+    wxyz: tuple[float, float, float, float] | np.ndarray,
+    fov: float,
+    aspect: float,
+    uv: tuple[float, float],
+) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """The view ray (world origin, unit direction) through normalised screen point ``uv`` of a viser camera.
+
+    viser's conventions (1.1.1, checked in its client source): ``uv`` is OpenCV-style, (0, 0) the top-left corner of
+    the canvas and (1, 1) the bottom-right, u to the right and v down (``opencvXyFromPointerXy``: ``(px + 0.5) /
+    clientWidth``); ``client.camera.wxyz`` is R_world_camera with the camera frame x right, y down, z forward;
+    ``fov`` is the vertical field of view (rad) and ``aspect`` is width / height.
+    """
+    w, x, y, z = (float(c) for c in wxyz)
+    rot = np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+    t = math.tan(fov / 2.0)
+    d_cam = np.array([(2.0 * uv[0] - 1.0) * t * aspect, (2.0 * uv[1] - 1.0) * t, 1.0])
+    d = rot @ d_cam
+    d /= np.linalg.norm(d)
+    o = np.asarray(position, dtype=float)
+    return (float(o[0]), float(o[1]), float(o[2])), (float(d[0]), float(d[1]), float(d[2]))
+
+
+def screen_rect_to_ground(
+    position: tuple[float, float, float] | np.ndarray,
+    wxyz: tuple[float, float, float, float] | np.ndarray,
+    fov: float,
+    aspect: float,
+    screen_min: tuple[float, float],
+    screen_max: tuple[float, float],
+) -> tuple[tuple[float, float], ...] | None:
+    """The floor (z = 0) quadrilateral under a screen rectangle, corners in screen order (top-left, top-right,
+    bottom-right, bottom-left), or None when a corner's ray does not reach the floor (above the horizon)."""
+    (u0, v0), (u1, v1) = screen_min, screen_max
+    corners = []
+    for uv in ((u0, v0), (u1, v0), (u1, v1), (u0, v1)):
+        p = ray_to_ground(*screen_ray(position, wxyz, fov, aspect, uv))
+        if p is None:
+            return None
+        corners.append(p)
+    return tuple(corners)
+
+
+def quad_cells(grid: GridSpec, quad: tuple[tuple[float, float], ...]) -> tuple[tuple[int, int], ...]:
+    """The grid cells whose centres lie inside (or on the edge of) the convex quadrilateral ``quad`` (world m).
+
+    A screen rectangle whose corners all reach the floor projects to a convex quadrilateral (a perspective map keeps
+    straight lines and convexity on the near side of the horizon), so this is exactly "the cells whose centres were
+    inside the dragged box on screen". Only cells of the quad's bounding box, clipped to the grid, are tested.
+    """
+    q = np.asarray(quad, dtype=float)
+    lo = grid.world_to_cell((float(q[:, 0].min()), float(q[:, 1].min())))
+    hi = grid.world_to_cell((float(q[:, 0].max()), float(q[:, 1].max())))
+    ix = np.arange(max(lo[0], 0), min(hi[0], grid.nx - 1) + 1)
+    iy = np.arange(max(lo[1], 0), min(hi[1], grid.ny - 1) + 1)
+    if ix.size == 0 or iy.size == 0:
+        return ()
+    gx, gy = np.meshgrid(ix, iy)
+    res, (ox, oy) = grid.resolution, grid.origin
+    px, py = ox + (gx + 0.5) * res, oy + (gy + 0.5) * res
+    nxt = np.roll(q, -1, axis=0)
+    area2 = float(np.sum(q[:, 0] * nxt[:, 1] - nxt[:, 0] * q[:, 1]))
+    if abs(area2) < 1e-12:
+        return ()
+    sign = 1.0 if area2 > 0 else -1.0
+    eps = 1e-9 * res
+    inside = np.ones(gx.shape, bool)
+    for (ax, ay), (bx, by) in zip(q, nxt):
+        cross = (bx - ax) * (py - ay) - (by - ay) * (px - ax)
+        inside &= sign * cross >= -eps * math.hypot(bx - ax, by - ay)
+    return tuple((int(x), int(y)) for x, y in zip(gx[inside], gy[inside]))
+
+
 def rectangle_cells(a: tuple[int, int], b: tuple[int, int]) -> tuple[tuple[int, int], ...]:
     """Every cell of the axis-aligned rectangle with corners ``a`` and ``b`` (inclusive), as (ix, iy)."""
     x0, x1 = sorted((a[0], b[0]))

@@ -106,7 +106,8 @@ class ClientPanel:
         with tabs.add_tab("Map", viser.Icon.MAP):
             self.tool_input = gui.add_dropdown(
                 "Click tool", TOOLS, initial_value="off",
-                hint="click the floor: cells toggle at once; rectangles take two clicks (corners)",
+                hint="click the floor: cells at once, rectangles by two corner clicks; or shift-drag a box "
+                     "to add or remove every cell inside it",
             )
             self.tool_input.on_update(self._guard(lambda e: self._queue(self._tool_changed, self.tool_input.value)))
             self.save_name = gui.add_text("Save as", f"{console.scene.name}_edited")
