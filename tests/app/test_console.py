@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 import pytest
+from support import wait_for
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -43,37 +44,11 @@ from app.console.scenefile import edits, save_path, scene_to_toml
 from app.console.security import Access, is_loopback, refused_share_requests
 from app.console.status import status_html
 from app.pipeline import EditCells, SetTracking
-from app.runtime import Runtime, build_setup
 from core.errors import SceneError
 from core.planner import Planner
 from core.scene import Ordering, load_scene, parse_scene
 
 
-def wait_for(predicate, timeout: float = 5.0, step: float = 0.02) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(step)
-    return predicate()
-
-
-@pytest.fixture(scope="module")
-def scene():
-    return load_scene("paper_room")
-
-
-def _make_runtime(s):
-    return Runtime(build_setup(s, observations="ideal"))
-
-
-@pytest.fixture
-def console(scene, tmp_path):
-    c = Console(scene, _make_runtime, port=0, save_dir=tmp_path)
-    c.start()
-    assert wait_for(lambda: c.runtime.snapshot is not None, 3.0)
-    yield c
-    c.stop()
 
 
 @pytest.fixture
@@ -151,8 +126,8 @@ def test_read_only_tab_is_refused_controls_but_may_estop(console, client):
     assert wait_for(lambda: console.runtime.snapshot.estopped, 2.0), "E-STOP works for every client"
 
 
-def test_token_unlocks_the_controls_for_that_tab(scene, tmp_path):
-    c = Console(scene, _make_runtime, host="127.0.0.1", port=0, save_dir=tmp_path)
+def test_token_unlocks_the_controls_for_that_tab(scene, tmp_path, make_runtime):
+    c = Console(scene, make_runtime, host="127.0.0.1", port=0, save_dir=tmp_path)
     c.access = Access("192.0.2.1", token="s3cret-token")  # the gate as off loopback, still bound to 127.0.0.1
     c.start()
     wc = WireClient(c.port)

@@ -14,10 +14,10 @@ import time
 
 import numpy as np
 import pytest
+from support import wait_for
 import viser.transforms as vtf
 
 from app.benchmarks.console import WireClient, camera_message
-from app.console import Console
 from app.console.layers import (
     quad_cells,
     ray_to_ground,
@@ -25,25 +25,11 @@ from app.console.layers import (
     screen_rect_to_ground,
 )
 from app.console.security import Access
-from app.runtime import Runtime, build_setup
-from core.scene import load_scene
 
 #: Looking straight down: camera x = world x (right), camera y (down the screen) = world -y, forward = world -z.
 DOWN = (0.0, 1.0, 0.0, 0.0)
 
 
-def wait_for(predicate, timeout: float = 5.0, step: float = 0.02) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(step)
-    return predicate()
-
-
-@pytest.fixture(scope="module")
-def scene():
-    return load_scene("paper_room")  # 21 x 21 cells of 0.3 m, origin (0, 0)
 
 
 def look_at_wxyz(position, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
@@ -152,19 +138,6 @@ def test_on_a_tilted_camera_the_cells_are_those_whose_centres_are_in_the_screen_
 
 
 # ---- through the wire
-
-
-def _make_runtime(s):
-    return Runtime(build_setup(s, observations="ideal"))
-
-
-@pytest.fixture
-def console(scene, tmp_path):
-    c = Console(scene, _make_runtime, port=0, save_dir=tmp_path)
-    c.start()
-    assert wait_for(lambda: c.runtime.snapshot is not None, 3.0)
-    yield c
-    c.stop()
 
 
 @pytest.fixture

@@ -11,17 +11,12 @@ import threading
 import time
 
 import pytest
+from support import wait_for
 
 from app.pipeline import EStop, Pipeline, ResetEStop, SetTracking
 from app.runtime import TELEOP_DEADMAN_S, LoopMeter, Runtime, Setup, StageThread, build_setup
 from core.errors import ViewpointError
-from core.scene import load_scene
 from drivers.sim.observations import SimulatedBearings
-
-
-@pytest.fixture(scope="module")
-def scene():
-    return load_scene("paper_room")
 
 
 @pytest.fixture
@@ -33,13 +28,6 @@ def runtime(scene):
     rt.stop()
 
 
-def wait_for(predicate, timeout: float = 5.0, step: float = 0.02) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(step)
-    return predicate()
 
 
 def test_loop_meter_reports_rate_mean_and_p95():

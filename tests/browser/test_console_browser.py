@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support import wait_for as _wait_for
 
 sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")
 CHROMIUM = "/usr/bin/chromium"
@@ -34,13 +35,10 @@ ARGS = [
 SINGLE_LEAVES = {Leaf.CONVERGED, Leaf.RUNNING, Leaf.DOMINANT_SADDLE, Leaf.BLOCKED, Leaf.NO_TARGET, Leaf.HOLD}
 
 
+
 def wait_for(predicate, timeout: float = 10.0, step: float = 0.05) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(step)
-    return predicate()
+    """``support.wait_for`` with the longer defaults a software-rendered browser needs."""
+    return _wait_for(predicate, timeout, step)
 
 
 @pytest.fixture(scope="module")
