@@ -24,14 +24,13 @@ conversion of :class:`BaseConstants` to the driver's ``RflexConfig`` happens in 
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 from core.errors import RigError
 from core.panorama import DonutGeometry, PanoramaCalibration
 from core.scene import CameraSpec, Scene, load_scene, resolve_scene_path
-from core.toml_fields import Table, describe
+from core.toml_fields import Table, describe, parse_toml, read_toml
 
 #: The only rate the rFLEX speaks (fact sheet §1).
 RFLEX_BAUD = 115200
@@ -117,12 +116,7 @@ class Rig:
 def load_rig(path: str | Path) -> Rig:
     """Read and validate a rig file; relative scene and camera-file paths are resolved against its folder."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise RigError(f"{path}: file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise RigError(f"{path}: cannot read file: {exc.__class__.__name__}: {exc}") from None
+    text = read_toml(path, RigError)
     return parse_rig(text, source=path)
 
 
@@ -130,11 +124,7 @@ def parse_rig(text: str, source: str | Path = "<rig>") -> Rig:
     """Parse and validate rig TOML text; ``source`` names it in messages and anchors relative paths."""
     source = Path(source)
     src = str(source)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise RigError(f"{src}: not valid TOML: {exc}") from None
-    top = _Table(src, "", data)
+    top = _Table(src, "", parse_toml(text, src, RigError))
     name = _nonempty(top, "name")
     description = top.string("description", "")
     scene_path = _scene_path(top, source.parent)

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import enum
 import math
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -21,7 +20,7 @@ import numpy as np
 from core.errors import SceneError
 from core.footprint import footprint_collides
 from core.grid import GridSpec, inflate
-from core.toml_fields import Table
+from core.toml_fields import Table, parse_toml, read_toml
 from core.toml_fields import describe as _describe
 
 #: Where ``load_scene("paper_room")`` looks for scenes given by name.
@@ -223,23 +222,14 @@ def resolve_scene_path(name_or_path: str | Path) -> Path:
 def load_scene(name_or_path: str | Path = DEFAULT_SCENE) -> Scene:
     """Read and validate a scene file (a path, or the name of one in ``static_scenes/``)."""
     path = resolve_scene_path(name_or_path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SceneError(f"{path}: file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SceneError(f"{path}: cannot read file: {exc.__class__.__name__}: {exc}") from None
+    text = read_toml(path, SceneError)
     return parse_scene(text, source=path)
 
 
 def parse_scene(text: str, source: str | Path = "<scene>") -> Scene:
     """Parse and validate scene TOML text; ``source`` names it in error messages."""
     src = str(source)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SceneError(f"{src}: not valid TOML: {exc}") from None
-    top = _Table(src, "", data)
+    top = _Table(src, "", parse_toml(text, src, SceneError))
     name = top.string("name")
     description = top.string("description", "")
 

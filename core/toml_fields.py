@@ -9,6 +9,8 @@ silently falls back to a default.
 from __future__ import annotations
 
 import math
+import tomllib
+from pathlib import Path
 from typing import Any
 
 from core.errors import ViewpointError
@@ -119,3 +121,21 @@ class Table:
 def describe(value: Any) -> str:
     text = repr(value)
     return f"{type(value).__name__} {text if len(text) <= 40 else text[:37] + '...'}"
+
+
+def read_toml(path: Path, error: type[ViewpointError]) -> str:
+    """The text of the file at ``path``, or a one-line ``error`` saying why it cannot be read."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise error(f"{path}: file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise error(f"{path}: cannot read file: {exc.__class__.__name__}: {exc}") from None
+
+
+def parse_toml(text: str, source: str, error: type[ViewpointError]) -> dict[str, Any]:
+    """TOML ``text`` as a dict, or a one-line ``error`` naming ``source`` when it is not valid TOML."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{source}: not valid TOML: {exc}") from None
