@@ -86,8 +86,9 @@ class SimWorld:
             dx, dy = self.v * dt * math.cos(yaw), self.v * dt * math.sin(yaw)
         candidate = Pose2D(self.pose.x + dx, self.pose.y + dy, math.atan2(math.sin(new_yaw), math.cos(new_yaw)))
         self.t += dt
-        before, after = self.clearance(), self.clearance(candidate)
-        self._bumped = after <= 0.0 and after <= before
+        after = self.clearance(candidate)
+        # Only a move into contact needs the clearance before it (moving away from a contact is allowed).
+        self._bumped = after <= 0.0 and after <= self.clearance()
         if self._bumped:
             # Contact: the bumper stops the base where it was (moving away from the contact is allowed).
             self.bumps += 1
