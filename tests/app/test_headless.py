@@ -87,3 +87,27 @@ def test_cli_bad_flags_exit_2_without_traceback(tmp_path):
     assert res.stderr.strip() == f"viewpoint: error: {tmp_path / 'nope.toml'}: file not found"
     res = subprocess.run([sys.executable, "-m", "app.cli", "headless", "--duration", "-3"], capture_output=True, text=True)
     assert res.returncode == 2 and "must be > 0" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_progress_bar_draws_on_a_terminal_and_stays_silent_otherwise():
+    import io
+
+    from app.headless import ProgressBar
+
+    class Terminal(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    tty = Terminal()
+    bar = ProgressBar(10.0, stream=tty, label="paper_room")
+    for t in (0.0, 2.5, 2.6, 10.0):
+        bar.update(t)
+    bar.close()
+    out = tty.getvalue()
+    assert out.count("\r") == 3  # 0 %, 25 %, 100 %: a redraw only when the percentage changes
+    assert "paper_room [#########################] 100%" in out and out.endswith("\n")
+    pipe = io.StringIO()
+    silent = ProgressBar(10.0, stream=pipe)
+    silent.update(5.0)
+    silent.close()
+    assert pipe.getvalue() == ""
