@@ -100,7 +100,7 @@ def test_progress_bar_draws_on_a_terminal_and_stays_silent_otherwise():
 
     tty = Terminal()
     bar = ProgressBar(10.0, stream=tty, label="paper_room")
-    for t in (0.0, 2.5, 2.6, 10.0):
+    for t in (0.0, 2.5, 2.55, 10.0):
         bar.update(t)
     bar.close()
     out = tty.getvalue()
