@@ -203,3 +203,30 @@ def test_camera_views_show_images(browser, tmp_path):
 
 def test_no_share_button_is_offered(page):
     assert page.get_by_role("button", name="Share").count() == 0
+
+
+def test_control_loop_keeps_its_rate_with_four_browsers(browser, tmp_path):
+    """Four real Chromium tabs (software WebGL, on the same two cores) watch a tracking run: control stays at 10 Hz."""
+    console = _serve("ideal", tmp_path)
+    pages = []
+    try:
+        console.runtime.submit(SetTracking(True))
+        for _ in range(4):
+            p = browser.new_page()
+            p.goto(f"http://127.0.0.1:{console.port}/")
+            pages.append(p)
+        for p in pages:
+            p.wait_for_function("() => document.body && !document.body.innerText.includes('Connecting')",
+                                timeout=60_000)
+        assert wait_for(lambda: len(console.panels) == 4, 30.0)
+        time.sleep(10.0)  # the loop meters summarise their recent window
+        control = console.runtime.stats()["control"]
+        print(f"\ncontrol loop with 4 browsers: {control.hz:.2f} Hz, p95 {control.p95_ms:.2f} ms, "
+              f"overruns {control.overruns}")
+        assert control.hz >= 0.95 * control.target_hz
+        assert control.p95_ms < 0.5 * 1000.0 / control.target_hz
+        assert console.runtime.pipeline.snapshot.tracking
+    finally:
+        for p in pages:
+            p.close()
+        console.stop()
