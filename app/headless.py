@@ -164,7 +164,8 @@ def _loop(
         if k == steps:
             break
         world.step(physics_dt)
-        metrics.physics(world.clearance(), world.state().bumped)
+        state = world.state()
+        metrics.physics(state.clearance, state.bumped)
     if bar is not None:
         bar.close()
     return metrics.summary(

@@ -144,7 +144,8 @@ class SimRflexWorld(SimWorld):
         self.pose = self.base.true_pose()
         self.v, self.omega = self.base.velocity()
         refused = self.base.bumps()
-        self._bumped = refused > self._refused or self.clearance() <= 0.0
+        self._clearance = self.clearance()
+        self._bumped = refused > self._refused or self._clearance <= 0.0
         self._refused = refused
         self.bumps += int(self._bumped)
 

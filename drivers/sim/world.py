@@ -30,6 +30,8 @@ class WorldState:
     omega: float
     subject: tuple[float, float]
     bumped: bool
+    #: Distance (m) from the footprint to the nearest obstacle, the border or the person (see ``SimWorld.clearance``).
+    clearance: float
 
 
 class SimWorld:
@@ -46,12 +48,15 @@ class SimWorld:
         self.command = Command.stop(-math.inf)
         self.bumps = 0
         self._bumped = False
+        self._clearance = self.clearance()
 
     def subject_position(self, t: float | None = None) -> tuple[float, float]:
         return self.walk.position(self.t if t is None else t)
 
     def state(self) -> WorldState:
-        return WorldState(self.t, self.pose, self.v, self.omega, self.subject_position(), self._bumped)
+        return WorldState(
+            self.t, self.pose, self.v, self.omega, self.subject_position(), self._bumped, self._clearance
+        )
 
     def set_command(self, command: Command) -> None:
         self.command = command
@@ -88,11 +93,14 @@ class SimWorld:
         self.t += dt
         after = self.clearance(candidate)
         # Only a move into contact needs the clearance before it (moving away from a contact is allowed).
-        self._bumped = after <= 0.0 and after <= self.clearance()
+        before = self.clearance() if after <= 0.0 else math.inf
+        self._bumped = after <= 0.0 and after <= before
         if self._bumped:
-            # Contact: the bumper stops the base where it was (moving away from the contact is allowed).
+            # Contact: the bumper stops the base where it was.
             self.bumps += 1
             self.v = 0.0
             self.omega = 0.0
+            self._clearance = before
         else:
             self.pose = candidate
+            self._clearance = after
