@@ -21,3 +21,7 @@ class RigError(ViewpointError):
 
 class LinkError(ViewpointError):
     """A hardware link (serial port, camera) cannot be opened or has gone away."""
+
+
+class SettingsError(ViewpointError):
+    """A settings change (from the console or a script) names an unknown setting or an invalid value."""
