@@ -42,6 +42,13 @@ class RflexConfig:
     # slips past the XOR checksum (e.g. bit 16 of the bearing, about 1 rad) is caught.
     odometry_max_speed_mps: float = 2.5
     odometry_max_rate_rps: float = 3.0
+    # §4.1: Player, CARMEN and the ROS nodes all request the digital-IO report at 100000 (the odometry period).
+    dio_period_us: int = 100000
+    # §4.7: bumpers report on DIO addresses from 0x40 (B21r: one panel per address, its corners in the low 4 bits;
+    # Magellan: bit-mapped at 0x40/0x41). No source gives the ATRV-Mini's layout: CONFIRM by pressing each bumper
+    # and reading status().fault. Any of ``bumper_mask``'s bits set at a panel's address is a contact.
+    bumper_panels: tuple[tuple[int, str], ...] = ((0x40, "front"), (0x41, "rear"))
+    bumper_mask: int = 0x000F
     # §4.6: volts = raw / 100 + offset, offset 1.2 V in the ROS ATRV configs (V ATRVmini_config.h l.63).
     power_offset_v: float = 1.2
     # §5.2: ATRV-Mini raw sonar units per metre (1.55 per mm in Pcfg umass_ATRVMini.cfg; 1550 in V).
@@ -64,6 +71,10 @@ class RflexConfig:
         """The fixed rotational acceleration in rad/s^2."""
         return self.rot_acc_ticks / self.ticks_per_rad
 
+    def bumper_panel(self, address: int) -> str | None:
+        """The name of the bumper panel at DIO ``address``, or None if it is not a bumper."""
+        return next((name for a, name in self.bumper_panels if a == address), None)
+
     @property
     def sonar_ids(self) -> tuple[int, ...]:
         """Sonar ids, ``16 * bank + transducer`` (§4.5)."""
@@ -81,6 +92,9 @@ class RflexConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"RflexConfig.{name} must be a positive number, got {value!r}")
+        if any(not 0 <= address <= 0xFF for address, _ in self.bumper_panels) or not 0 < self.bumper_mask <= 0xFFFF:
+            raise ValueError(f"RflexConfig.bumper_panels/bumper_mask must fit the DIO report's address byte and "
+                             f"16-bit value (§4.7), got {self.bumper_panels}, {self.bumper_mask:#x}")
         if any(not 0 < count <= 16 for count in self.sonar_banks):
             raise ValueError(f"RflexConfig.sonar_banks must hold 1..16 transducers per bank, got {self.sonar_banks}")
 

@@ -6,6 +6,7 @@ take an :class:`RflexConfig` and in the driver. Every multi-byte field is big-en
 
 from __future__ import annotations
 
+import math
 import struct
 from dataclasses import dataclass
 from enum import IntEnum
@@ -20,6 +21,7 @@ class Port(IntEnum):
     SYS = 1
     MOT = 2
     SONAR = 4
+    DIO = 5
 
 
 class SysOp(IntEnum):
@@ -46,6 +48,13 @@ class SonarOp(IntEnum):
     REPORT = 2
 
 
+class DioOp(IntEnum):
+    """§3 DIO opcodes used here."""
+
+    REPORTS_REQ = 0
+    REPORT = 1
+
+
 class Axis(IntEnum):
     """§3: motion axes."""
 
@@ -62,6 +71,18 @@ _U32 = 0xFFFFFFFF
 
 class PacketError(ValueError):
     """A frame with the right port and opcode but a layout that does not fit the packet (wrong LEN)."""
+
+
+def _pack(layout: struct.Struct, packet: str, *values: int) -> bytes:
+    """``layout.pack(*values)``, raising ValueError (naming ``packet``) for a value its field cannot hold.
+
+    The last line of defence before the wire: a NaN, a float or a value beyond the field's size never becomes
+    bytes. struct's own error is not a ValueError, and callers only expect ValueError.
+    """
+    try:
+        return layout.pack(*values)
+    except struct.error as exc:
+        raise ValueError(f"{packet}: a field does not fit its wire size ({exc}): {values}") from None
 
 
 def to_int32(value: int) -> int:
@@ -86,17 +107,23 @@ class MotionReport:
     _LAYOUT = struct.Struct(">IIBiiii")
 
     def encode(self, ident: int = 0, *, escape: bool = False) -> bytes:
-        data = self._LAYOUT.pack(self.rv & _U32, self.timestamp & _U32, self.axis, to_int32(self.position),
-                                 to_int32(self.velocity), to_int32(self.acceleration), to_int32(self.torque))
+        data = _pack(self._LAYOUT, "MOT_SYSTEM_REPORT", self.rv & _U32, self.timestamp & _U32, self.axis,
+                     to_int32(self.position), to_int32(self.velocity), to_int32(self.acceleration),
+                     to_int32(self.torque))
         return encode(Port.MOT, MotOp.SYSTEM_REPORT, data, ident, escape=escape)
 
     @classmethod
     def decode(cls, frame: Frame) -> "MotionReport":
-        if len(frame.data) != cls._LAYOUT.size:
-            raise PacketError(f"MOT_SYSTEM_REPORT needs LEN {cls._LAYOUT.size}, got {len(frame.data)}")
-        rv, ts, axis, pos, vel, acc, torque = cls._LAYOUT.unpack(frame.data)
+        # Cross-check note: the public drivers read the known fields of any longer report; rejecting all but LEN 25
+        # would lose odometry completely on a firmware that sends more.
+        if len(frame.data) < cls._LAYOUT.size:
+            raise PacketError(f"MOT_SYSTEM_REPORT needs LEN >= {cls._LAYOUT.size}, got {len(frame.data)}")
+        rv, ts, axis, pos, vel, acc, torque = cls._LAYOUT.unpack_from(frame.data)
         return cls(axis=axis, position=pos, velocity=vel, acceleration=acc, torque=torque, timestamp=ts, rv=rv)
 
+
+
+_SONAR_RECORD = struct.Struct(">BH")  # §4.5: id, range (16-bit BE unsigned)
 
 
 @dataclass(frozen=True, slots=True)
@@ -109,7 +136,7 @@ class SonarReport:
 
     def encode(self, ident: int = 0, *, escape: bool = False) -> bytes:
         data = struct.pack(">II", self.retval & _U32, self.timestamp & _U32)
-        data += b"".join(struct.pack(">BH", sid, raw) for sid, raw in self.readings)
+        data += b"".join(_pack(_SONAR_RECORD, "SONAR_REPORT", sid, raw) for sid, raw in self.readings)
         return encode(Port.SONAR, SonarOp.REPORT, data, ident, escape=escape)
 
     @classmethod
@@ -118,8 +145,11 @@ class SonarReport:
         if len(frame.data) < 8 or (len(frame.data) - 8) % 3:
             raise PacketError(f"SONAR_REPORT needs LEN 8 + 3k, got {len(frame.data)}")
         retval, ts = struct.unpack_from(">II", frame.data)
-        readings = tuple(struct.iter_unpack(">BH", frame.data[8:]))
+        readings = tuple(_SONAR_RECORD.iter_unpack(frame.data[8:]))
         return cls(readings=readings, timestamp=ts, retval=retval)
+
+
+_STATUS = struct.Struct(">IIB")  # §4.6: timestamp, raw voltage, brake
 
 
 @dataclass(frozen=True, slots=True)
@@ -131,14 +161,14 @@ class SystemStatus:
     timestamp: int = 0
 
     def encode(self, ident: int = 0, *, escape: bool = False) -> bytes:
-        data = struct.pack(">IIB", self.timestamp & _U32, self.voltage_raw & _U32, int(self.brake_on))
+        data = _pack(_STATUS, "SYS_STATUS", self.timestamp & _U32, self.voltage_raw & _U32, int(self.brake_on))
         return encode(Port.SYS, SysOp.STATUS, data, ident, escape=escape)
 
     @classmethod
     def decode(cls, frame: Frame) -> "SystemStatus":
         if len(frame.data) < 9:  # §4.6: LEN >= 9
             raise PacketError(f"SYS_STATUS reply needs LEN >= 9, got {len(frame.data)}")
-        ts, raw, brake = struct.unpack_from(">IIB", frame.data)
+        ts, raw, brake = _STATUS.unpack_from(frame.data)
         return cls(voltage_raw=raw, brake_on=bool(brake), timestamp=ts)
 
     def volts(self, config: RflexConfig) -> float:
@@ -146,7 +176,30 @@ class SystemStatus:
         return 0.0 if self.voltage_raw == 0 else self.voltage_raw / 100.0 + config.power_offset_v
 
 
-Report = MotionReport | SonarReport | SystemStatus
+@dataclass(frozen=True, slots=True)
+class DioReport:
+    """DIO_REPORT (1), LEN >= 7 (§4.7): the 16-bit ``value`` of digital-IO ``address`` (bumpers at 0x40 and up)."""
+
+    address: int
+    value: int
+    timestamp: int = 0
+
+    _LAYOUT = struct.Struct(">IBH")
+
+    def encode(self, ident: int = 0, *, escape: bool = False) -> bytes:
+        data = _pack(self._LAYOUT, "DIO_REPORT", self.timestamp & _U32, self.address, self.value)
+        return encode(Port.DIO, DioOp.REPORT, data, ident, escape=escape)
+
+    @classmethod
+    def decode(cls, frame: Frame) -> "DioReport":
+        # Like the odometry report: P reads the known fields and ignores any further bytes (P l.414-435).
+        if len(frame.data) < cls._LAYOUT.size:
+            raise PacketError(f"DIO_REPORT needs LEN >= {cls._LAYOUT.size}, got {len(frame.data)}")
+        ts, address, value = cls._LAYOUT.unpack_from(frame.data)
+        return cls(address=address, value=value, timestamp=ts)
+
+
+Report = MotionReport | SonarReport | SystemStatus | DioReport
 
 
 def decode_report(frame: Frame) -> Report | None:
@@ -161,6 +214,8 @@ def decode_report(frame: Frame) -> Report | None:
         return SonarReport.decode(frame)
     if key == (Port.SYS, SysOp.STATUS) and frame.data:
         return SystemStatus.decode(frame)
+    if key == (Port.DIO, DioOp.REPORT):
+        return DioReport.decode(frame)
     return None
 
 
@@ -179,7 +234,10 @@ class AxisVelocity:
     _LAYOUT = struct.Struct(">BIIIB")
 
     def encode(self) -> bytes:
-        data = self._LAYOUT.pack(self.axis, self.magnitude, self.acceleration, self.torque, self.direction)
+        if self.axis not in (Axis.TRANSLATION, Axis.ROTATION) or self.direction not in (0, 1):
+            raise ValueError(f"MOT_AXIS_SET_DIR: axis must be 0/1 and direction 0/1, got {self.axis}/{self.direction}")
+        data = _pack(self._LAYOUT, "MOT_AXIS_SET_DIR", self.axis, self.magnitude, self.acceleration, self.torque,
+                     self.direction)
         return encode(Port.MOT, MotOp.AXIS_SET_DIR, data)
 
     @classmethod
@@ -202,14 +260,38 @@ class OdometryRequest:
     period: int
     mask: int
 
+    _LAYOUT = struct.Struct(">II")
+
     def encode(self) -> bytes:
-        return encode(Port.MOT, MotOp.SYSTEM_REPORT_REQ, struct.pack(">II", self.period, self.mask))
+        return encode(Port.MOT, MotOp.SYSTEM_REPORT_REQ, _pack(self._LAYOUT, "MOT_SYSTEM_REPORT_REQ", self.period,
+                                                               self.mask))
 
     @classmethod
     def decode(cls, frame: Frame) -> "OdometryRequest":
-        if len(frame.data) != 8:
+        if len(frame.data) != cls._LAYOUT.size:
             raise PacketError(f"MOT_SYSTEM_REPORT_REQ needs LEN 8, got {len(frame.data)}")
-        return cls(*struct.unpack(">II", frame.data))
+        return cls(*cls._LAYOUT.unpack(frame.data))
+
+
+@dataclass(frozen=True, slots=True)
+class DioRequest:
+    """DIO_REPORTS_REQ (0), LEN 4 (§4.7): the report period (believed µs, like odometry's); 0 is off."""
+
+    period: int
+
+    _LAYOUT = struct.Struct(">I")
+
+    def encode(self) -> bytes:
+        return encode(Port.DIO, DioOp.REPORTS_REQ, _pack(self._LAYOUT, "DIO_REPORTS_REQ", self.period))
+
+    @classmethod
+    def decode(cls, frame: Frame) -> "DioRequest":
+        if len(frame.data) != cls._LAYOUT.size:
+            raise PacketError(f"DIO_REPORTS_REQ needs LEN 4, got {len(frame.data)}")
+        return cls(*cls._LAYOUT.unpack(frame.data))
+
+
+_SONAR_RUN = struct.Struct(">IIIB")  # §4.5: echo, ping and set delays (µs), mode
 
 
 @dataclass(frozen=True, slots=True)
@@ -222,14 +304,14 @@ class SonarRun:
     mode: int
 
     def encode(self) -> bytes:
-        data = struct.pack(">IIIB", self.echo_delay, self.ping_delay, self.set_delay, self.mode)
+        data = _pack(_SONAR_RUN, "SONAR_RUN", self.echo_delay, self.ping_delay, self.set_delay, self.mode)
         return encode(Port.SONAR, SonarOp.RUN, data, SONAR_ID)
 
     @classmethod
     def decode(cls, frame: Frame) -> "SonarRun":
         if len(frame.data) != 13:
             raise PacketError(f"SONAR_RUN needs LEN 13, got {len(frame.data)}")
-        return cls(*struct.unpack(">IIIB", frame.data))
+        return cls(*_SONAR_RUN.unpack(frame.data))
 
 
 def avoid_escape_bytes(magnitude: int) -> int:
@@ -252,8 +334,10 @@ def esc_free(value: int) -> int:
     fixed field containing ``1B`` (0.7 m/s^2 x 194232 = 0x0002131B) risks the same misparse as the velocities.
     A few ticks/s^2 are immaterial for an acceleration.
     """
-    while 0x1B in value.to_bytes(4, "big"):
-        value += 1
+    # The smallest such value: bump the most significant 1B byte to 1C (no carry) and zero the bytes below it.
+    for shift in (24, 16, 8, 0):
+        if (value >> shift) & 0xFF == 0x1B:
+            return (value >> shift << shift) + (1 << shift)
     return value
 
 
@@ -267,6 +351,8 @@ def axis_velocity(axis: Axis, velocity_ticks: float, acceleration: int, torque: 
     The direction comes from the sign of the float *before* any integer conversion (§6.3, "unable to go
     backwards"); the magnitude is rounded and, on the rotational axis only, moved off 0x1B bytes (§2.4.2).
     """
+    if not math.isfinite(velocity_ticks):
+        raise ValueError(f"MOT_AXIS_SET_DIR: velocity must be finite, got {velocity_ticks!r} ticks/s")
     direction = 0 if velocity_ticks < 0 else 1  # §4.3: 1 if the commanded value >= 0
     magnitude = min(round(abs(velocity_ticks)), _U32)
     if axis == Axis.ROTATION:
@@ -278,8 +364,11 @@ def velocity_commands(v_mps: float, omega_rps: float, config: RflexConfig) -> tu
     """The translation packet, then the rotation packet (the order every driver uses, §4.3).
 
     ``v_mps`` forward speed (m/s), ``omega_rps`` turn rate (rad/s, counter-clockwise positive); both are clamped to
-    the configured limits.
+    the configured limits. A non-finite value raises ValueError: no clamp can bound NaN (``min(1.3, nan)`` is 1.3),
+    and the driver must have refused such a command long before (:func:`drivers.robot.command_fault`).
     """
+    if not (math.isfinite(v_mps) and math.isfinite(omega_rps)):
+        raise ValueError(f"velocity_commands: v and omega must be finite, got {v_mps!r}, {omega_rps!r}")
     v = max(-config.max_v_mps, min(config.max_v_mps, v_mps))
     w = max(-config.max_omega_rps, min(config.max_omega_rps, omega_rps))
     trans = axis_velocity(Axis.TRANSLATION, v * config.ticks_per_m, _trans_acc(config),
@@ -330,17 +419,27 @@ def sonar(on: bool, config: RflexConfig) -> bytes:
                     SONAR_ON).encode()
 
 
+def dio(on: bool, config: RflexConfig) -> bytes:
+    """Digital-IO (bumper) reports on at the configured period, or off (period 0) (§4.7, §4.1).
+
+    Both with ID 0, as ROS sends them: Player sends the off request with ID 4 and CARMEN to the sonar port
+    (§6.11), and hosts otherwise send ID 0 (§2.1).
+    """
+    return DioRequest(config.dio_period_us if on else 0).encode()
+
+
 def status_request() -> bytes:
     """SYS_STATUS request, LEN 0 (§4.6)."""
     return encode(Port.SYS, SysOp.STATUS)
 
 
 def startup_sequence(config: RflexConfig, *, release_brake: bool = True, sonar_on: bool = True) -> list[bytes]:
-    """Start-up, after CARMEN (§4.1): odometry on, SET_DEFAULTS, brake release, axis init, sonar, status request.
+    """Start-up, after CARMEN (§4.1): odometry on, DIO (bumper) reports on, SET_DEFAULTS, brake release, axis init,
+    sonar, status request.
 
     No handshake exists and nothing waits for a reply (§4.1); the caller paces the writes (§4.8).
     """
-    frames = [odometry(True, config), set_defaults()]
+    frames = [odometry(True, config), dio(True, config), set_defaults()]
     if release_brake:
         frames.append(brake(False))
     frames += axis_init(config)
@@ -352,9 +451,9 @@ def startup_sequence(config: RflexConfig, *, release_brake: bool = True, sonar_o
 
 def shutdown_sequence(config: RflexConfig, *, set_brake: bool = True) -> list[bytes]:
     """Shutdown, after Player (§4.1): zero velocity (stop accelerations), brake set, SET_DEFAULTS, odometry off,
-    sonar off."""
+    DIO reports off, sonar off."""
     frames = list(stop_commands(config))
     if set_brake:
         frames.append(brake(True))
-    frames += [set_defaults(), odometry(False, config), sonar(False, config)]
+    frames += [set_defaults(), odometry(False, config), dio(False, config), sonar(False, config)]
     return frames

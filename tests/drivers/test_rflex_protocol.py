@@ -3,6 +3,7 @@ start-up and shutdown sequences."""
 
 from __future__ import annotations
 
+import math
 import struct
 
 import pytest
@@ -10,19 +11,24 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from drivers.rflex.config import ATRV_MINI, RflexConfig
-from drivers.rflex.framing import FrameDecoder
+from drivers.rflex.framing import Frame, FrameDecoder, encode
 from drivers.rflex.protocol import (
     Axis,
     AxisVelocity,
+    DioReport,
+    DioRequest,
     MotionReport,
     MotOp,
+    OdometryRequest,
     PacketError,
     Port,
     SonarReport,
+    SonarRun,
     SystemStatus,
     avoid_escape_bytes,
     axis_velocity,
     decode_report,
+    dio,
     esc_free,
     shutdown_sequence,
     startup_sequence,
@@ -139,8 +145,6 @@ def test_system_status_round_trip_and_volts() -> None:
 
 
 def test_wrong_length_reports_raise_packet_error_and_unknown_packets_are_ignored() -> None:
-    from drivers.rflex.framing import Frame
-
     with pytest.raises(PacketError):
         decode_report(Frame(Port.MOT, MotOp.SYSTEM_REPORT, bytes(24)))
     with pytest.raises(PacketError):
@@ -155,19 +159,20 @@ def _ops(frames: list[bytes]) -> list[tuple[int, int]]:
 
 def test_startup_sequence() -> None:
     assert _ops(startup_sequence(ATRV_MINI)) == [
-        (2, 34), (2, 10), (2, 12), (2, 7), (2, 7), (4, 0), (1, 1)]
+        (2, 34), (5, 0), (2, 10), (2, 12), (2, 7), (2, 7), (4, 0), (1, 1)]
     assert _ops(startup_sequence(ATRV_MINI, release_brake=False, sonar_on=False)) == [
-        (2, 34), (2, 10), (2, 7), (2, 7), (1, 1)]
+        (2, 34), (5, 0), (2, 10), (2, 7), (2, 7), (1, 1)]
     init = [AxisVelocity.decode(f) for f in FrameDecoder().feed(b"".join(startup_sequence(ATRV_MINI)))
             if f.opcode == 7 and f.port == 2]
     assert all(p.magnitude == 0 and p.torque == 0 and p.direction == 0 and p.acceleration > 0 for p in init)
 
 
 def test_shutdown_sequence() -> None:
-    assert _ops(shutdown_sequence(ATRV_MINI)) == [(2, 7), (2, 7), (2, 11), (2, 10), (2, 34), (4, 0)]
+    assert _ops(shutdown_sequence(ATRV_MINI)) == [(2, 7), (2, 7), (2, 11), (2, 10), (2, 34), (5, 0), (4, 0)]
     frames = FrameDecoder().feed(b"".join(shutdown_sequence(ATRV_MINI)))
     assert frames[4].data == bytes(8)  # odometry off: period 0, mask 0
-    assert frames[5].data == bytes(13)  # sonar off: all zeros, mode 0
+    assert frames[5].data == bytes(4)  # DIO reports off: period 0
+    assert frames[6].data == bytes(13)  # sonar off: all zeros, mode 0
 
 
 def test_config_rejects_nonsense() -> None:
@@ -175,3 +180,69 @@ def test_config_rejects_nonsense() -> None:
         RflexConfig(ticks_per_m=0.0)
     assert ATRV_MINI.sonar_ids[:7] == (0, 1, 2, 3, 4, 5, 16)
     assert len(ATRV_MINI.sonar_ids) == 24
+
+
+# Derived by hand from §2.1/§2.2 (not by the encoder): DIO port 5, opcode 0, ID 0, LEN 4, period BE, XOR, 1B 03.
+# On: 05^00^00^04^00^01^86^A0 = 26. Off: 05^00^00^04 = 01.
+DIO_ON_WIRE = "1B 02 05 00 00 04 00 01 86 A0 26 1B 03"
+DIO_OFF_WIRE = "1B 02 05 00 00 04 00 00 00 00 01 1B 03"
+
+
+def test_dio_requests_match_the_public_drivers_byte_for_byte() -> None:
+    """§4.1: DIO reports on at period 100000 at start-up, off (period 0) at shutdown, ID 0 as ROS sends it."""
+    assert dio(True, ATRV_MINI) == bytes.fromhex(DIO_ON_WIRE)
+    assert dio(False, ATRV_MINI) == bytes.fromhex(DIO_OFF_WIRE)
+    assert bytes.fromhex(DIO_ON_WIRE) in startup_sequence(ATRV_MINI)
+    assert bytes.fromhex(DIO_OFF_WIRE) in shutdown_sequence(ATRV_MINI)
+    assert DioRequest.decode(_decode_one(dio(True, ATRV_MINI))) == DioRequest(100000)
+
+
+def test_dio_report_round_trip_and_longer_reports() -> None:
+    report = DioReport(address=0x40, value=0x1B03, timestamp=9)
+    frame = _decode_one(report.encode(4, escape=True))
+    assert (frame.port, frame.opcode, len(frame.data)) == (Port.DIO, 1, 7)
+    assert frame.data[4:7] == b"\x40\x1b\x03"  # timestamp(4), address(1), value(2 BE) (§4.7)
+    assert decode_report(frame) == report
+    longer = Frame(Port.DIO, 1, frame.data + b"\x99")
+    assert decode_report(longer) == report
+    with pytest.raises(PacketError):
+        decode_report(Frame(Port.DIO, 1, frame.data[:6]))
+
+
+@pytest.mark.parametrize("extra", [1, 7, 230])
+def test_odometry_reports_longer_than_25_are_read(extra: int) -> None:
+    """Cross-check note: the public drivers do not check the length; a longer report keeps its known fields."""
+    report = MotionReport(axis=0, position=-77, velocity=5, timestamp=3)
+    frame = _decode_one(report.encode())
+    longer = Frame(frame.port, frame.opcode, frame.data + bytes(range(extra)), frame.ident)
+    assert decode_report(_decode_one(encode(longer.port, longer.opcode, longer.data))) == report
+
+
+@pytest.mark.parametrize("v, w", [(math.nan, 0.0), (0.0, math.nan), (math.inf, 0.0), (0.0, -math.inf)])
+def test_velocity_commands_refuse_non_finite_values(v: float, w: float) -> None:
+    """``min(max_v, nan)`` is max_v: before, NaN drove the base at full speed. The builder now raises."""
+    with pytest.raises(ValueError, match="finite"):
+        velocity_commands(v, w, ATRV_MINI)
+    with pytest.raises(ValueError, match="finite"):
+        axis_velocity(Axis.TRANSLATION, v + w, 0, 0)
+
+
+@pytest.mark.parametrize("packet", [
+    AxisVelocity(0, 2**32, 0, 0, 1), AxisVelocity(0, 0, -1, 0, 1), AxisVelocity(1, 0, 0, 2**40, 1),
+    AxisVelocity(0, math.nan, 0, 0, 1), AxisVelocity(0, 1.5, 0, 0, 1), AxisVelocity(2, 0, 0, 0, 1),
+    AxisVelocity(0, 0, 0, 0, 2), OdometryRequest(2**32, 3), OdometryRequest(-1, 3), DioRequest(2**32),
+    SonarRun(30000, 0, 0, 256), SonarReport(readings=((0, 2**16),)), DioReport(0x40, 2**16), DioReport(256, 0),
+], ids=repr)
+def test_encoders_refuse_values_their_fields_cannot_hold(packet) -> None:
+    with pytest.raises(ValueError):
+        packet.encode()
+
+
+@given(st.integers(0, 2**32 - 1))
+def test_esc_free_is_the_smallest_value_at_or_above_without_a_1b_byte(value: int) -> None:
+    nudged = esc_free(value)
+    assert 0x1B not in nudged.to_bytes(4, "big") and nudged >= value
+    # Nothing in between is free of 1B bytes: the values skipped all share the 1B byte esc_free moved off.
+    skipped = range(value, nudged)
+    assert all(0x1B in x.to_bytes(4, "big") for x in (skipped[:50] if len(skipped) > 50 else skipped))
+    assert all(0x1B in x.to_bytes(4, "big") for x in skipped[-50:])
