@@ -106,10 +106,10 @@ def test_unreadable_files(tmp_path):
         load_scene(tmp_path / "absent.toml")
     binary = tmp_path / "binary.toml"
     binary.write_bytes(b"\xff\xfe\x00garbage")
-    with pytest.raises(SceneError, match="cannot read file"):
+    with pytest.raises(SceneError, match=r"binary.toml: not valid UTF-8 \(byte 0\)$"):
         load_scene(binary)
-    with pytest.raises(SceneError, match="cannot read file"):
-        load_scene(tmp_path)  # a directory
+    with pytest.raises(SceneError, match="cannot read file: a directory, expected a regular file"):
+        load_scene(tmp_path)
 
 
 def test_check_scene_cli_exit_codes(tmp_path):
