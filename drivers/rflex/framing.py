@@ -27,6 +27,10 @@ MAX_DATA = 255  # LEN is one byte
 VALID_PORTS = frozenset(range(1, 7))
 IR_PORT = 6  # §2.4.3: the only port with the "ghost byte" quirk
 _MAX_BODY = 4 + MAX_DATA + 1  # PORT ID OPCODE LEN, data, checksum: the part between the start and end markers
+#: The longest frame either family can accept (bytes on the wire): every body byte escaped as ``1B 00``. The ESC
+#: family drops ``1B 01`` fillers, so without this bound a start followed by endless fillers stays a candidate
+#: forever; with it the decoder never buffers more than one maximal frame.
+MAX_FRAME_WIRE = len(START) + 2 * _MAX_BODY + len(END)
 
 
 def checksum(body: bytes | bytearray | memoryview) -> int:
@@ -109,14 +113,20 @@ class FrameDecoder:
 
     It hunts for ``1B 02``, accepts a candidate only if its framing is well formed, the port is known (§3) and the
     checksum matches (§2.2), and otherwise resumes the hunt one byte after the rejected start (§2.5), so garbage
-    before, inside or between frames costs at most the frames it touches. It never raises on input and buffers at
-    most one maximal frame while waiting for the rest of it.
+    before, inside or between frames costs at most the frames it touches. It never raises on input, and between
+    calls it buffers less than one maximal frame (:data:`MAX_FRAME_WIRE`): a candidate that has not ended within
+    that many bytes is rejected. Each candidate is read at most that far, so decoding is linear in the input.
     """
 
     def __init__(self, family: Family = Family.AUTO) -> None:
         self.family = family
         self.stats = DecoderStats()
         self._buf = bytearray()
+
+    @property
+    def buffered(self) -> int:
+        """Bytes held back for a frame not yet complete (always < :data:`MAX_FRAME_WIRE` between calls)."""
+        return len(self._buf)
 
     def reset(self) -> None:
         """Forget any partial frame (e.g. after the port is reopened); its bytes count as discarded."""
@@ -198,17 +208,21 @@ class FrameDecoder:
 
     @staticmethod
     def _try_escape(buf: bytearray, j: int):
-        """§2.4.3 ESC state machine: ``1B 00`` -> ``1B``, ``1B 01`` dropped, ``1B 03`` ends; anything else fails."""
+        """§2.4.3 ESC state machine: ``1B 00`` -> ``1B``, ``1B 01`` dropped, ``1B 03`` ends; anything else fails.
+
+        The frame must end within :data:`MAX_FRAME_WIRE` bytes of its start, fillers included.
+        """
         decoded = bytearray()
         k = j + 2
         end_of_buf = len(buf)
+        limit = j + MAX_FRAME_WIRE  # the end marker's last byte lies before this index
         while True:
-            e = buf.find(ESC, k)
+            e = buf.find(ESC, k, limit)
             if e < 0:
-                decoded += buf[k:end_of_buf]
-                return _FAIL if len(decoded) > _MAX_BODY else _WAIT
+                decoded += buf[k:min(end_of_buf, limit)]
+                return _FAIL if len(decoded) > _MAX_BODY or end_of_buf >= limit else _WAIT
             decoded += buf[k:e]
-            if len(decoded) > _MAX_BODY:
+            if len(decoded) > _MAX_BODY or e + 1 >= limit:
                 return _FAIL
             if e + 1 >= end_of_buf:
                 return _WAIT

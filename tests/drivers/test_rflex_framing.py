@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from drivers.rflex.config import ATRV_MINI
-from drivers.rflex.framing import VALID_PORTS, Family, Frame, FrameDecoder, checksum, encode
+from drivers.rflex.framing import MAX_FRAME_WIRE, START, VALID_PORTS, Family, Frame, FrameDecoder, checksum, encode
 from drivers.rflex.protocol import brake, odometry, set_defaults, sonar, status_request
 
 # §2.6: derived example frames, (builder, hex, port, ident, opcode, data hex).
@@ -303,3 +303,71 @@ def test_auto_family_ambiguity_of_a_raw_ident_1b_opcode_0() -> None:
     assert FrameDecoder(Family.AUTO).feed(raw) == [Frame(port=2, opcode=3, data=bytes((7, 9)), ident=0x1B)]
     escaped = encode(2, 4, b"\x00\x00\x00", 0x1B, escape=True)  # reads both ways at the same end
     assert FrameDecoder(Family.AUTO).feed(escaped) == [Frame(2, 4, b"\x00\x00\x00", 0x1B)]
+
+
+FILLER = b"\x1b\x01"
+
+
+@pytest.mark.parametrize("chunk_size", [1, 7, 4096])
+def test_endless_fillers_after_a_start_stay_bounded_and_linear(chunk_size: int) -> None:
+    """``1B 02`` then ``1B 01`` fillers (dropped by the ESC family) used to grow the buffer without limit and take
+    quadratic time (128 KB took 35 s). Now the candidate dies after one maximal frame, and a frame behind it is
+    still found."""
+    total = 3_000_000 if chunk_size > 1 else 200_000  # byte-at-a-time feeding costs a Python call per byte
+    stream = (START + FILLER * (total // 2))[:total]
+    tail = encode(2, 33, bytes(25), 5)
+    decoder = FrameDecoder(Family.AUTO)
+    started = time.perf_counter()
+    largest = 0
+    for i in range(0, len(stream), chunk_size):
+        assert decoder.feed(stream[i:i + chunk_size]) == []
+        largest = max(largest, decoder.buffered)
+    assert decoder.feed(tail) == [Frame(2, 33, bytes(25), 5)]
+    elapsed = time.perf_counter() - started
+    assert largest < MAX_FRAME_WIRE
+    assert elapsed < 10.0, elapsed  # measured about 0.01 s (4096-byte chunks) and 0.15 s (bytes); was hours
+    print(f"\nfillers: {len(stream) / 1e6:.1f} MB in {chunk_size}-byte chunks, {elapsed:.3f} s, "
+          f"largest buffer {largest} bytes")
+
+
+def test_many_restarts_among_fillers_are_linear() -> None:
+    """Starts every 602 bytes, each followed by fillers: every candidate is read to the next start, no further."""
+    piece = START + FILLER * 300
+    stream = piece * 6000  # 3.6 MB
+    decoder = FrameDecoder()
+    started = time.perf_counter()
+    for i in range(0, len(stream), 4096):
+        assert decoder.feed(stream[i:i + 4096]) == []
+        assert decoder.buffered < MAX_FRAME_WIRE
+    elapsed = time.perf_counter() - started
+    assert elapsed < 15.0, elapsed
+    assert decoder.stats.rejected >= 6000 - 1
+
+
+def test_the_longest_frames_still_decode() -> None:
+    """Every body byte a 1B (escaped to 1B 00), and a short frame padded with fillers up to the bound."""
+    longest = encode(2, 33, b"\x1b" * 255, 0x1B, escape=True)
+    assert len(longest) <= MAX_FRAME_WIRE
+    assert FrameDecoder(Family.ESCAPE).feed(longest) == [Frame(2, 33, b"\x1b" * 255, 0x1B)]
+    short = encode(2, 11, b"", escape=True)
+    padding = (MAX_FRAME_WIRE - len(short)) // 2
+    padded = short[:6] + FILLER * padding + short[6:]
+    assert len(padded) <= MAX_FRAME_WIRE
+    assert FrameDecoder(Family.ESCAPE).feed(padded) == [Frame(2, 11)]
+    too_long = short[:6] + FILLER * (padding + 1) + short[6:]
+    assert FrameDecoder(Family.ESCAPE).feed(too_long) == []
+
+
+@settings(max_examples=200, deadline=None)
+@given(pieces=st.lists(st.one_of(st.binary(max_size=40), st.just(START), st.just(FILLER * 50),
+                                 st.sampled_from([b"\x1b", b"\x1b\x03", b"\x1b\x00"]),
+                                 frames_strategy.map(lambda f: encode(f.port, f.opcode, f.data, f.ident,
+                                                                      escape=f.ident % 2 == 0))),
+                       max_size=40),
+       family=st.sampled_from(list(Family)))
+def test_streams_with_fillers_keep_the_buffer_bounded_and_yield_only_valid_frames(pieces, family) -> None:
+    decoder = FrameDecoder(family)
+    for piece in pieces:
+        for frame in decoder.feed(piece):
+            _assert_valid(frame)
+        assert decoder.buffered < MAX_FRAME_WIRE
