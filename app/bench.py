@@ -1,7 +1,12 @@
-"""``viewpoint bench``: run the benchmark modules in ``app.benchmarks`` and print their figures as a table."""
+"""``viewpoint bench``: run the benchmark modules in ``app.benchmarks`` and print their figures as a table.
+
+The table goes to stderr. stdout is kept for the caller's JSON (``viewpoint bench --json``): while a benchmark runs,
+anything it prints on stdout (viser's start-up banner, for one) is sent to stderr instead.
+"""
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import pkgutil
 import sys
@@ -29,7 +34,9 @@ def run_benchmarks(only: list[str] | None = None, quick: bool = False) -> list[d
     for name in only or names:
         module = importlib.import_module(f"app.benchmarks.{name}")
         print(f"== {name}{' (quick)' if quick else ''}", file=sys.stderr, flush=True)
-        for row in module.run(quick=quick):
+        with contextlib.redirect_stdout(sys.stderr):
+            rows = module.run(quick=quick)
+        for row in rows:
             row = {"benchmark": name} | row
             results.append(row)
             extras = "  ".join(f"{k}={_format(v)}" for k, v in row.items() if k not in {"benchmark", "name", "value", "unit"})

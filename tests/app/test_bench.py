@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
+
 import pytest
 
 from app.bench import available, run_benchmarks
@@ -22,3 +26,14 @@ def test_quick_pipeline_benchmark_reports_figures(capsys):
 def test_unknown_benchmark_is_one_line_error():
     with pytest.raises(ViewpointError, match="unknown benchmark 'nope'"):
         run_benchmarks(["nope"])
+
+
+def test_quick_json_stdout_is_pure_json():
+    """Every benchmark, the console's viser server included, keeps stdout for the one JSON list."""
+    res = subprocess.run(
+        [sys.executable, "-m", "app.cli", "bench", "--quick", "--json"], capture_output=True, text=True, timeout=300
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    rows = json.loads(res.stdout)
+    assert {r["benchmark"] for r in rows} >= {"harmonic", "vision", "pipeline", "rflex", "console"}
+    assert "viser" in res.stderr  # the banner still reaches the user, on stderr
