@@ -5,6 +5,12 @@ back-off) and a watchdog that re-sends the current velocity at a steady rate, se
 command is older than ``command_timeout_s`` (U's host watchdog, §4.8) and sends nothing while the link is down, so
 the base's own failsafe stops it. Stops nobody ramped (that stale zero, an exact zero command such as E-STOP's)
 go out at the configured stop accelerations, so the base is at rest sooner than at its driving acceleration. Pose comes from host-side integration of the cumulative counters (§4.4).
+
+Faults. A command :func:`drivers.robot.command_fault` refuses (NaN, inf, beyond the configured limits) and a bumper
+contact (the edge of a bumper bit in the digital-IO report, §4.7) latch a fault: the base is sent a stop at once
+(the reader thread writes it on the contact itself, without waiting for the watchdog or the pipeline) and is
+kept stopped until :meth:`RflexRobot.clear_fault`. One robot, one port: the port is locked for the driver's
+lifetime (:mod:`drivers.rflex.portlock`), so a second driver or process is refused.
 """
 
 from __future__ import annotations
@@ -21,7 +27,9 @@ from core.messages import Command, Pose2D
 from drivers.rflex.config import ATRV_MINI, RflexConfig
 from drivers.rflex.framing import Family, Frame, FrameDecoder
 from drivers.rflex.odometry import OdometryIntegrator
+from drivers.rflex.portlock import PortLock
 from drivers.rflex.protocol import (
+    DioReport,
     MotionReport,
     PacketError,
     SonarReport,
@@ -34,7 +42,7 @@ from drivers.rflex.protocol import (
     stop_commands,
     velocity_commands,
 )
-from drivers.robot import RobotStatus
+from drivers.robot import RobotStatus, command_fault
 
 BAUD = 115200  # §1
 _BYTE_S = 10.0 / BAUD  # 8N1: start + 8 data + stop bits per byte
@@ -57,8 +65,9 @@ class RflexStats:
 class RflexRobot:
     """An rFLEX base (ATRV-Mini by default) on serial port ``port``, as a :class:`drivers.robot.Robot`.
 
-    Opening fails with :class:`LinkError` if the port cannot be opened; later losses are reported through
-    ``status()`` ("LINK LOST ...") and repaired by reconnecting. ``pose()`` is in the odometry frame, which starts at
+    Opening fails with :class:`LinkError` if the port cannot be opened or another driver (here or in another
+    process) holds it; later losses are reported through ``status()`` ("LINK LOST ...") and repaired by
+    reconnecting; faults (a refused command, a bumper contact) through ``status().fault`` until :meth:`clear_fault`. ``pose()`` is in the odometry frame, which starts at
     ``initial_pose`` (world frame, m/rad) when both counters have reported. Call :meth:`close` (or use ``with``) to
     stop the base, set the brake and shut the streams down.
     """
@@ -89,6 +98,8 @@ class RflexRobot:
         self._message = f"connecting to {port}"
         self._battery_v: float | None = None
         self._brake_on: bool | None = None
+        self._fault = ""  # the latched fault's reason; empty when none holds
+        self._bumpers: dict[int, bool] = {}  # DIO address -> pressed, for the panels that have reported
         self._sonar: dict[int, float] = {}
         self._odometry = OdometryIntegrator(config, initial_pose)
         self._bad_packets = 0
@@ -109,7 +120,12 @@ class RflexRobot:
         self._stop = threading.Event()
         self._wake = threading.Event()
         self._closed = False
-        self._install(self._open())
+        self._port_lock = PortLock(port)
+        try:
+            self._install(self._open())
+        except BaseException:
+            self._port_lock.release()
+            raise
         self._reader = threading.Thread(target=self._reader_loop, name=f"rflex-reader {port}", daemon=True)
         self._watchdog = threading.Thread(target=self._watchdog_loop, name=f"rflex-watchdog {port}", daemon=True)
         self._reader.start()
@@ -118,11 +134,25 @@ class RflexRobot:
     # --- Robot protocol ---
 
     def send(self, command: Command) -> None:
-        """Make ``command`` (m/s, rad/s) current; never blocks. Freshness is judged by the time of this call."""
+        """Make ``command`` (m/s, rad/s) current; never blocks. Freshness is judged by the time of this call.
+
+        A command outside the configured limits or not finite is refused: the base is stopped and the fault
+        latched. While a fault holds, commands are ignored.
+        """
+        refused = command_fault(command, self.config.max_v_mps, self.config.max_omega_rps)
         with self._lock:
-            self._command = command
-            self._command_time = self._clock()
+            if refused is not None:
+                self._latch(refused)
+            elif not self._fault:
+                self._command = command
+                self._command_time = self._clock()
         self._wake.set()
+
+    def clear_fault(self) -> None:
+        """Forget the latched fault (even with a bumper still pressed); only commands sent after this move the base."""
+        with self._lock:
+            self._fault = ""
+            self._command = None
 
     def pose(self) -> Pose2D | None:
         """Odometry pose (m, rad), or None until both axes have reported."""
@@ -131,7 +161,8 @@ class RflexRobot:
 
     def status(self) -> RobotStatus:
         with self._lock:
-            return RobotStatus(self._link_ok, self._message, self._battery_v, self._brake_on)
+            bumper = any(self._bumpers.values()) if self._bumpers else None
+            return RobotStatus(self._link_ok, self._message, self._battery_v, self._brake_on, self._fault, bumper)
 
     def close(self) -> None:
         """Stop the threads, send the shutdown sequence (zero velocity, brake, streams off) and close the port."""
@@ -147,6 +178,7 @@ class RflexRobot:
             if self._serial is not None:
                 self._serial.close()
                 self._serial = None
+        self._port_lock.release()
         with self._lock:
             self._link_ok = False
             self._message = f"closed {self.port}"
@@ -185,11 +217,14 @@ class RflexRobot:
     def _open(self) -> serial.Serial:
         try:
             # §1: 115200 8N1, raw, no flow control of either kind.
+            # exclusive: flock on the device itself, for a second path to it and for other programs (portlock).
             port = serial.Serial(self.port, baudrate=BAUD, bytesize=serial.EIGHTBITS, parity=serial.PARITY_NONE,
                                  stopbits=serial.STOPBITS_ONE, timeout=_READ_TIMEOUT_S, write_timeout=0.5,
-                                 xonxoff=False, rtscts=False, dsrdtr=False)
+                                 xonxoff=False, rtscts=False, dsrdtr=False, exclusive=True)
         except (serial.SerialException, OSError, ValueError) as exc:
             cause = exc.__context__ if isinstance(exc.__context__, OSError) else exc
+            if isinstance(cause, BlockingIOError):
+                raise LinkError(f"rFLEX port {self.port} is in use by another program (the device is locked)") from exc
             reason = getattr(cause, "strerror", None) or str(cause)
             raise LinkError(f"cannot open rFLEX port {self.port}: {reason}") from exc
         port.reset_input_buffer()  # §1: the input buffer is flushed on open
@@ -208,21 +243,47 @@ class RflexRobot:
     def _write(self, frames: list[bytes]) -> bool:
         """Write frames paced (§4.8: a frame's wire time plus 1 ms between writes); False if the port is gone."""
         with self._io_lock:
-            port = self._serial
-            if port is None:
-                return False
-            try:
-                for frame in frames:
-                    delay = self._next_write_at - self._clock()
-                    if delay > 0:
-                        time.sleep(delay)
-                    port.write(frame)
-                    self._next_write_at = self._clock() + len(frame) * _BYTE_S + 0.001
-            except (serial.SerialException, OSError) as exc:
-                with self._lock:
-                    self._write_error = f"write failed: {exc}"
-                return False
+            return self._write_locked(frames)
+
+    def _write_locked(self, frames: list[bytes]) -> bool:
+        """:meth:`_write` for a caller that holds ``_io_lock``."""
+        port = self._serial
+        if port is None:
+            return False
+        try:
+            for frame in frames:
+                delay = self._next_write_at - self._clock()
+                if delay > 0:
+                    time.sleep(delay)
+                port.write(frame)
+                self._next_write_at = self._clock() + len(frame) * _BYTE_S + 0.001
+        except (serial.SerialException, OSError) as exc:
+            with self._lock:
+                self._write_error = f"write failed: {exc}"
+            return False
         return True
+
+    def _send_motion(self, command: Command | None, extra: list[bytes]) -> None:
+        """Send ``command``'s velocities, or the stop for None, an exact zero or a latched fault; then ``extra``.
+
+        The fault is read under the port lock, so a fault the reader latched (and stopped on) while this command
+        was chosen can never be overtaken by it on the wire.
+        """
+        with self._io_lock:
+            with self._lock:
+                if self._fault:
+                    command = None
+            if command is None or (command.v, command.omega) == (0.0, 0.0):
+                frames = list(stop_commands(self.config))
+            else:
+                frames = list(velocity_commands(command.v, command.omega, self.config))
+            self._write_locked(frames + extra)
+
+    def _latch(self, reason: str) -> None:
+        """Latch a fault (caller holds ``_lock``): drop the current command; the first reason is kept until cleared."""
+        self._command = None
+        if not self._fault:
+            self._fault = reason
 
     def _drop(self, reason: str) -> None:
         """Declare LINK LOST, close the port and schedule a reconnect after the current back-off."""
@@ -282,6 +343,7 @@ class RflexRobot:
             with self._lock:
                 self._bad_packets += 1
             return
+        contact = False
         with self._lock:
             self._last_rx = now
             if not self._link_ok:
@@ -297,6 +359,25 @@ class RflexRobot:
             elif isinstance(report, SonarReport):
                 for sonar_id, raw in report.readings:
                     self._sonar[sonar_id] = self._sonar_range(raw)
+            elif isinstance(report, DioReport):
+                contact = self._bumper_report(report)
+        if contact:
+            self._write(list(stop_commands(self.config)))  # at once, from this thread: no wait for the watchdog
+
+    def _bumper_report(self, report: DioReport) -> bool:
+        """Track a bumper panel's state (caller holds ``_lock``); True on a contact edge, which latches a fault.
+
+        A panel's first report counts as an edge when pressed: a base that starts against a wall is stopped too.
+        """
+        panel = self.config.bumper_panel(report.address)
+        if panel is None:
+            return False
+        pressed = bool(report.value & self.config.bumper_mask)
+        edge = pressed and not self._bumpers.get(report.address, False)
+        self._bumpers[report.address] = pressed
+        if edge:
+            self._latch(f"bumper contact ({panel})")
+        return edge
 
     def _sonar_range(self, raw: int) -> float:
         """Metres from a raw sonar range: no echo -> inf, clamped at the configured maximum (§4.5)."""
@@ -330,14 +411,12 @@ class RflexRobot:
             next_send = now + self._period_s
             if not link_ok:
                 continue  # stop commanding: the base's failsafe (§4.8) stops it if the link is really gone
-            # A stale command (the runtime froze) and an exact zero (E-STOP; the controller's own stops ramp down
-            # to it, so only unramped stops arrive as a jump to zero) stop at the stop accelerations.
-            if fresh and (command.v, command.omega) != (0.0, 0.0):
-                frames = list(velocity_commands(command.v, command.omega, self.config))
-            else:
-                frames = list(stop_commands(self.config))
+            # A stale command (the runtime froze), an exact zero (E-STOP; the controller's own stops ramp down to
+            # it, so only unramped stops arrive as a jump to zero) and a latched fault stop at the stop
+            # accelerations.
+            extra = []
             if now >= next_status:
-                frames.append(status_request())  # §4.6: not too often, it "overwhelms" the base
+                extra.append(status_request())  # §4.6: not too often, it "overwhelms" the base
                 next_status = now + self._status_period_s
-            self._write(frames)
+            self._send_motion(command if fresh else None, extra)
             last_sent = now

@@ -2,10 +2,10 @@
 
 :class:`SimRflexModel` is the base itself with no thread and no clock: it takes decoded host frames and the time,
 integrates skid-steer (unicycle) kinematics under acceleration limits into the two cumulative counters, and
-produces the byte strings the base would send (odometry, sonar, status). :class:`SimRflexBase` runs it on a thread
+produces the byte strings the base would send (odometry, sonar, status, digital IO with the bumper bits). :class:`SimRflexBase` runs it on a thread
 behind ``os.openpty()``: a driver opens :attr:`SimRflexBase.path` (a symlink the base owns, so the path survives
 an unplug/replug) with pyserial exactly as it would open ``/dev/ttyS1``. Faults (corrupt bytes, dropped frames,
-silence, port gone) are injected on the base -> host direction and are deterministic for a seed.
+silence, port gone, a bumper contact) are injected on the base -> host direction and are deterministic for a seed.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ import tempfile
 import threading
 import time
 import tty
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -29,6 +30,9 @@ from drivers.rflex.framing import Frame, FrameDecoder
 from drivers.rflex.protocol import (
     SONAR_ON,
     AxisVelocity,
+    DioOp,
+    DioReport,
+    DioRequest,
     MotionReport,
     MotOp,
     OdometryRequest,
@@ -49,6 +53,9 @@ ContactCheck = Callable[[Pose2D, Pose2D], bool]
 """True when the move from the first true pose to the second is blocked (the bumper is hit): the base halts."""
 
 _SUBSTEP_S = 0.005  # kinematics step; well below the 0.1 s report period
+#: Host frames the model keeps (:attr:`SimRflexModel.log`): minutes of a driver's traffic (start-up, two velocity
+#: frames at 10-25 Hz, status), far more than any test looks back, and bounded for long runs.
+LOG_FRAMES = 8192
 
 
 def fixed_range(range_m: float = 1.5) -> SonarSource:
@@ -106,7 +113,9 @@ class SimRflexModel:
     ticks_per_rad) and are reported as wrapped int32. The rFLEX failsafe (§4.8) zeroes the targets when no
     AXIS_SET_DIR has arrived for ``failsafe_timeout_s``; the brake (§4.2) holds the base still. ``contact``, when
     given, puts the base in a world: a blocked step halts it where it is (both velocities zero, the counters do not
-    advance, as with stalled wheels) and counts in :attr:`bumps`.
+    advance, as with stalled wheels) and counts in :attr:`bumps`. The bumper bits are set by :meth:`set_bumper` only
+    (fault injection; ``contact`` does not press them) and reported on DIO once the host asks (§4.7): every DIO
+    period, and at once when they change.
     """
 
     def __init__(self, config: RflexConfig = ATRV_MINI, *, initial_pose: Pose2D = Pose2D(0.0, 0.0, 0.0),
@@ -121,7 +130,8 @@ class SimRflexModel:
         self.failsafe_timeout_s = failsafe_timeout_s
         self.sonar_source = sonar_source or fixed_range()
         self.escape_output = escape_output  # §2.4.4: the base is believed to send 1B as 1B 00
-        self.log: list[tuple[float, Frame]] = []  # every host frame received, with its time
+        # The latest LOG_FRAMES host frames received, with their times.
+        self.log: deque[tuple[float, Frame]] = deque(maxlen=LOG_FRAMES)
         self._x, self._y, self._yaw = initial_pose.x, initial_pose.y, initial_pose.yaw
         self._counters = [float(initial_counters[0]), float(initial_counters[1])]
         self._velocity = [0.0, 0.0]  # actual m/s, rad/s
@@ -136,6 +146,10 @@ class SimRflexModel:
         self._sonar_period = 0.0
         self._next_sonar = math.inf
         self._sonar_bank = 0
+        self._dio_period = 0.0
+        self._next_dio = math.inf
+        self._bumpers = {address: 0 for address, _ in config.bumper_panels}  # DIO address -> 16-bit value
+        self._bumpers_changed: set[int] = set()
         self._ident = 0
 
     # --- observation (ground truth) ---
@@ -152,8 +166,17 @@ class SimRflexModel:
         """The (distance, bearing) counters as the base would report them (int32 ticks)."""
         return to_int32(round(self._counters[0])), to_int32(round(self._counters[1]))
 
+    def set_bumper(self, value: int, address: int | None = None) -> None:
+        """Set the bumper bits of the panel at DIO ``address`` (default: the first configured panel); 0 releases."""
+        address = self.config.bumper_panels[0][0] if address is None else address
+        if address not in self._bumpers or not 0 <= value <= 0xFFFF:
+            raise ValueError(f"no bumper panel at DIO address {address!r}, or value {value!r} is not 16 bits")
+        if self._bumpers[address] != value:
+            self._bumpers[address] = value
+            self._bumpers_changed.add(address)
+
     def motion_commands(self) -> list[tuple[float, AxisVelocity]]:
-        """Every AXIS_SET_DIR received, with its time."""
+        """The AXIS_SET_DIR frames in :attr:`log`, with their times."""
         return [(t, AxisVelocity.decode(f)) for t, f in self.log
                 if (f.port, f.opcode) == (Port.MOT, MotOp.AXIS_SET_DIR) and len(f.data) == 14]
 
@@ -179,6 +202,10 @@ class SimRflexModel:
                 self._odom_period = req.period * 1e-6 if on else 0.0  # §4.4: believed µs
                 self._odom_mask = req.mask if on else 0
                 self._next_odom = now + self._odom_period if on else math.inf
+            elif key == (Port.DIO, DioOp.REPORTS_REQ):
+                period = DioRequest.decode(frame).period
+                self._dio_period = period * 1e-6  # believed µs, like odometry's
+                self._next_dio = now + self._dio_period if period else math.inf
             elif key == (Port.MOT, MotOp.BRAKE_SET):
                 self.brake_on = True
             elif key == (Port.MOT, MotOp.BRAKE_RELEASE):
@@ -211,7 +238,20 @@ class SimRflexModel:
         if now >= self._next_sonar:
             out.append(self._emit(self._sonar_report(now)))
             self._next_sonar = max(self._next_sonar + self._sonar_period, now)
+        out += self._dio_reports(now)
         return out
+
+    def _dio_reports(self, now: float) -> list[bytes]:
+        """The bumper panels' DIO reports due at ``now``: all of them each period, a changed one at once."""
+        if self._next_dio == math.inf:
+            return []  # the host has not asked (or has stopped them); a change is reported once it asks
+        if now >= self._next_dio:
+            due = list(self._bumpers)
+            self._next_dio = max(self._next_dio + self._dio_period, now)
+        else:
+            due = sorted(self._bumpers_changed)
+        self._bumpers_changed.clear()
+        return [self._emit(DioReport(address, self._bumpers[address], self._stamp(now))) for address in due]
 
     def advance_physics(self, now: float) -> None:
         """Integrate the kinematics from the last time to ``now`` in small steps."""
@@ -243,7 +283,7 @@ class SimRflexModel:
             self._counters[0] += distance * self.config.ticks_per_m
             self._counters[1] += turn * self.config.ticks_per_rad
 
-    def _emit(self, packet: MotionReport | SonarReport | SystemStatus) -> bytes:
+    def _emit(self, packet: MotionReport | SonarReport | SystemStatus | DioReport) -> bytes:
         # §2.1: packets returned from the base carry increasing IDs.
         self._ident = (self._ident + 1) & 0xFF
         return packet.encode(self._ident, escape=self.escape_output)
@@ -334,12 +374,12 @@ class SimRflexBase:
             return self.model.velocity()
 
     def motion_commands(self) -> list[tuple[float, AxisVelocity]]:
-        """Every AXIS_SET_DIR received (monotonic time, packet)."""
+        """The AXIS_SET_DIR frames among :meth:`received` (monotonic time, packet)."""
         with self._lock:
             return self.model.motion_commands()
 
     def received(self) -> list[tuple[float, Frame]]:
-        """Every host frame received (monotonic time, frame)."""
+        """The latest host frames received (monotonic time, frame), at most ``LOG_FRAMES``."""
         with self._lock:
             return list(self.model.log)
 
@@ -355,6 +395,11 @@ class SimRflexBase:
     def set_battery(self, volts: float) -> None:
         with self._lock:
             self.model.battery_v = volts
+
+    def set_bumper(self, value: int, address: int | None = None) -> None:
+        """Press (non-zero bits) or release (0) a bumper panel; see :meth:`SimRflexModel.set_bumper`."""
+        with self._lock:
+            self.model.set_bumper(value, address)
 
     def set_faults(self, faults: FaultConfig) -> None:
         with self._lock:

@@ -19,8 +19,8 @@ from drivers.rflex.driver import RflexRobot
 from drivers.rflex.protocol import brake, odometry, velocity_commands
 from drivers.rflex.sim_base import FaultConfig, SimRflexBase
 
-STARTUP_OPS = [(2, 34), (2, 10), (2, 12), (2, 7), (2, 7), (4, 0), (1, 1)]
-SHUTDOWN_OPS = [(2, 7), (2, 7), (2, 11), (2, 10), (2, 34), (4, 0)]
+STARTUP_OPS = [(2, 34), (5, 0), (2, 10), (2, 12), (2, 7), (2, 7), (4, 0), (1, 1)]
+SHUTDOWN_OPS = [(2, 7), (2, 7), (2, 11), (2, 10), (2, 34), (5, 0), (4, 0)]
 
 
 def wait_for(predicate: Callable[[], object], timeout_s: float, what: str) -> float:

@@ -1,0 +1,76 @@
+"""One robot, one port: an exclusive lock on a serial port for as long as a driver uses it, naming the holder.
+
+The lock is ``fcntl.flock`` on a lock file named after the port (in the system's temporary folder), which records
+the holder's pid so a refusal can say who holds it. flock locks belong to an open file description, so a second
+driver in the same process is refused like another process, and the kernel drops the lock when its holder dies:
+a stale file is harmless. The driver also opens the device itself with pyserial's ``exclusive=True``, which
+catches a second path to the same device and other programs that lock the device.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import os
+import re
+import tempfile
+from pathlib import Path
+
+from core.errors import LinkError
+
+
+def lock_path(port: str, folder: str | os.PathLike | None = None) -> Path:
+    """The lock file of serial ``port``: readable after the port's absolute path, with a short hash that keeps two
+    paths from sharing a name (``/dev/tty_S1`` and ``/dev/tty/S1``)."""
+    absolute = os.path.abspath(port)
+    readable = re.sub(r"[^A-Za-z0-9.-]", "_", absolute.strip("/"))[-64:]
+    digest = hashlib.sha256(absolute.encode("utf-8", "surrogateescape")).hexdigest()[:8]
+    return Path(folder or tempfile.gettempdir()) / f"viewpoint-port-{readable}-{digest}.lock"
+
+
+class PortLock:
+    """An exclusive lock on serial ``port``, taken at construction and held until :meth:`release`.
+
+    Raises :class:`LinkError` (one line) if another holder has it: "... is in use by another process (pid N)",
+    or "... by this process" for a second driver here.
+    """
+
+    def __init__(self, port: str, folder: str | os.PathLike | None = None) -> None:
+        self.port = port
+        self.path = lock_path(port, folder)
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise LinkError(f"cannot lock rFLEX port {port}: lock file {self.path}: {exc.strerror or exc}") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = _read_pid(fd)
+            os.close(fd)
+            raise LinkError(f"rFLEX port {port} is in use by {_describe(holder)}") from None
+        except OSError as exc:
+            os.close(fd)
+            raise LinkError(f"cannot lock rFLEX port {port}: lock file {self.path}: {exc.strerror or exc}") from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self._fd: int | None = fd
+
+    def release(self) -> None:
+        """Give the port up (idempotent). The file stays: unlinking it could let two holders lock different files."""
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+
+def _read_pid(fd: int) -> int | None:
+    """The pid the holder wrote into the lock file, None if it is not (yet) readable as one."""
+    text = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+    return int(text) if text.isdigit() else None
+
+
+def _describe(pid: int | None) -> str:
+    if pid is None:
+        return "another process"
+    if pid == os.getpid():
+        return f"another driver in this process (pid {pid})"
+    return f"another process (pid {pid})"
