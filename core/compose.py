@@ -26,7 +26,8 @@ leaf         rule
 
 A single objective (visibility only, precision only) uses the leaves ``1``, ``0*``, ``0*-*`` (saddle) and ``-``.
 Outside the tree, ``no target`` means there is no estimate to plan for and ``hold`` that the operator holds the robot
-(not tracking, E-STOP or teleoperation); the robot does not move autonomously in either.
+(not tracking, E-STOP or teleoperation); the robot does not move autonomously in either. ``fault`` means the
+controller refused a command it computed (non-finite, or outside the base's limits) and stopped the base instead.
 The Lyapunov function V of a cycle is phi of the controller whose field sets the speed: d, except in the ``10*``
 branch where it is phi_s|d.
 """
@@ -59,6 +60,7 @@ class Leaf(enum.Enum):
     BLOCKED = "-"
     NO_TARGET = "no target"
     HOLD = "hold"
+    FAULT = "fault"
 
     @property
     def moving(self) -> bool:

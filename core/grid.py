@@ -6,6 +6,7 @@ y, so cell centres sit at ``ox + (ix + 0.5)*res``. The world frame has x right, 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -77,6 +78,16 @@ class GridSpec:
         return xmin <= float(xy[0]) < xmax and ymin <= float(xy[1]) < ymax
 
 
+def inflation_reach(radius_m: float, resolution: float) -> int:
+    """Half-width (cells) of ``inflation_kernel(radius_m, resolution)``; the kernel is ``2 * reach + 1`` square.
+
+    Loaders check it before a kernel is allocated: it grows with the square of ``radius_m / resolution``.
+    """
+    if not (math.isfinite(radius_m) and radius_m >= 0.0 and math.isfinite(resolution) and resolution > 0.0):
+        raise ValueError(f"inflation needs a finite radius >= 0 and resolution > 0, got {radius_m!r}, {resolution!r}")
+    return math.ceil(radius_m / resolution + 0.5)
+
+
 def inflation_kernel(radius_m: float, resolution: float) -> np.ndarray:
     """Structuring element (uint8, odd square) of the cell offsets whose squares come closer than ``radius_m``.
 
@@ -84,7 +95,7 @@ def inflation_kernel(radius_m: float, resolution: float) -> np.ndarray:
     ``res * hypot(max(|dx| - 1/2, 0), max(|dy| - 1/2, 0))``, so dilating an obstacle mask with this kernel marks
     exactly the cells whose centre lies within ``radius_m`` of an obstacle cell.
     """
-    reach = int(np.ceil(radius_m / resolution + 0.5))
+    reach = inflation_reach(radius_m, resolution)
     d = np.arange(-reach, reach + 1)
     dx, dy = np.meshgrid(d, d)
     gap = resolution * np.hypot(np.maximum(np.abs(dx) - 0.5, 0.0), np.maximum(np.abs(dy) - 0.5, 0.0))
@@ -97,6 +108,10 @@ def inflate(obstacles: np.ndarray, radius_m: float, resolution: float) -> np.nda
     ``obstacles``: bool (ny, nx). Returns bool (ny, nx). The map border counts as a wall, so the band of cells within
     ``radius_m`` of the outside is marked too.
     """
+    # A cell centre is at most (min(ny, nx) // 2 + 1/2) cells from the border's nearest outside square: a larger
+    # radius marks every cell, so answer without a kernel that could be far larger than the map.
+    if radius_m > resolution * (min(obstacles.shape) // 2 + 0.5):
+        return np.ones(obstacles.shape, dtype=bool)
     kernel = inflation_kernel(radius_m, resolution)
     pad = kernel.shape[0] // 2
     padded = np.pad(obstacles.astype(np.uint8), pad, constant_values=1)

@@ -33,6 +33,10 @@ class Limit:
     unit: str
     integer: bool = False
 
+    def scaled(self, factor: float, unit: str) -> Limit:
+        """The same range in another unit (``factor`` file units per field unit), for a key given in, say, degrees."""
+        return Limit(self.minimum * factor, self.maximum * factor, unit, self.integer)
+
     def describe(self) -> str:
         """What a valid value is, e.g. ``a finite number in [0.05, 1.5] m/s``."""
         kind = "an integer" if self.integer else "a finite number"
@@ -149,7 +153,6 @@ SCENE_SIZE_LIMITS: dict[str, Limit] = {
     "obstacle_cells": Limit(1, 100_000, "", integer=True),
     "rasterize_cells": Limit(0, 50_000_000, "", integer=True),
     "inflation_reach_cells": Limit(0, 100, "", integer=True),
-    "file_bytes": Limit(0, 4 * 1024 * 1024, "bytes", integer=True),
 }
 
 #: Command-line values of ``viewpoint headless`` and ``viewpoint console``.

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +19,17 @@ import numpy as np
 
 from core.errors import SceneError
 from core.footprint import footprint_collides
-from core.grid import GridSpec, inflate
+from core.grid import GridSpec, inflate, inflation_reach
+from core.limits import (
+    CAMERA_LIMITS,
+    GRID_LIMITS,
+    PLANNER_LIMITS,
+    ROBOT_LIMITS,
+    SCENE_SIZE_LIMITS,
+    SIMULATION_LIMITS,
+    SUBJECT_LIMITS,
+    apply_settings,
+)
 from core.toml_fields import Table, parse_toml, read_toml
 from core.toml_fields import describe as _describe
 
@@ -164,8 +174,9 @@ class Scene:
         mask = self.obstacle_mask() if obstacles is None else obstacles
         return inflate(mask, self.robot.radius, self.grid.resolution)
 
-    def with_planner(self, **changes: Any) -> "Scene":
-        return replace(self, planner=replace(self.planner, **changes))
+    def with_planner(self, **changes: object) -> Scene:
+        """This scene with planner settings changed, each checked by ``core.limits.apply_settings``."""
+        return replace(self, planner=apply_settings(self.planner, changes))
 
 
 #: Overlaps thinner than this fraction of a cell are rounding, not coverage.
@@ -175,30 +186,65 @@ _EDGE_TOLERANCE = 1e-6
 def rasterize(
     grid: GridSpec, obstacles: tuple[Obstacle, ...], cleared: tuple[tuple[int, int], ...] = ()
 ) -> np.ndarray:
-    """Obstacle ids (int16, ``grid.shape``): a cell is covered when its open square overlaps the shape."""
+    """Obstacle ids (int16, ``grid.shape``): a cell is covered when its open square overlaps the shape.
+
+    Each shape is tested only on the cells of its bounding box (``obstacle_window``), so the work is the sum of the
+    boxes' areas, not obstacles x cells.
+    """
     ids = np.zeros(grid.shape, dtype=np.int16)
     xs, ys = grid.cell_centers()
     half = grid.resolution / 2.0
     for k, ob in enumerate(obstacles, start=1):
+        if ob.cells is not None:
+            cells = np.asarray(ob.cells, dtype=np.int64).reshape(-1, 2)
+            ids[cells[:, 1], cells[:, 0]] = k
+            continue
+        window = obstacle_window(grid, ob)
+        x, y = xs[window], ys[window]
         if ob.rect is not None:
             x0, y0, x1, y1 = ob.rect
             # A rectangle edge on a cell boundary must not claim the next cell through rounding (14 * 0.3 > 4.2).
             e = _EDGE_TOLERANCE * grid.resolution
-            hit = (xs + half > x0 + e) & (xs - half < x1 - e) & (ys + half > y0 + e) & (ys - half < y1 - e)
-        elif ob.circle is not None:
+            hit = (x + half > x0 + e) & (x - half < x1 - e) & (y + half > y0 + e) & (y - half < y1 - e)
+        else:
+            assert ob.circle is not None
             cx, cy, r = ob.circle
             # Distance from the disc centre to the nearest point of each cell square.
-            dx = np.maximum(np.abs(xs - cx) - half, 0.0)
-            dy = np.maximum(np.abs(ys - cy) - half, 0.0)
+            dx = np.maximum(np.abs(x - cx) - half, 0.0)
+            dy = np.maximum(np.abs(y - cy) - half, 0.0)
             hit = np.hypot(dx, dy) < r - _EDGE_TOLERANCE * grid.resolution
-        else:
-            hit = np.zeros(grid.shape, dtype=bool)
-            for ix, iy in ob.cells or ():
-                hit[iy, ix] = True
-        ids[hit] = k
+        ids[window][hit] = k
     for ix, iy in cleared:
         ids[iy, ix] = 0
     return ids
+
+
+def obstacle_window(grid: GridSpec, ob: Obstacle) -> tuple[slice, slice]:
+    """The ``[iy, ix]`` slices of the cells a rect or circle obstacle can cover: its bounding box plus one cell each
+    way (so rounding cannot drop a cell), clipped to the grid. A cells obstacle covers its listed cells only."""
+    if ob.rect is not None:
+        x0, y0, x1, y1 = ob.rect
+    elif ob.circle is not None:
+        cx, cy, r = ob.circle
+        x0, y0, x1, y1 = cx - r, cy - r, cx + r, cy + r
+    else:
+        raise ValueError(f"obstacle {ob.name!r} has no rect or circle")
+    (ox, oy), res = grid.origin, grid.resolution
+    ix0, ix1 = math.floor((x0 - ox) / res) - 1, math.ceil((x1 - ox) / res) + 1
+    iy0, iy1 = math.floor((y0 - oy) / res) - 1, math.ceil((y1 - oy) / res) + 1
+    return slice(max(iy0, 0), min(max(iy1, 0), grid.ny)), slice(max(ix0, 0), min(max(ix1, 0), grid.nx))
+
+
+def rasterize_work(grid: GridSpec, obstacles: tuple[Obstacle, ...]) -> int:
+    """The number of cell tests ``rasterize`` makes for ``obstacles`` (the sum of their windows' areas)."""
+    work = 0
+    for ob in obstacles:
+        if ob.cells is not None:
+            work += len(ob.cells)
+        else:
+            rows, cols = obstacle_window(grid, ob)
+            work += (rows.stop - rows.start) * (cols.stop - cols.start)
+    return work
 
 
 # --------------------------------------------------------------------------------------------------------------------
@@ -227,66 +273,20 @@ def load_scene(name_or_path: str | Path = DEFAULT_SCENE) -> Scene:
 
 
 def parse_scene(text: str, source: str | Path = "<scene>") -> Scene:
-    """Parse and validate scene TOML text; ``source`` names it in error messages."""
+    """Parse and validate scene TOML text; ``source`` names it in error messages.
+
+    Every number is checked against its entry in ``core.limits``, and every list's length and the work it implies
+    (cells, rasterisation, the inflation kernel) before anything is allocated.
+    """
     src = str(source)
     top = _Table(src, "", parse_toml(text, src, SceneError))
-    name = top.string("name")
+    name = top.string("name", max_length=MAX_NAME_CHARS)
     description = top.string("description", "")
-
-    g = top.table("grid")
-    resolution = g.number("resolution_m", positive=True)
-    nx, ny = g.numbers("cells", 2, integer=True)
-    if nx < 2 or ny < 2 or nx * ny > 4_000_000:
-        g.fail("cells", f"must be at least [2, 2] and at most 4 000 000 cells, got [{nx}, {ny}]")
-    origin = g.numbers("origin_m", 2, (0.0, 0.0))
-    grid = GridSpec(shape=(ny, nx), resolution=resolution, origin=origin)
-    cleared = tuple(g.points("cleared_cells", integer=True, minimum=0)) if "cleared_cells" in g.data else ()
-    for i, (ix, iy) in enumerate(cleared):
-        if not grid.contains_cell(ix, iy):
-            g.fail(f"cleared_cells[{i}]", f"cell [{ix}, {iy}] is outside the {nx}x{ny} grid")
-    g.finish()
-
-    obstacles = tuple(_parse_obstacle(src, i, raw, grid) for i, raw in enumerate(_array(top, "obstacles")))
-
-    cam_t = top.table("stationary_camera")
-    camera = CameraSpec(
-        position=_point_in(cam_t, "position_m", grid),
-        yaw=cam_t.number("yaw_rad", 0.0),
-        height=cam_t.number("height_m", 1.2, positive=True),
-    )
-    cam_t.finish()
-
-    r = top.table("robot")
-    footprint = r.numbers("footprint_m", 2, (0.63, 0.54))
-    if min(footprint) <= 0:
-        r.fail("footprint_m", f"both sides must be > 0, got {list(footprint)}")
-    robot = RobotSpec(
-        start=_point_in(r, "start_m", grid),
-        yaw=r.number("yaw_rad", 0.0),
-        footprint=footprint,
-        inflation=r.number("inflation_m", 0.05, minimum=0.0),
-        max_speed=r.number("max_speed_mps", 0.6, positive=True),
-        max_turn_rate=r.number("max_turn_rate_radps", 1.2, positive=True),
-        max_accel=r.number("max_accel_mps2", 0.7, positive=True),
-        max_turn_accel=r.number("max_turn_accel_radps2", 1.55, positive=True),
-        camera_height=r.number("camera_height_m", 1.0, positive=True),
-    )
-    r.finish()
-
-    s = top.table("subject")
-    waypoints = s.points("waypoints_m")
-    for i, p in enumerate(waypoints):
-        _check_inside(s, f"waypoints_m[{i}]", p, grid)
-    subject = SubjectSpec(
-        waypoints=waypoints,
-        speed=s.number("speed_mps", 0.6, positive=True),
-        radius=s.number("radius_m", 0.25, positive=True),
-        start_delay=s.number("start_delay_s", 5.0, minimum=0.0),
-        color=s.color("color", (200, 40, 40)),
-        height=s.number("height_m", 1.75, positive=True),
-    )
-    s.finish()
-
+    grid, cleared = _parse_grid(top.table("grid"))
+    obstacles = _parse_obstacles(top, grid)
+    camera = _parse_camera(top.table("stationary_camera"), grid)
+    robot = _parse_robot(top.table("robot"), grid)
+    subject = _parse_subject(top.table("subject"), grid)
     planner = _parse_planner(top.table("planner", required=False))
     simulation = _parse_simulation(top.table("simulation", required=False))
     top.finish()
@@ -308,20 +308,124 @@ def parse_scene(text: str, source: str | Path = "<scene>") -> Scene:
     return scene
 
 
-def _array(top: _Table, key: str) -> list:
+#: The longest scene or obstacle name (characters, one line): names are shown in the console and in CLI lines.
+MAX_NAME_CHARS = 120
+
+
+def _defaults(cls: type) -> dict[str, Any]:
+    """The dataclass ``cls``'s field defaults by field name (fields without a default are left out)."""
+    return {f.name: f.default for f in fields(cls) if f.default is not MISSING}
+
+
+def _parse_grid(g: Table) -> tuple[GridSpec, tuple[tuple[int, int], ...]]:
+    resolution = g.number("resolution_m", limit=GRID_LIMITS["resolution"])
+    nx, ny = g.numbers("cells", 2, integer=True, limit=GRID_LIMITS["cells"])
+    problem = GRID_LIMITS["total_cells"].problem(nx * ny)
+    if problem is not None:
+        g.fail("cells", f"the number of cells {problem}")
+    origin = g.numbers("origin_m", 2, _defaults(GridSpec)["origin"], limit=GRID_LIMITS["origin"])
+    for key, size in (("x", nx * resolution), ("y", ny * resolution)):
+        problem = GRID_LIMITS["extent"].problem(size)
+        if problem is not None:
+            g.fail("cells", f"the map's {key} extent (cells x resolution_m) {problem}")
+    grid = GridSpec(shape=(ny, nx), resolution=resolution, origin=(origin[0], origin[1]))
+    cleared: tuple[tuple[int, int], ...] = ()
+    if "cleared_cells" in g.data:
+        points = g.points("cleared_cells", integer=True, minimum=0, maximum=_max_cells())
+        cleared = tuple((ix, iy) for ix, iy in points)
+    for i, (ix, iy) in enumerate(cleared):
+        if not grid.contains_cell(ix, iy):
+            g.fail(f"cleared_cells[{i}]", f"cell [{ix}, {iy}] is outside the {nx}x{ny} grid")
+    g.finish()
+    return grid, cleared
+
+
+def _max_cells() -> int:
+    return int(SCENE_SIZE_LIMITS["obstacle_cells"].maximum)
+
+
+def _parse_obstacles(top: Table, grid: GridSpec) -> tuple[Obstacle, ...]:
+    raw = _array(top, "obstacles")
+    problem = SCENE_SIZE_LIMITS["obstacles"].problem(len(raw))
+    if problem is not None:
+        top.fail("obstacles", f"the number of obstacles {problem}")
+    obstacles = tuple(_parse_obstacle(top.source, i, item, grid) for i, item in enumerate(raw))
+    problem = SCENE_SIZE_LIMITS["rasterize_cells"].problem(rasterize_work(grid, obstacles))
+    if problem is not None:
+        top.fail("obstacles", f"the cells covered by the obstacles' bounding boxes (summed) {problem}")
+    return obstacles
+
+
+def _array(top: Table, key: str) -> list[Any]:
     value = top.raw(key, [])
     if not isinstance(value, list):
         top.fail(key, f"expected an array of tables ([[{key}]]), got {_describe(value)}")
     return value
 
 
-def _point_in(t: _Table, key: str, grid: GridSpec) -> tuple[float, float]:
-    p = t.numbers(key, 2)
-    _check_inside(t, key, p, grid)
-    return p
+def _parse_camera(t: Table, grid: GridSpec) -> CameraSpec:
+    d = _defaults(CameraSpec)
+    camera = CameraSpec(
+        position=_point_in(t, "position_m", grid),
+        yaw=t.number("yaw_rad", d["yaw"], limit=CAMERA_LIMITS["yaw"]),
+        height=t.number("height_m", d["height"], limit=CAMERA_LIMITS["height"]),
+    )
+    t.finish()
+    return camera
 
 
-def _check_inside(t: _Table, key: str, p: tuple[float, float], grid: GridSpec) -> None:
+def _parse_robot(r: Table, grid: GridSpec) -> RobotSpec:
+    d = _defaults(RobotSpec)
+    length, width = r.numbers("footprint_m", 2, d["footprint"], limit=ROBOT_LIMITS["footprint"])
+    robot = RobotSpec(
+        start=_point_in(r, "start_m", grid),
+        yaw=r.number("yaw_rad", d["yaw"], limit=ROBOT_LIMITS["yaw"]),
+        footprint=(length, width),
+        inflation=r.number("inflation_m", d["inflation"], limit=ROBOT_LIMITS["inflation"]),
+        max_speed=r.number("max_speed_mps", d["max_speed"], limit=ROBOT_LIMITS["max_speed"]),
+        max_turn_rate=r.number("max_turn_rate_radps", d["max_turn_rate"], limit=ROBOT_LIMITS["max_turn_rate"]),
+        max_accel=r.number("max_accel_mps2", d["max_accel"], limit=ROBOT_LIMITS["max_accel"]),
+        max_turn_accel=r.number("max_turn_accel_radps2", d["max_turn_accel"], limit=ROBOT_LIMITS["max_turn_accel"]),
+        camera_height=r.number("camera_height_m", d["camera_height"], limit=ROBOT_LIMITS["camera_height"]),
+    )
+    # The configuration space dilates the map by the robot's radius: bound the kernel before it is allocated.
+    reach = inflation_reach(robot.radius, grid.resolution)
+    problem = SCENE_SIZE_LIMITS["inflation_reach_cells"].problem(reach)
+    if problem is not None:
+        r.fail(
+            "inflation_m",
+            f"the robot's configuration-space radius {robot.radius:g} m is {reach} cells of {grid.resolution:g} m; "
+            f"the reach in cells {problem}",
+        )
+    r.finish()
+    return robot
+
+
+def _parse_subject(s: Table, grid: GridSpec) -> SubjectSpec:
+    d = _defaults(SubjectSpec)
+    points = s.points("waypoints_m", maximum=int(SUBJECT_LIMITS["waypoints"].maximum))
+    waypoints = tuple((x, y) for x, y in points)
+    for i, p in enumerate(waypoints):
+        _check_inside(s, f"waypoints_m[{i}]", p, grid)
+    subject = SubjectSpec(
+        waypoints=waypoints,
+        speed=s.number("speed_mps", d["speed"], limit=SUBJECT_LIMITS["speed"]),
+        radius=s.number("radius_m", d["radius"], limit=SUBJECT_LIMITS["radius"]),
+        start_delay=s.number("start_delay_s", d["start_delay"], limit=SUBJECT_LIMITS["start_delay"]),
+        color=s.color("color", d["color"]),
+        height=s.number("height_m", d["height"], limit=SUBJECT_LIMITS["height"]),
+    )
+    s.finish()
+    return subject
+
+
+def _point_in(t: Table, key: str, grid: GridSpec) -> tuple[float, float]:
+    x, y = t.numbers(key, 2)
+    _check_inside(t, key, (x, y), grid)
+    return x, y
+
+
+def _check_inside(t: Table, key: str, p: tuple[float, float], grid: GridSpec) -> None:
     if not grid.contains_point(p):
         xmin, xmax, ymin, ymax = grid.extent
         t.fail(key, f"[{p[0]:g}, {p[1]:g}] is outside the map [{xmin:g}, {xmax:g}) x [{ymin:g}, {ymax:g}) m")
@@ -329,8 +433,8 @@ def _check_inside(t: _Table, key: str, p: tuple[float, float], grid: GridSpec) -
 
 def _parse_obstacle(src: str, i: int, raw: Any, grid: GridSpec) -> Obstacle:
     t = _Table(src, f"obstacles[{i}]", raw)
-    name = t.string("name", f"obstacle {i}")
-    color = t.color("color", (90, 90, 96))
+    name = t.string("name", f"obstacle {i}", max_length=MAX_NAME_CHARS)
+    color = t.color("color", _defaults(Obstacle)["color"])
     shapes = [k for k in ("rect_m", "circle_m", "cells") if k in t.data]
     if len(shapes) != 1:
         t.fail("", f"needs exactly one of rect_m, circle_m, cells; got {shapes or 'none'}")
@@ -347,52 +451,56 @@ def _parse_obstacle(src: str, i: int, raw: Any, grid: GridSpec) -> Obstacle:
         _check_overlaps_map(t, "circle_m", (cx - rad, cy - rad, cx + rad, cy + rad), grid)
         ob = Obstacle(name=name, circle=(cx, cy, rad), color=color)
     else:
-        cells = t.points("cells", integer=True)
+        cells = t.points("cells", integer=True, maximum=_max_cells())
         for j, (ix, iy) in enumerate(cells):
             if not grid.contains_cell(ix, iy):
                 t.fail(f"cells[{j}]", f"cell [{ix}, {iy}] is outside the {grid.nx}x{grid.ny} grid")
-        ob = Obstacle(name=name, cells=cells, color=color)
+        ob = Obstacle(name=name, cells=tuple((ix, iy) for ix, iy in cells), color=color)
     t.finish()
     return ob
 
 
-def _check_overlaps_map(t: _Table, key: str, box: tuple[float, float, float, float], grid: GridSpec) -> None:
+def _check_overlaps_map(t: Table, key: str, box: tuple[float, float, float, float], grid: GridSpec) -> None:
     xmin, xmax, ymin, ymax = grid.extent
     x0, y0, x1, y1 = box
     if x0 < xmin or y0 < ymin or x1 > xmax or y1 > ymax:
         t.fail(key, f"extends outside the map [{xmin:g}, {xmax:g}] x [{ymin:g}, {ymax:g}] m")
 
 
-def _parse_planner(t: _Table | None) -> PlannerSpec:
+#: Scene-file keys of the planner settings that differ from their PlannerSpec field names (the file says its unit).
+_PLANNER_KEYS = {"clearance": "clearance_m", "visibility_margin": "visibility_margin_m", "singular_band": "singular_band_m"}
+
+
+def _parse_planner(t: Table | None) -> PlannerSpec:
+    """The ``[planner]`` table: each field defaults to PlannerSpec's and is checked against ``PLANNER_LIMITS``."""
+    spec = PlannerSpec()
     if t is None:
-        return PlannerSpec()
-    d = PlannerSpec()
-    raw_ordering = t.string("ordering", d.ordering.value)
+        return spec
+    raw_ordering = t.string("ordering", spec.ordering.value)
     try:
         ordering = Ordering(raw_ordering)
     except ValueError:
         t.fail("ordering", f"unknown ordering {raw_ordering!r} (one of: {', '.join(o.value for o in Ordering)})")
-    spec = PlannerSpec(
-        ordering=ordering,
-        c=t.number("c", d.c, positive=True),
-        precision_goals=t.integer("precision_goals", d.precision_goals, minimum=1),
-        clearance=t.number("clearance_m", d.clearance, minimum=0.0),
-        visibility_margin=t.number("visibility_margin_m", d.visibility_margin, minimum=0.0),
-        singular_band=t.number("singular_band_m", d.singular_band, minimum=0.0),
-        plan_rate_hz=t.number("plan_rate_hz", d.plan_rate_hz, positive=True),
-        control_rate_hz=t.number("control_rate_hz", d.control_rate_hz, positive=True),
-    )
+    changes: dict[str, object] = {"ordering": ordering}
+    for field_name, limit in PLANNER_LIMITS.items():
+        key = _PLANNER_KEYS.get(field_name, field_name)
+        default = getattr(spec, field_name)
+        read = t.integer if limit.integer else t.number
+        changes[field_name] = read(key, default, limit=limit)
     t.finish()
-    return spec
+    return replace(spec, **changes)  # type: ignore[arg-type]
 
 
-def _parse_simulation(t: _Table | None) -> SimulationSpec:
+def _parse_simulation(t: Table | None) -> SimulationSpec:
+    spec = SimulationSpec()
     if t is None:
-        return SimulationSpec()
-    d = SimulationSpec()
+        return spec
+    # The file gives the noise in degrees; its limit is in the field's radians.
+    noise_limit = SIMULATION_LIMITS["bearing_noise"].scaled(180.0 / math.pi, "deg")
+    noise_deg = t.number("bearing_noise_deg", math.degrees(spec.bearing_noise), limit=noise_limit)
     spec = SimulationSpec(
-        bearing_noise=math.radians(t.number("bearing_noise_deg", math.degrees(d.bearing_noise), minimum=0.0)),
-        physics_rate_hz=t.number("physics_rate_hz", d.physics_rate_hz, positive=True),
+        bearing_noise=math.radians(noise_deg),
+        physics_rate_hz=t.number("physics_rate_hz", spec.physics_rate_hz, limit=SIMULATION_LIMITS["physics_rate_hz"]),
     )
     t.finish()
     return spec
@@ -403,24 +511,25 @@ def _check_consistency(src: str, scene: Scene) -> None:
     grid = scene.grid
     occupied = scene.obstacle_mask()
 
-    def blocked(p: tuple[float, float]) -> bool:
-        ix, iy = grid.world_to_cell(p)
-        return bool(occupied[iy, ix])
+    def blocked(points: np.ndarray) -> np.ndarray:
+        """bool (n,): which world points (m, shape (n, 2), inside the map) lie in an occupied cell."""
+        cells = np.clip(grid.world_to_cells(points), 0, (grid.nx - 1, grid.ny - 1))
+        return np.asarray(occupied[cells[:, 1], cells[:, 0]], dtype=bool)
 
-    if blocked(scene.camera.position):
+    if blocked(np.array([scene.camera.position]))[0]:
         raise SceneError(f"{src}: stationary_camera.position_m: the camera is inside an obstacle")
     if footprint_collides(occupied, grid, scene.robot.start, scene.robot.yaw, scene.robot.footprint):
         raise SceneError(f"{src}: robot.start_m: the robot's footprint overlaps an obstacle at the start")
-    wps = scene.subject.waypoints
-    for i, p in enumerate(wps):
-        if blocked(p):
-            raise SceneError(f"{src}: subject.waypoints_m[{i}]: the waypoint is inside an obstacle")
+    wps = np.asarray(scene.subject.waypoints, dtype=np.float64)
+    inside = np.flatnonzero(blocked(wps))
+    if inside.size:
+        raise SceneError(f"{src}: subject.waypoints_m[{inside[0]}]: the waypoint is inside an obstacle")
     step = grid.resolution / 8.0
     for i in range(len(wps) - 1):
-        a, b = np.asarray(wps[i]), np.asarray(wps[i + 1])
-        n = max(2, int(math.ceil(np.linalg.norm(b - a) / step)) + 1)
-        for t in np.linspace(0.0, 1.0, n):
-            if blocked(tuple(a + t * (b - a))):
-                raise SceneError(
-                    f"{src}: subject.waypoints_m[{i}]: the path to waypoints_m[{i + 1}] goes through an obstacle"
-                )
+        a, b = wps[i], wps[i + 1]
+        n = max(2, math.ceil(float(np.linalg.norm(b - a)) / step) + 1)
+        samples = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
+        if blocked(samples).any():
+            raise SceneError(
+                f"{src}: subject.waypoints_m[{i}]: the path to waypoints_m[{i + 1}] goes through an obstacle"
+            )

@@ -69,7 +69,7 @@ BAD = [
     ("missing table", edit("[robot]\nstart_m = [4.0, 1.0]\n", ""), "robot: missing required field"),
     ("wrong type", edit("resolution_m = 0.5", 'resolution_m = "half"'), "grid.resolution_m: expected a number"),
     ("bool is not a number", edit("resolution_m = 0.5", "resolution_m = true"), "grid.resolution_m: expected a number"),
-    ("negative", edit("resolution_m = 0.5", "resolution_m = -1"), "grid.resolution_m: must be > 0"),
+    ("negative", edit("resolution_m = 0.5", "resolution_m = -1"), "grid.resolution_m: must be a finite number in [0.005, 10] m, got -1"),
     ("unknown key", edit("[robot]\n", "[robot]\nspeeed = 3\n"), "robot.speeed: unknown key"),
     ("unknown top key", BASE + "\ncolour = 3\n", "colour: unknown key"),
     ("bad list", edit("cells = [10, 8]", "cells = [10]"), "grid.cells: expected a list of 2 integers"),
