@@ -173,6 +173,9 @@ class SimRflexRobot:
     def status(self) -> RobotStatus:
         return self.driver.status()
 
+    def clear_fault(self) -> None:
+        self.driver.clear_fault()
+
     def close(self) -> None:
         if self._closed:
             return

@@ -3,24 +3,39 @@
 from __future__ import annotations
 
 from core.messages import Command, Pose2D
-from drivers.robot import RobotStatus
+from drivers.robot import RobotStatus, command_fault
 from drivers.sim.world import SimWorld
 
 
 class SimRobot:
-    """A Robot whose odometry is the world's ground truth (perfect localisation)."""
+    """A Robot whose odometry is the world's ground truth (perfect localisation).
+
+    Like every driver it refuses a command :func:`drivers.robot.command_fault` rejects against the scene robot's
+    limits: the world gets a stop instead and the fault latches until :meth:`clear_fault`. The world halts the base
+    on contact by itself (:meth:`SimWorld.step`); it has no bumper switch, so ``status().bumper`` is None.
+    """
 
     def __init__(self, world: SimWorld):
         self.world = world
+        self._fault = ""
 
     def send(self, command: Command) -> None:
-        self.world.set_command(command)
+        robot = self.world.scene.robot
+        refused = command_fault(command, robot.max_speed, robot.max_turn_rate)
+        if refused is not None and not self._fault:
+            self._fault = refused
+        # The stop is stamped on the world's clock: a refused command's own stamp may be as broken as its values.
+        self.world.set_command(Command.stop(self.world.t) if self._fault else command)
 
     def pose(self) -> Pose2D | None:
         return self.world.pose
 
     def status(self) -> RobotStatus:
-        return RobotStatus(link_ok=True, message="simulated base")
+        return RobotStatus(link_ok=True, message="simulated base", fault=self._fault)
+
+    def clear_fault(self) -> None:
+        """Forget the latched fault; the world already holds a stop, so only later commands move the base."""
+        self._fault = ""
 
     def close(self) -> None:
         self.world.set_command(Command.stop(self.world.t))
