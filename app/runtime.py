@@ -24,6 +24,8 @@ from typing import Callable
 
 import numpy as np
 
+from app.estop import EStopLatch
+from app.events import EventLog
 from app.pipeline import BearingSource, OperatorCommand, Pipeline, Snapshot, Teleop
 from app.robots import ROBOT_KINDS, make_robot, make_world, robot_from_rig
 from app.vision import simulated_vision
@@ -182,6 +184,12 @@ class Setup:
     def truth(self) -> Callable[[], tuple[float, float]] | None:
         return self.world.subject_position if self.world is not None else None
 
+    @property
+    def true_speed(self) -> Callable[[], float] | None:
+        """The simulated base's true speed (m/s), for the console's speed plot; None on hardware."""
+        world = self.world
+        return (lambda: abs(world.v)) if world is not None else None
+
     def map_changed(self, occupied: np.ndarray) -> None:
         """Operator map edits reach the simulated world too (walls the robot can bump into, lines of sight)."""
         if self.world is not None:
@@ -259,14 +267,21 @@ class Runtime:
     come in through ``submit`` (any thread) and ``teleop`` (hand drive, with a deadman).
     """
 
-    def __init__(self, setup: Setup, tracking: bool = False, clock: Callable[[], float] = time.monotonic):
+    def __init__(
+        self,
+        setup: Setup,
+        tracking: bool = False,
+        clock: Callable[[], float] = time.monotonic,
+        latch: EStopLatch | None = None,
+        events: EventLog | None = None,
+    ):
         self.setup = setup
         self.scene = setup.scene
         self._clock = clock
         self._t0 = clock()
         self.pipeline = Pipeline(
             setup.scene, setup.robot, setup.bearings, truth=setup.truth, on_map_changed=setup.map_changed,
-            tracking=tracking,
+            tracking=tracking, latch=latch, events=events, true_speed=setup.true_speed,
         )
         # Written only by ``teleop`` (the console side); read by the control thread's deadman.
         self._teleop_refreshed = -math.inf
@@ -278,9 +293,9 @@ class Runtime:
     def now(self) -> float:
         return self._clock() - self._t0
 
-    def submit(self, command: OperatorCommand) -> None:
-        """Queue an operator command (any thread); the control stage applies it within one cycle."""
-        self.pipeline.submit(command)
+    def submit(self, command: OperatorCommand) -> bool:
+        """Queue an operator command (any thread); the control stage applies it within one cycle (E-STOP at once)."""
+        return self.pipeline.submit(command)
 
     def teleop(self, v: float, omega: float) -> None:
         """Drive by hand at (v m/s, omega rad/s). Must be refreshed within ``TELEOP_DEADMAN_S`` or the base stops."""

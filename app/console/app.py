@@ -10,10 +10,11 @@ atomic block would hold every client's messages while it ran.
 
 from __future__ import annotations
 
+import errno
+import logging
 import math
 import queue
 import socket
-import sys
 import threading
 import time
 from collections import deque
@@ -43,15 +44,18 @@ from app.console.layers import (
     rectangle_cells,
     screen_rect_to_ground,
 )
+from app.console.gate import Gate, OriginPolicy, Role, gated_server
 from app.console.panel import ClientPanel
-from app.console.scenefile import save_path, scene_to_toml
 from app.console.security import Access, refuse_share_tunnel
-from app.console.status import status_html
-from app.pipeline import EditCells, EStop, Snapshot
-from app.runtime import Runtime
+from app.console.session import Session
+from app.console.status import events_html, status_html
+from app.pipeline import EditCells, Snapshot
+from app.runtime import Runtime, Setup
 from core.errors import ViewpointError
-from core.scene import SCENES_DIR, Scene, parse_scene
+from core.scene import Scene
 from core.scene import load_scene as read_scene
+
+log = logging.getLogger("viewpoint")
 
 POSE_HZ = 10.0
 #: Status and plots every 2nd tick (5 Hz), ground images, trails and camera views every 3rd (3.3 Hz).
@@ -59,6 +63,10 @@ STATUS_EVERY = 2
 FIELD_EVERY = 3
 #: Obstacles are drawn as boxes this tall (m); clicks first try their tops so editing from an angle hits the cell seen.
 OBSTACLE_HEIGHT = 0.3
+#: UI actions waiting for the updater at most (callbacks beyond it are dropped: a flood cannot grow memory).
+ACTION_QUEUE = 512
+#: Event-log entries shown in the console.
+EVENTS_SHOWN = 12
 #: Camera views are sent at most this wide (px) as JPEG: small enough that encoding stays well under a millisecond.
 CAMERA_VIEW_WIDTH = 480
 
@@ -85,36 +93,47 @@ class RateCounter:
 
 
 class Console:
-    """Serves one runtime (replaced when the operator loads a scene) to any number of browser tabs.
+    """The view: serves one session to any number of browser tabs, drawing only what snapshots say.
 
-    ``make_runtime(scene)`` builds a runtime for a scene with the command-line options (robot, observations), so a
-    scene loaded from the console runs on the same set-up as the first.
+    The :class:`~app.console.session.Session` owns the runtime (replaced when the operator loads a scene), the E-STOP
+    latch and the event log; panels act through it. ``make_setup(scene)`` builds a scene's robot and bearings with
+    the command-line options. Every connection passes the :class:`~app.console.gate.Gate` (Host, Origin, value-only
+    GUI updates, rate limits). ``port=0`` takes any free port; a busy or unbindable port is a ``ViewpointError``
+    (viser would silently move to the next port, and two consoles could then drive one robot).
     """
 
     def __init__(
         self,
         scene: Scene,
-        make_runtime: Callable[[Scene], Runtime],
+        make_setup: Callable[[Scene], Setup],
         host: str = "127.0.0.1",
         port: int = 8080,
         token: str | None = None,
         save_dir: Path | None = None,
+        runs_dir: Path | None = None,
+        allowed_hosts: tuple[str, ...] = (),
+        allowed_origins: tuple[str, ...] = (),
     ):
-        self.make_runtime = make_runtime
-        self.scene = scene
-        self.runtime = make_runtime(scene)
+        check_bindable(host, port)
+        self.session = Session(scene, make_setup, save_dir=save_dir, runs_dir=runs_dir)
         self.host = host
         self.access = Access(host, token)
-        self.save_dir = save_dir if save_dir is not None else Path.cwd() / "runs" / "scenes"
-        self.actions: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()
+        self.actions: queue.Queue[Callable[[], None]] = queue.Queue(maxsize=ACTION_QUEUE)
         self.panels: dict[int, ClientPanel] = {}
-        self.scene_names = sorted(p.stem for p in SCENES_DIR.glob("*.toml"))
         self.rates = {k: RateCounter() for k in ("poses", "status", "fields")}
         self._stop = threading.Event()
         self._redraw = True
         self._thread: threading.Thread | None = None
 
-        self.server = viser.ViserServer(host=host, port=port, label="viewpoint", verbose=False)
+        self.gate = Gate(OriginPolicy.build(allowed_hosts, allowed_origins), lambda cid: self.access.allowed(cid),
+                         on_refused=self._refused)
+        self.server = gated_server(self.gate, host=host, port=port, label="viewpoint", verbose=False)
+        if port != 0 and self.server.get_port() != port:
+            bound = self.server.get_port()
+            self.server.stop()
+            self.session.stop()
+            raise ViewpointError(f"--port {port}: in use (viser would have moved to {bound}); is another console "
+                                 "running?")
         refuse_share_tunnel(self.server)
         self.server.gui.configure_theme(
             show_share_button=False, show_logo=False, control_width="large", brand_color=ROBOT, dark_mode=False
@@ -129,13 +148,26 @@ class Console:
     # ---- identity
 
     @property
+    def runtime(self) -> Runtime:
+        """The session's running runtime, for tests and benchmarks; the view itself reads only snapshots."""
+        return self.session.runtime
+
+    @property
+    def scene(self) -> Scene:
+        return self.session.scene
+
+    @property
+    def scene_names(self) -> list[str]:
+        return self.session.scene_names
+
+    @property
     def port(self) -> int:
-        """The port really bound (viser silently moves to the next free one)."""
         return self.server.get_port()
 
     @property
     def url(self) -> str:
         shown = socket.gethostname() if self.host in ("0.0.0.0", "::") else self.host
+        shown = f"[{shown}]" if ":" in shown else shown
         return f"http://{shown}:{self.port}"
 
     @property
@@ -148,11 +180,12 @@ class Console:
         gui = self.server.gui
         self.estop = gui.add_button("E-STOP", color="red", icon=viser.Icon.HAND_STOP, order=0,
                                     hint="stops the robot within one control cycle; Reset E-STOP re-arms")
+        self.gate.declare(self.estop, Role.ESTOP)
 
         async def estop(event: Any) -> None:
-            # On the event loop, not the callback pool: nothing queued ahead of it can delay the stop. Every client,
-            # with or without the token, may stop the robot.
-            self.runtime.submit(EStop())
+            # On the event loop, not the callback pool, and straight into the latch: nothing queued ahead of it can
+            # delay the stop. Every client, with or without the token, may stop the robot.
+            self.session.estop(f"tab {event.client_id}")
 
         self.estop.on_click(estop)
         self.status = gui.add_html(status_html(None, {}), order=1)
@@ -182,6 +215,9 @@ class Console:
                 "rates": plot("loop rates (Hz)", (("control", "#2ca02c"), ("sense", "#17becf"), ("plan", "#bcbd22"),
                                                   ("physics", "#8c564b"))),
             }
+        with gui.add_folder("Event log", order=80, expand_by_default=False):
+            self.event_view = gui.add_html(events_html([]))
+        self._events_shown: tuple[str, ...] = ()
 
     def _build_scene(self) -> None:
         """Nodes shared by every tab, for the current scene (called again after a scene load)."""
@@ -191,7 +227,8 @@ class Console:
         self.painter = GroundPainter(scene)
         self.trails = {k: Trail() for k in ("robot", "estimate", "truth")}
         self.history.clear()
-        self._occupied_key: bytes | None = None
+        self._map_version = -1
+        self._occupied_drawn: np.ndarray | None = None
         size = max(xmax - xmin, ymax - ymin)
         cx, cy = (xmin + xmax) / 2.0, (ymin + ymax) / 2.0
         cam = self.server.initial_camera
@@ -220,43 +257,58 @@ class Console:
                                               visible=False)
         self.truth_node = sc.add_line_segments(
             "/target/truth", circle_segments((0.0, 0.0), scene.subject.radius, 0.02), TRUTH, thickness=3.0,
-            thickness_units="screen", visible=self.runtime.setup.world is not None,
+            thickness_units="screen", visible=self.session.simulated,
         )
         self._redraw = True
 
     # ---- client lifecycle (viser threads: queue only)
 
+    def queue(self, action: Callable[[], None]) -> bool:
+        """Queue a UI action for the updater thread (any thread); False (dropped) when the queue is full."""
+        try:
+            self.actions.put_nowait(action)
+            return True
+        except queue.Full:
+            return False
+
+    def _refused(self, client_id: int | None, why: str) -> None:
+        """The gate refused something (viser's event loop): into the event log, never back to the sender in bulk."""
+        self.session.refused(f"tab {client_id}" if client_id is not None else "connection", why)
+
     def _on_connect(self, client: viser.ClientHandle) -> None:
-        self.actions.put(lambda: self._add_panel(client))
+        self.queue(lambda: self._add_panel(client))
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
-        # A tab that goes away never stops the runtime; its hand drive, if any, ends by the deadman.
+        # A tab that goes away never stops the runtime; its hand drive, if any, ends by the deadman. Its panel must
+        # go even if the action queue is full, so this one is not dropped.
         self.actions.put(lambda: self._remove_panel(client.client_id))
 
     def _add_panel(self, client: viser.ClientHandle) -> None:
-        snap = self.runtime.snapshot
+        snap = self.session.snapshot
         settings = snap.settings if snap is not None else self.scene.planner
         self.panels[client.client_id] = ClientPanel(self, client, settings)
         self._redraw = True
 
     def _remove_panel(self, client_id: int) -> None:
-        self.panels.pop(client_id, None)
+        panel = self.panels.pop(client_id, None)
+        if panel is not None:
+            self.gate.forget(panel.declared)
         self.access.forget(client_id)
 
     def _on_click(self, event: viser.SceneClickEvent) -> None:
         if not self.access.allowed(event.client_id):
             return
-        self.actions.put(lambda: self._apply_click(event.client_id, event.ray_origin, event.ray_direction))
+        self.queue(lambda: self._apply_click(event.client_id, event.ray_origin, event.ray_direction))
 
     def _on_rect_select(self, event: viser.SceneRectSelectEvent) -> None:
         """A shift-drag on the 3-D view. The camera is read now, as it was for the gesture (viser locks the camera
         while a rect-select is dragged); the edit itself is made on the updater thread."""
         if not self.access.allowed(event.client_id):
-            self.actions.put(lambda: self._refuse(event.client_id))
+            self.queue(lambda: self._refuse(event.client_id))
             return
         cam = event.client.camera
         view = (tuple(cam.position), tuple(cam.wxyz), float(cam.fov), float(cam.aspect))
-        self.actions.put(lambda: self._apply_rect(event.client_id, view, event.screen_min, event.screen_max))
+        self.queue(lambda: self._apply_rect(event.client_id, view, event.screen_min, event.screen_max))
 
     # ---- UI actions (updater thread)
 
@@ -266,9 +318,10 @@ class Console:
     def _apply_click(self, client_id: int, origin: tuple, direction: tuple) -> None:
         """Turn a floor click into an edit for the clicking tab's tool (cells at once, rectangles on 2nd corner)."""
         panel = self.panels.get(client_id)
-        if panel is None or panel.tool == "off":
+        snap = self.session.snapshot
+        if panel is None or panel.tool == "off" or snap is None:
             return
-        occupied = self.runtime.pipeline.occupied
+        occupied = snap.occupied
         cell = None
         top = ray_to_ground((origin[0], origin[1], origin[2] - OBSTACLE_HEIGHT), direction)
         if top is not None:
@@ -281,14 +334,20 @@ class Console:
         if cell is None:
             return
         adding = panel.tool.startswith("add")
+        who = f"tab {client_id}"
         if panel.tool.endswith("cell"):
-            self.runtime.submit(EditCells((cell,), adding))
+            self.session.submit(EditCells((cell,), adding), who)
         elif panel.corner is None:
             panel.corner = cell
             panel.client.add_notification("Rectangle", f"corner {cell}; click the opposite corner",
                                           auto_close_seconds=3.0)
         else:
-            self.runtime.submit(EditCells(rectangle_cells(panel.corner, cell), adding))
+            cells = rectangle_cells(panel.corner, cell)
+            self.session.submit(EditCells(cells, adding), who)
+            panel.client.add_notification(
+                "Rectangle", f"{'added' if adding else 'cleared'} {len(cells)} cells from {panel.corner} to {cell}",
+                auto_close_seconds=3.0, color="green",
+            )
             panel.corner = None
         self._redraw = True
 
@@ -315,51 +374,38 @@ class Console:
         cells = quad_cells(self.scene.grid, quad)
         if not cells:
             return
-        self.runtime.submit(EditCells(cells, panel.tool.startswith("add")))
+        self.session.submit(EditCells(cells, panel.tool.startswith("add")), f"tab {client_id}")
         self._redraw = True
 
-    def save_scene(self, client: viser.ClientHandle, file_name: str) -> Path | None:
-        """Write the edited map and current settings as a scene file under ``save_dir``; it must load back."""
-        try:
-            path = save_path(self.save_dir, file_name)
-            snap = self.runtime.snapshot
-            settings = snap.settings if snap is not None else self.scene.planner
-            text = scene_to_toml(self.scene, self.runtime.pipeline.occupied, settings, name=path.stem)
-            parse_scene(text, source=path)  # refuse to write a file that would not load back
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(text, encoding="utf-8")
-        except (ViewpointError, OSError) as exc:
-            client.add_notification("Not saved", str(exc).splitlines()[0], color="red", auto_close_seconds=8.0)
-            return None
-        client.add_notification("Scene saved", str(path), color="green", auto_close_seconds=6.0)
-        return path
+    def save_scene(self, client: Any, file_name: str) -> Path | None:
+        """Save the edited map (``Session.save_scene``) and tell the tab that asked."""
+        outcome = self.session.save_scene(file_name, f"tab {getattr(client, 'client_id', '?')}")
+        if outcome.ok:
+            client.add_notification("Scene saved", outcome.message, color="green", auto_close_seconds=6.0)
+        else:
+            client.add_notification("Not saved", outcome.message, color="red", auto_close_seconds=8.0)
+        return outcome.path
 
-    def load_scene(self, client: viser.ClientHandle | None, name_or_path: str) -> bool:
-        """Replace the running scene. A bad file changes nothing and gives a one-line notification."""
-        try:
-            scene = read_scene(name_or_path.strip())
-            runtime = self.make_runtime(scene)
-        except (ViewpointError, OSError) as exc:
+    def load_scene(self, client: Any | None, name_or_path: str) -> bool:
+        """Replace the running scene (``Session.load_scene``); a bad file changes nothing and tells the tab."""
+        who = f"tab {client.client_id}" if client is not None else "console"
+        outcome = self.session.load_scene(name_or_path, who)
+        if not outcome.ok:
             if client is not None:
-                client.add_notification("Scene not loaded", str(exc).splitlines()[0], color="red",
-                                        auto_close_seconds=8.0)
+                client.add_notification("Scene not loaded", outcome.message, color="red", auto_close_seconds=8.0)
             return False
-        old = self.runtime
-        old.stop()
-        self.scene, self.runtime = scene, runtime
-        runtime.start()
         self._build_scene()
         for panel in self.panels.values():
             panel.ground = None
             panel.corner = None
         if client is not None:
-            client.add_notification("Scene loaded", scene.name, color="green", auto_close_seconds=4.0)
+            client.add_notification("Scene loaded", outcome.message, color="green", auto_close_seconds=4.0)
         return True
 
     # ---- updater thread
 
     def start(self) -> None:
-        self.runtime.start()
+        self.session.start()
         self._thread = threading.Thread(target=self._loop, name="viewpoint-console", daemon=True)
         self._thread.start()
 
@@ -367,8 +413,10 @@ class Console:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=3.0)
-        self.runtime.stop()
-        self.server.stop()
+        try:
+            self.session.stop()
+        finally:
+            self.server.stop()
 
     def _drain(self) -> None:
         while True:
@@ -379,7 +427,7 @@ class Console:
             try:
                 action()
             except Exception as exc:  # one bad action must not stop the console's updates
-                print(f"viewpoint: console action failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+                log.error("console action failed: %s: %s", type(exc).__name__, exc)
 
     def _loop(self) -> None:
         period = 1.0 / POSE_HZ
@@ -388,7 +436,7 @@ class Console:
         while not self._stop.is_set():
             now = time.monotonic()
             self._drain()
-            snap = self.runtime.snapshot
+            snap = self.session.snapshot
             try:
                 if snap is not None:
                     self._push_poses(snap)
@@ -401,7 +449,7 @@ class Console:
                         self._push_fields(snap)
                         self.rates["fields"].tick(now)
             except Exception as exc:  # viser hiccups (a client leaving mid-send) must not end the updates
-                print(f"viewpoint: console update failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+                log.error("console update failed: %s: %s", type(exc).__name__, exc)
             tick += 1
             next_t += period
             if next_t < time.monotonic():
@@ -443,10 +491,13 @@ class Console:
                                                 thickness_units="screen")
 
     def _push_status(self, snap: Snapshot) -> None:
-        stats = self.runtime.stats()
-        notes = self.runtime.setup.notes
-        self.status.content = status_html(snap, stats, notes, scene_name=self.scene.name)
-        world = self.runtime.setup.world
+        stats = self.session.stats()
+        self.status.content = status_html(snap, stats, self.session.notes, scene_name=self.scene.name)
+        recent = self.session.events.recent(EVENTS_SHOWN)
+        key = tuple(e["t"] for e in recent)
+        if key != self._events_shown:
+            self._events_shown = key
+            self.event_view.content = events_html(recent)
         est = snap.estimate
         err = None
         if snap.truth_subject is not None and est is not None and est.ok and est.position is not None:
@@ -455,7 +506,7 @@ class Console:
             snap.stamp,
             kappa=est.kappa if est is not None and est.ok else None,
             V=snap.decision.lyapunov if snap.decision is not None else None,
-            speed=abs(world.v) if world is not None else abs(snap.command.v),
+            speed=snap.true_speed if snap.true_speed is not None else abs(snap.command.v),
             cmd=abs(snap.command.v),
             error=err,
             **{k: s.hz for k, s in stats.items()},
@@ -470,10 +521,9 @@ class Console:
             panel.sync(snap.settings)
 
     def _push_fields(self, snap: Snapshot) -> None:
-        occupied = self.runtime.pipeline.occupied
-        key = np.packbits(occupied).tobytes()
-        if key != self._occupied_key:
-            self._occupied_key = key
+        occupied = snap.occupied
+        if snap.map_version != self._map_version or occupied is not self._occupied_drawn:
+            self._map_version, self._occupied_drawn = snap.map_version, occupied
             verts, faces = obstacle_mesh(occupied, self.scene.grid, OBSTACLE_HEIGHT)
             if len(faces):
                 self.server.scene.add_mesh_simple("/world/obstacles", verts, faces, color=OBSTACLE,
@@ -507,7 +557,7 @@ class Console:
                 panel.ground.image = img
 
     def _push_cameras(self) -> None:
-        vision = self.runtime.setup.vision
+        vision = self.session.vision
         if vision is None:
             text = "_No camera views: the console is using ideal bearings (no images)._"
             if self.camera_note.content != text:
@@ -555,15 +605,20 @@ def serve(args: Any) -> int:
     scene = load_rig(args.rig).run_scene() if args.rig else read_scene(args.scene)
     options = {"robot": args.robot, "rig": args.rig, "observations": args.observations}
 
-    def make_runtime(s: Scene) -> Runtime:
-        return Runtime(build_setup(s, **options))
+    def make_setup(s: Scene) -> Setup:
+        return build_setup(s, **options)
 
-    console = Console(scene, make_runtime, host=args.host, port=args.port)
+    console = Console(scene, make_setup, host=args.host, port=args.port,
+                      allowed_hosts=tuple(getattr(args, "allow_host", None) or ()),
+                      allowed_origins=tuple(getattr(args, "allow_origin", None) or ()))
     console.start()
     print(f"viewpoint console: {console.url}  (scene {scene.name})", flush=True)
+    print(f"viewpoint console: event log {console.session.events.path}", flush=True)
     if console.access.required:
         print(f"viewpoint console: bound to {args.host}; controls need the token: {console.access.token}", flush=True)
-    for note in console.runtime.setup.notes:
+        print("viewpoint console: warning: off loopback this is plain HTTP: the token and everything shown cross "
+              "the network unencrypted; put it behind a TLS reverse proxy (README, Security)", flush=True)
+    for note in console.session.notes:
         print(f"viewpoint console: note: {note}", flush=True)
     try:
         while True:
@@ -574,3 +629,36 @@ def serve(args: Any) -> int:
         console.stop()
     return 0
 
+
+def check_bindable(host: str, port: int, timeout_s: float = 3.0) -> None:
+    """Raise a one-line ``ViewpointError`` unless ``(host, port)`` can be bound now (port 0: any free port).
+
+    viser would try the next 1000 ports on failure (and hang when none binds, e.g. an address of another machine),
+    so the console checks first: a bad port or host is an error within ``timeout_s``, never a silent move.
+    """
+    if not 0 <= port <= 65535:
+        raise ViewpointError(f"--port {port}: must be in 0..65535 (0: any free port)")
+    resolved: list[Any] = []
+
+    def resolve() -> None:
+        try:
+            resolved.extend(socket.getaddrinfo(host, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE))
+        except (socket.gaierror, UnicodeError, ValueError) as exc:
+            resolved.append(exc)
+
+    worker = threading.Thread(target=resolve, daemon=True)
+    worker.start()
+    worker.join(timeout_s)
+    if not resolved:
+        raise ViewpointError(f"--host {host}: name lookup did not finish within {timeout_s:g} s")
+    if isinstance(resolved[0], Exception):
+        raise ViewpointError(f"--host {host}: cannot resolve: {resolved[0]}")
+    family, kind, proto, _, address = resolved[0]
+    with socket.socket(family, kind, proto) as probe:
+        # The same option asyncio's server sets, so a port in TIME_WAIT is not reported busy.
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            probe.bind(address)
+        except OSError as exc:
+            what = "in use (is another console running?)" if exc.errno == errno.EADDRINUSE else exc.strerror
+            raise ViewpointError(f"--host {host} --port {port}: cannot bind: {what}") from None

@@ -1,9 +1,13 @@
 """One browser tab's own controls (``client.gui``), built when it connects.
 
-Every callback here only queues: operator commands go to the runtime (``Runtime.submit`` / ``Runtime.teleop``), and
-UI-only changes (layers, edit tool, save, load, unlock) go to the console's action queue as small closures that the
-console's updater thread runs. That thread is the one writer of this panel's state. Controls are gated by
-``Access``: a tab without the token sees them disabled, and a crafted message from it is refused here as well.
+Every callback here only queues: operator commands go to the session (``Session.submit`` / ``Session.teleop``,
+which queue for the runtime's control stage), and UI-only changes (layers, edit tool, save, load, unlock) go to the
+console's action queue as small closures that the console's updater thread runs. That thread is the one writer of
+this panel's state. Controls are gated twice: the gate (``app.console.gate``) refuses a crafted message before viser
+applies it, and ``Access`` here refuses a callback from a tab without the token (it also sees them disabled). Each
+control's role is declared to the gate (``declared`` lists them so the console can forget them when the tab goes);
+an undeclared control is a ``CONTROL``. Slider and number ranges come from ``core.limits.PLANNER_LIMITS``, the same
+table the scene loader and the pipeline check, so a value a tab can show is a value the robot accepts.
 """
 
 from __future__ import annotations
@@ -13,8 +17,11 @@ from typing import TYPE_CHECKING, Any, Callable
 
 import viser
 
+from app.console.gate import Role
+from app.events import EventKind
 from app.console.layers import Field, LayerConfig
-from app.pipeline import ChangeSettings, ResetEStop, SetTracking
+from app.pipeline import ChangeSettings, SetTracking
+from core.limits import PLANNER_LIMITS
 from core.scene import Ordering, PlannerSpec
 
 if TYPE_CHECKING:
@@ -49,6 +56,9 @@ class ClientPanel:
         self.ground: Any = None
         self.edited_at: dict[str, float] = {}
         self.gated: list[Any] = []
+        self.declared: list[Any] = []
+        self.who = f"tab {self.client_id}"
+        session = console.session
         gui = client.gui
         allowed = console.access.allowed(self.client_id)
 
@@ -61,15 +71,18 @@ class ClientPanel:
                 self.token = gui.add_text("Token", "", hint="printed on the console's terminal at start-up")
                 unlock = gui.add_button("Unlock controls", icon=viser.Icon.LOCK_OPEN)
                 unlock.on_click(lambda e: self._queue(self._unlock, self.token.value))
+                gui.add_markdown("<small>Off loopback the console is plain HTTP: use it on a trusted network or "
+                                 "behind a TLS reverse proxy (README, Security).</small>")
+                self._declare(Role.ALWAYS, self.token, unlock)
 
         tabs = gui.add_tab_group(order=10)
         with tabs.add_tab("Run", viser.Icon.PLAYER_PLAY):
             start = gui.add_button("Start tracking", color="green", icon=viser.Icon.PLAYER_PLAY)
             stop = gui.add_button("Stop tracking", color="gray", icon=viser.Icon.PLAYER_PAUSE)
             reset = gui.add_button("Reset E-STOP", color="yellow", icon=viser.Icon.REFRESH)
-            start.on_click(self._guard(lambda e: console.runtime.submit(SetTracking(True))))
-            stop.on_click(self._guard(lambda e: console.runtime.submit(SetTracking(False))))
-            reset.on_click(self._guard(lambda e: console.runtime.submit(ResetEStop())))
+            start.on_click(self._guard(lambda e: self._start()))
+            stop.on_click(self._guard(lambda e: session.submit(SetTracking(False), self.who)))
+            reset.on_click(self._guard(lambda e: session.reset_estop(self.who)))
             self.gated += [start, stop, reset]
 
         with tabs.add_tab("Planner", viser.Icon.ADJUSTMENTS):
@@ -77,14 +90,12 @@ class ClientPanel:
                 "Ordering", tuple(ORDERING_LABELS), initial_value=ordering_label(settings.ordering),
                 hint="subject-to: the first objective runs in the null space of the second",
             )
-            self.c = gui.add_slider("Gain c (m/s)", min=0.05, max=1.5, step=0.05, initial_value=settings.c)
-            self.n = gui.add_number("Precision goals N", settings.precision_goals, min=1, max=500, step=1)
-            self.clearance = gui.add_slider(
-                "Clearance (m)", min=0.0, max=3.0, step=0.05, initial_value=settings.clearance
-            )
-            self.margin = gui.add_slider(
-                "Visibility margin (m)", min=0.0, max=1.5, step=0.05, initial_value=settings.visibility_margin
-            )
+            self.c = _slider(gui, "Gain c (m/s)", "c", settings.c)
+            limit = PLANNER_LIMITS["precision_goals"]
+            self.n = gui.add_number("Precision goals N", _inside(settings.precision_goals, "precision_goals"),
+                                    min=int(limit.minimum), max=int(limit.maximum), step=1)
+            self.clearance = _slider(gui, "Clearance (m)", "clearance", settings.clearance)
+            self.margin = _slider(gui, "Visibility margin (m)", "visibility_margin", settings.visibility_margin)
             self._setting(self.ordering, "ordering", lambda v: ORDERING_LABELS[v])
             self._setting(self.c, "c", float)
             self._setting(self.n, "precision_goals", lambda v: max(1, int(v)))
@@ -102,6 +113,7 @@ class ClientPanel:
             self.legend = gui.add_markdown(_LEGEND)
             for handle in (self.field, self.show_visibility, self.show_goals, self.show_cspace):
                 handle.on_update(lambda e: self._queue(self._layers_changed))
+            self._declare(Role.VIEW, self.field, self.show_visibility, self.show_goals, self.show_cspace)
 
         with tabs.add_tab("Map", viser.Icon.MAP):
             self.tool_input = gui.add_dropdown(
@@ -132,9 +144,9 @@ class ClientPanel:
                 ("Back", viser.Icon.ARROW_DOWN, -0.5 * DRIVE_V, 0.0),
             ):
                 button = gui.add_button(label, icon=icon)
-                button.on_hold(self._guard(lambda e, v=v, w=w: console.runtime.teleop(v, w)), callback_hz=10.0)
+                button.on_hold(self._guard(lambda e, v=v, w=w: session.teleop(v, w)), callback_hz=10.0)
                 # The click arrives on release: stop at once instead of waiting for the deadman.
-                button.on_click(self._guard(lambda e: console.runtime.teleop(0.0, 0.0)))
+                button.on_click(self._guard(lambda e: session.teleop(0.0, 0.0)))
                 self.gated.append(button)
 
         self._set_gated(allowed)
@@ -151,15 +163,30 @@ class ClientPanel:
         return guarded
 
     def _queue(self, fn: Callable[..., None], *args: Any) -> None:
-        self.console.actions.put(lambda: fn(*args))
+        self.console.queue(lambda: fn(*args))
+
+    def _declare(self, role: Role, *handles: Any) -> None:
+        for handle in handles:
+            self.console.gate.declare(handle, role)
+            self.declared.append(handle)
+
+    def _start(self) -> None:
+        session = self.console.session
+        if session.latch.engaged:
+            self.client.add_notification(
+                "E-STOP is engaged", "Press Reset E-STOP first; tracking does not start while E-stopped.",
+                color="red", auto_close_seconds=6.0,
+            )
+            return
+        session.submit(SetTracking(True), self.who)
 
     def _setting(self, handle: Any, key: str, convert: Callable[[Any], Any]) -> None:
         def changed(event: Any) -> None:
             value = convert(handle.value)
-            snap = self.console.runtime.snapshot
+            snap = self.console.session.snapshot
             if snap is not None and getattr(snap.settings, key) == value:
                 return  # the value the panel was synced to, not an operator change
-            self.console.runtime.submit(ChangeSettings(((key, value),)))
+            self.console.session.submit(ChangeSettings(((key, value),)), self.who)
             self._queue(self._note_edit, key)
 
         handle.on_update(self._guard(changed))
@@ -176,10 +203,18 @@ class ClientPanel:
         )
 
     def _unlock(self, token: str) -> None:
-        if self.console.access.unlock(self.client_id, token):
+        access, session = self.console.access, self.console.session
+        wait = access.locked_out_for()
+        if wait > 0:
+            session.refused(self.who, "token attempt refused: too many wrong tokens")
+            self.client.add_notification("Too many attempts", f"Try again in {wait:.0f} s.", auto_close_seconds=4.0,
+                                         color="red")
+        elif access.unlock(self.client_id, token):
             self._set_gated(True)
             self.access_note.content = "Controls unlocked."
+            session.events.record(EventKind.OPERATOR, f"controls unlocked by {self.who}", source=self.who)
         else:
+            session.refused(self.who, "wrong token")
             self.client.add_notification("Wrong token", "The controls stay read-only.", auto_close_seconds=4.0,
                                          color="red")
 
@@ -212,6 +247,18 @@ class ClientPanel:
         ):
             if now - self.edited_at.get(key, -1e9) > SYNC_GRACE_S and handle.value != value:
                 handle.value = value
+
+
+def _inside(value: float, key: str) -> float:
+    """``value`` clamped into its limit, so a panel always builds (viser refuses an initial value off its range)."""
+    limit = PLANNER_LIMITS[key]
+    return min(max(value, limit.minimum), limit.maximum)
+
+
+def _slider(gui: Any, label: str, key: str, value: float) -> Any:
+    """A slider over ``PLANNER_LIMITS[key]`` in steps of 0.05 (the limits are multiples of it)."""
+    limit = PLANNER_LIMITS[key]
+    return gui.add_slider(label, min=limit.minimum, max=limit.maximum, step=0.05, initial_value=_inside(value, key))
 
 
 _LEGEND = (

@@ -2,14 +2,14 @@
 
 The file keeps the original obstacles, adds one ``cells`` obstacle for cells the operator added and lists the
 cells the operator removed under ``[grid] cleared_cells``. The planner table holds the settings in use. The TOML is
-written here (no writer dependency); strings are JSON-escaped, which is valid TOML basic-string syntax.
+written here (no writer dependency); ``write_atomically`` puts it on disk so a failed save loses nothing.
 """
 
 from __future__ import annotations
 
-import json
 import math
-import re
+import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -17,8 +17,8 @@ import numpy as np
 from core.errors import SceneError
 from core.scene import Obstacle, PlannerSpec, Scene, rasterize
 
-#: Operator-chosen file names: letters, digits, dot, dash, underscore; no directories.
-_SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,80}$")
+#: Longest save name, in UTF-8 bytes (with ".toml" and a temporary suffix it stays under the usual 255-byte limit).
+MAX_NAME_BYTES = 200
 
 
 def _num(x: float) -> str:
@@ -40,7 +40,18 @@ def _cells(cells) -> str:
 
 
 def _str(text: str) -> str:
-    return json.dumps(text)
+    """A TOML basic string: every character literal except quote, backslash and control characters (escaped).
+
+    Not ``json.dumps``: JSON writes characters beyond the BMP as surrogate pairs, which TOML refuses."""
+    out = []
+    for ch in text:
+        if ch in '"\\':
+            out.append("\\" + ch)
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04X}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
 
 
 def edits(scene: Scene, occupied: np.ndarray) -> tuple[tuple[tuple[int, int], ...], tuple[tuple[int, int], ...]]:
@@ -132,10 +143,45 @@ def scene_to_toml(scene: Scene, occupied: np.ndarray, settings: PlannerSpec | No
 
 def save_path(directory: Path, file_name: str) -> Path:
     """``directory / file_name`` with ``.toml`` added; only a plain file name is accepted (a browser must not pick
-    arbitrary paths on the robot's computer). Raises SceneError with one line otherwise."""
+    arbitrary paths on the robot's computer): any printable Unicode, no path separator, no control character, not
+    starting with a dot, at most ``MAX_NAME_BYTES`` bytes. Raises SceneError with one line otherwise."""
     name = file_name.strip()
     if name.endswith(".toml"):
         name = name[:-5]
-    if not _SAFE_NAME.match(name) or ".." in name:
-        raise SceneError(f"{file_name!r}: save name must be a plain file name (letters, digits, . _ -)")
+    shown = repr(file_name) if len(file_name) <= 60 else repr(file_name[:57] + "...")
+    if not name or name.startswith(".") or any(ch in "/\\" or not ch.isprintable() for ch in name):
+        raise SceneError(f"{shown}: save name must be a plain file name (no /, \\, control characters or leading dot)")
+    if len(name.encode("utf-8", "surrogatepass")) > MAX_NAME_BYTES:
+        raise SceneError(f"{shown}: save name longer than {MAX_NAME_BYTES} bytes")
+    try:
+        name.encode("utf-8")
+    except UnicodeEncodeError:
+        raise SceneError(f"{shown}: save name is not valid Unicode text") from None
     return directory / f"{name}.toml"
+
+
+def write_atomically(path: Path, text: str) -> None:
+    """Replace ``path`` with ``text`` (UTF-8) so that a reader or a crash sees the old file or the new, never a part.
+
+    Writes a temporary file beside it, fsyncs it, renames it over ``path`` and fsyncs the folder. On any failure the
+    temporary file is removed, ``path`` is untouched, and the OSError propagates.
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".saving-", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)

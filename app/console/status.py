@@ -24,13 +24,15 @@ def _row(label: str, value: str) -> str:
 
 
 def mode_text(snap: Snapshot) -> str:
-    """The one-word mode: E-STOPPED, TELEOP, TRACKING or IDLE."""
+    """The one-word mode: E-STOPPED, TELEOP, TRACKING, STOPPING (decelerating after a stop) or IDLE."""
     if snap.estopped:
         return "E-STOPPED"
+    if snap.teleop:
+        return "TELEOP"
     if snap.tracking:
         return "TRACKING"
     if snap.command.v != 0.0 or snap.command.omega != 0.0:
-        return "MOVING"
+        return "STOPPING"
     return "IDLE"
 
 
@@ -44,7 +46,8 @@ def status_html(
     if snap is None:
         return "<div>Starting…</div>"
     mode = mode_text(snap)
-    colours = {"E-STOPPED": "#c62828", "TRACKING": "#2e7d32", "MOVING": "#ef6c00", "IDLE": "#607d8b"}
+    colours = {"E-STOPPED": "#c62828", "TELEOP": "#6a1b9a", "TRACKING": "#2e7d32", "STOPPING": "#ef6c00",
+               "IDLE": "#607d8b"}
     leaf = snap.decision.leaf.value if snap.decision is not None else "–"
     est = snap.estimate
     if est is None or est.position is None:
@@ -60,6 +63,8 @@ def status_html(
     rs = snap.robot_status
     link = _badge("LINK OK", "#2e7d32") if rs.link_ok else _badge("LINK LOST", "#c62828")
     robot = link + html.escape(rs.message)
+    if rs.fault:
+        robot += " " + _badge("FAULT", "#c62828") + html.escape(rs.fault)
     if snap.pose is not None:
         robot += (
             f'<br><span style="color:#667">({snap.pose.x:.2f}, {snap.pose.y:.2f}) m, '
@@ -84,8 +89,9 @@ def status_html(
         _row("loops", f'<span style="font-size:11px">{html.escape(loops)}</span>'),
     ]
     head = _badge(mode, colours[mode])
-    if snap.estopped:
-        head += '<span style="color:#c62828;font-weight:600">press “Reset E-STOP” to re-arm</span>'
+    if snap.estop is not None:
+        head += (f'<span style="color:#c62828;font-weight:600">{html.escape(snap.estop.reason)}; press “Reset '
+                 'E-STOP” to re-arm</span>')
     if scene_name:
         head += f'<span style="color:#667;float:right">{html.escape(scene_name)}</span>'
     note_html = "".join(
@@ -97,3 +103,23 @@ def status_html(
         f'<div style="font-size:13px;line-height:1.45"><div style="margin-bottom:4px">{head}</div>'
         f'<table style="border-collapse:collapse">{"".join(rows)}</table>{note_html}</div>'
     )
+
+
+_KIND_COLOURS = {"estop": "#c62828", "fault": "#c62828", "refused": "#ef6c00", "link": "#6a1b9a",
+                 "settings": "#1565c0", "reset": "#2e7d32"}
+
+
+def events_html(entries: list[dict]) -> str:
+    """The console's event panel: the newest entries first, one line each (time, kind, message), all escaped."""
+    if not entries:
+        return '<div style="color:#667;font-size:12px">No events yet.</div>'
+    lines = []
+    for entry in reversed(entries):
+        kind = str(entry.get("kind", ""))
+        stamp = str(entry.get("t", ""))[11:19]
+        colour = _KIND_COLOURS.get(kind, "#455a64")
+        lines.append(
+            f'<div><span style="color:#889">{html.escape(stamp)}</span> '
+            f'<b style="color:{colour}">{html.escape(kind)}</b> {html.escape(str(entry.get("message", ""))[:160])}</div>'
+        )
+    return f'<div style="font-size:11px;line-height:1.35;font-family:monospace">{"".join(lines)}</div>'

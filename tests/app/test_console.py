@@ -41,7 +41,7 @@ from app.console.layers import (
 )
 from app.console.panel import ORDERING_LABELS, ordering_label
 from app.console.scenefile import edits, save_path, scene_to_toml
-from app.console.security import Access, is_loopback, refused_share_requests
+from app.console.security import Access, is_loopback
 from app.console.status import status_html
 from app.pipeline import EditCells, SetTracking
 from core.errors import SceneError
@@ -103,9 +103,9 @@ def test_a_crafted_share_request_opens_no_tunnel(console, client, monkeypatch):
     monkeypatch.setattr(viser._viser, "ViserTunnel", lambda *a, **k: created.append(a))
     wc, _ = client
     threads_before = {t.ident for t in threading.enumerate()}
-    refused = refused_share_requests()
+    refused = console.gate.refused_share_requests
     wc.send({"type": "ShareUrlRequest"})
-    assert wait_for(lambda: refused_share_requests() == refused + 1, 3.0)
+    assert wait_for(lambda: console.gate.refused_share_requests == refused + 1, 3.0)
     time.sleep(0.5)  # viser's own handler would have submitted request_share_url to its pool by now
     assert created == []
     assert console.server._share_tunnel is None
@@ -126,8 +126,8 @@ def test_read_only_tab_is_refused_controls_but_may_estop(console, client):
     assert wait_for(lambda: console.runtime.snapshot.estopped, 2.0), "E-STOP works for every client"
 
 
-def test_token_unlocks_the_controls_for_that_tab(scene, tmp_path, make_runtime):
-    c = Console(scene, make_runtime, host="127.0.0.1", port=0, save_dir=tmp_path)
+def test_token_unlocks_the_controls_for_that_tab(scene, tmp_path, make_setup):
+    c = Console(scene, make_setup, host="127.0.0.1", port=0, save_dir=tmp_path, runs_dir=tmp_path)
     c.access = Access("192.0.2.1", token="s3cret-token")  # the gate as off loopback, still bound to 127.0.0.1
     c.start()
     wc = WireClient(c.port)

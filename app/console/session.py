@@ -1,0 +1,173 @@
+"""The console's session: it owns the runtime, scene loading and saving, the command inbox, the E-STOP latch and the
+event log. Views and panels talk to it through the methods below, and never hold a runtime themselves.
+
+Why a session and not the console's view: a scene reload replaces the runtime. Callbacks that looked up "the
+runtime" could reach the one shutting down, and an E-STOP pressed during the reload was lost while the new runtime
+started un-stopped. The latch (``app.estop.EStopLatch``) now belongs to the session, and every runtime it builds
+reads that same latch, so a press at any moment holds the robot until a deliberate reset, across reloads.
+
+Threads: ``estop`` may be called from any thread (viser's event loop calls it directly, nothing queued ahead of it);
+``submit``, ``teleop`` likewise (they only queue). ``load_scene`` and ``save_scene`` run on the console's updater
+thread. The runtime reference is swapped under ``_swap``; readers take it once per call.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from app.console.scenefile import save_path, scene_to_toml, write_atomically
+from app.estop import EStopLatch
+from app.events import EventKind, EventLog, session_dir
+from app.pipeline import OperatorCommand, ResetEStop, Snapshot
+from app.runtime import LoopStats, Runtime, Setup
+from core.errors import ViewpointError
+from core.scene import SCENES_DIR, Scene, parse_scene
+from core.scene import load_scene as read_scene
+
+log = logging.getLogger("viewpoint")
+
+
+@dataclass(frozen=True, slots=True)
+class Outcome:
+    """What a save or load did: ``ok``, a one-line ``message`` for the operator, and the file involved."""
+
+    ok: bool
+    message: str
+    path: Path | None = None
+
+
+class Session:
+    """One operator session: a runtime at a time, one latch and one event log for all of them.
+
+    ``make_setup(scene)`` builds the robot, bearing source and world for a scene with the command-line options, so a
+    scene loaded from the console runs on the same set-up as the first. ``runs_dir`` holds
+    ``<UTC time>-<scene>/events.jsonl``; ``save_dir`` the operator's saved scenes.
+    """
+
+    def __init__(
+        self,
+        scene: Scene,
+        make_setup: Callable[[Scene], Setup],
+        save_dir: Path | None = None,
+        runs_dir: Path | None = None,
+    ):
+        self.make_setup = make_setup
+        self.scene = scene
+        self.save_dir = save_dir if save_dir is not None else Path.cwd() / "runs" / "scenes"
+        runs = runs_dir if runs_dir is not None else Path.cwd() / "runs"
+        self.dir = session_dir(runs, scene.name, _dt.datetime.now(_dt.timezone.utc))
+        self.events = EventLog(self.dir / "events.jsonl")
+        self.latch = EStopLatch()
+        self.scene_names = sorted(p.stem for p in SCENES_DIR.glob("*.toml"))
+        self._runtime = self._build(scene)
+        self.events.record(EventKind.SESSION, f"session opened on scene {scene.name}", scene=scene.name)
+
+    def _build(self, scene: Scene) -> Runtime:
+        return Runtime(self.make_setup(scene), latch=self.latch, events=self.events)
+
+    # ---- what views read
+
+    @property
+    def runtime(self) -> Runtime:
+        """The running runtime (tests and benchmarks read its stages; views use the methods below)."""
+        return self._runtime
+
+    @property
+    def snapshot(self) -> Snapshot | None:
+        return self._runtime.snapshot
+
+    def stats(self) -> dict[str, LoopStats]:
+        return self._runtime.stats()
+
+    @property
+    def notes(self) -> tuple[str, ...]:
+        return self._runtime.setup.notes
+
+    @property
+    def simulated(self) -> bool:
+        return self._runtime.setup.world is not None
+
+    @property
+    def vision(self) -> Any:
+        """The vision bearing source (its ``status`` holds the camera views), or None on ideal bearings."""
+        return self._runtime.setup.vision
+
+    # ---- what panels do (any thread)
+
+    def estop(self, who: str) -> None:
+        """Engage the latch now; the control stage commands zero on its next cycle, whatever runtime is running."""
+        if self.latch.engage("E-STOP pressed", who):
+            self.events.record(EventKind.ESTOP, f"E-STOP pressed by {who}", source=who)
+
+    def reset_estop(self, who: str) -> None:
+        self.events.record(EventKind.OPERATOR, f"Reset E-STOP by {who}", source=who)
+        self._runtime.submit(ResetEStop())
+
+    def submit(self, command: OperatorCommand, who: str) -> bool:
+        """Queue an operator command for the control stage (logged with who sent it)."""
+        self.events.record(EventKind.OPERATOR, f"{type(command).__name__} by {who}", source=who,
+                           command=repr(command)[:200])
+        return self._runtime.submit(command)
+
+    def teleop(self, v: float, omega: float) -> None:
+        self._runtime.teleop(v, omega)
+
+    def refused(self, who: str, why: str) -> None:
+        self.events.record(EventKind.REFUSED, why, source=who)
+
+    # ---- scene files (updater thread)
+
+    def save_scene(self, file_name: str, who: str) -> Outcome:
+        """Write the edited map and current settings as a scene file under ``save_dir``, atomically; it must load
+        back. A failure leaves any earlier file of that name untouched."""
+        try:
+            path = save_path(self.save_dir, file_name)
+            snap = self.snapshot
+            settings = snap.settings if snap is not None else self.scene.planner
+            occupied = snap.occupied if snap is not None else self.scene.obstacle_mask()
+            text = scene_to_toml(self.scene, occupied, settings, name=path.stem)
+            parse_scene(text, source=path)  # refuse to write a file that would not load back
+            write_atomically(path, text)
+        except (ViewpointError, OSError) as exc:
+            message = _one_line(exc)
+            self.events.record(EventKind.REFUSED, f"save refused: {message}", source=who)
+            return Outcome(False, message)
+        self.events.record(EventKind.OPERATOR, f"scene saved to {path} by {who}", source=who, path=str(path))
+        return Outcome(True, str(path), path)
+
+    def load_scene(self, name_or_path: str, who: str) -> Outcome:
+        """Replace the running scene. A bad file changes nothing. The latch carries over: E-stopped stays E-stopped."""
+        try:
+            scene = read_scene(name_or_path.strip())
+            runtime = self._build(scene)
+        except (ViewpointError, OSError) as exc:
+            message = _one_line(exc)
+            self.events.record(EventKind.REFUSED, f"load refused: {message}", source=who)
+            return Outcome(False, message)
+        old = self._runtime
+        old.stop()
+        self.scene, self._runtime = scene, runtime
+        runtime.start()
+        self.events.record(EventKind.SESSION, f"scene {scene.name} loaded by {who}", source=who, scene=scene.name)
+        return Outcome(True, scene.name, scene.source)
+
+    # ---- lifecycle
+
+    def start(self) -> None:
+        self._runtime.start()
+
+    def stop(self) -> None:
+        try:
+            self._runtime.stop()
+        finally:
+            self.events.record(EventKind.SESSION, "session closed")
+            self.events.close()
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__

@@ -1,0 +1,52 @@
+"""The E-STOP latch: engaged by anyone at any moment, released only by a deliberate reset.
+
+The latch is an object of its own, not a flag inside one runtime, so the console's session can hand the same latch
+to every runtime it builds: an E-STOP pressed while a scene reloads holds the runtime that is shutting down and the
+one that starts. The control stage reads ``engaged`` every cycle, before anything else, and commands zero while it is
+set; no queue sits between a press and that read, so nothing queued ahead of it (or a full queue) can delay it.
+
+Thread safety: ``engage`` and ``reset`` take a lock; ``engaged`` reads one attribute (atomic in CPython).
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True, slots=True)
+class LatchState:
+    """Why the latch holds: ``reason`` (one line), ``source`` (who engaged it: "operator", "bumper", ...)."""
+
+    reason: str
+    source: str
+
+
+class EStopLatch:
+    """Engaged until ``reset``; engaging an engaged latch keeps the first reason (the one that stopped the robot)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._state: LatchState | None = None
+
+    @property
+    def engaged(self) -> bool:
+        return self._state is not None
+
+    @property
+    def state(self) -> LatchState | None:
+        return self._state
+
+    def engage(self, reason: str, source: str = "operator") -> bool:
+        """Latch; True if this call engaged it (False if it already held)."""
+        with self._lock:
+            if self._state is not None:
+                return False
+            self._state = LatchState(reason, source)
+            return True
+
+    def reset(self) -> LatchState | None:
+        """Release; returns what held it (None if it was not engaged)."""
+        with self._lock:
+            state, self._state = self._state, None
+            return state
