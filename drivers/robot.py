@@ -76,7 +76,7 @@ def command_fault(command: Command, max_v: float, max_omega: float) -> str | Non
         try:
             values.append(float(value))
         except OverflowError:  # an int beyond float range
-            values.append(math.inf if value > 0 else -math.inf)
+            values.append(math.inf if int(value) > 0 else -math.inf)
     v, omega = values
     text = f"refused command v={v:.6g} omega={omega:.6g}"
     if not (math.isfinite(v) and math.isfinite(omega)):

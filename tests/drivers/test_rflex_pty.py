@@ -1,5 +1,6 @@
 """RflexRobot against the simulated base on a real pseudo-terminal, through real pyserial: start-up, driving,
-status, sonar, faults, LINK LOST and reconnect, the host watchdog and the base's own failsafe, shutdown."""
+status, sonar, line faults, LINK LOST and reconnect, the host watchdog and the base's own failsafe, shutdown; and
+the latched faults: a refused command and a bumper contact stop the base and hold until ``clear_fault()``."""
 
 from __future__ import annotations
 
@@ -16,8 +17,9 @@ from core.errors import LinkError
 from core.messages import Command, Pose2D
 from drivers.rflex.config import ATRV_MINI
 from drivers.rflex.driver import RflexRobot
-from drivers.rflex.protocol import brake, odometry, velocity_commands
-from drivers.rflex.sim_base import FaultConfig, SimRflexBase
+from drivers.rflex.framing import Frame
+from drivers.rflex.protocol import DioOp, Port, brake, dio, odometry, velocity_commands
+from drivers.rflex.sim_base import LOG_FRAMES, FaultConfig, SimRflexBase, SimRflexModel
 
 STARTUP_OPS = [(2, 34), (5, 0), (2, 10), (2, 12), (2, 7), (2, 7), (4, 0), (1, 1)]
 SHUTDOWN_OPS = [(2, 7), (2, 7), (2, 11), (2, 10), (2, 34), (5, 0), (4, 0)]
@@ -283,3 +285,129 @@ def test_close_sends_the_shutdown_sequence(make_base) -> None:
     wait_for(lambda: ops(base)[-len(SHUTDOWN_OPS):] == SHUTDOWN_OPS, 1.0, "the shutdown sequence at the base")
     assert base.brake_on()
     assert not robot.status().link_ok
+
+
+# --- latched faults: refused commands and bumpers ---
+
+FRONT = ATRV_MINI.bumper_panels[0][0]
+
+
+def moving_commands_after(base: SimRflexBase, since: float) -> list:
+    return [cmd for t, cmd in base.motion_commands() if t > since and cmd.magnitude != 0]
+
+
+def keep_sending(robot: RflexRobot, v: float, seconds: float) -> None:
+    """Send ``v`` at 50 Hz for ``seconds``, as the runtime's control loop would."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        robot.send(Command(v, 0.0, time.monotonic()))
+        time.sleep(0.02)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1e300, 2.0 * ATRV_MINI.max_v_mps], ids=repr)
+def test_a_refused_command_stops_the_base_and_latches(make_base, make_robot, bad: float) -> None:
+    """Before: ``min(max_v, nan)`` is max_v, so NaN drove the base at +1.3 m/s. Now it is a stop and a fault."""
+    base = make_base()
+    robot = make_robot(base.path)
+    drive_until(robot, (0.5, 0.0), lambda p: p.x > 0.1)
+    refused_at = time.monotonic()
+    robot.send(Command(bad, 0.0, refused_at))
+    wait_for(lambda: base.velocity() == (0.0, 0.0), 2.0, "the base at rest")
+    fault = robot.status().fault
+    assert fault.startswith("refused command v=") and "\n" not in fault
+    assert moving_commands_after(base, refused_at + 0.05) == []  # nothing but stops since
+    top = round(ATRV_MINI.max_v_mps * ATRV_MINI.ticks_per_m)
+    assert all(cmd.magnitude < top for _, cmd in base.motion_commands())  # never full speed
+    keep_sending(robot, 0.5, 0.4)  # valid commands are ignored while the fault holds
+    assert moving_commands_after(base, refused_at + 0.05) == [] and robot.status().fault == fault
+    robot.clear_fault()
+    assert robot.status().fault == ""
+    cleared_at = time.monotonic()
+    drive_until(robot, (0.5, 0.0), lambda p: base.velocity()[0] > 0.1)
+    assert moving_commands_after(base, cleared_at)
+
+
+def test_bumper_contact_stops_at_once_latches_and_relatches_on_a_new_edge(make_base, make_robot) -> None:
+    base = make_base()
+    robot = make_robot(base.path)
+    wait_for(lambda: robot.status().bumper is False, 1.0, "the first DIO report")
+    drive_until(robot, (0.5, 0.0), lambda p: base.velocity()[0] > 0.45)
+    pressed_at = time.monotonic()
+    base.set_bumper(0x0003, FRONT)
+    latency = wait_for(lambda: robot.status().fault, 1.0, "the bumper fault")
+    status = robot.status()
+    assert status.fault == "bumper contact (front)" and status.bumper is True
+    # The driver stops the base itself, at once: the next motion frame after the press is a zero, well before
+    # the watchdog's next period, and while the runtime keeps commanding forwards.
+    keep_sending(robot, 0.5, 0.3)
+    first_after = next(cmd for t, cmd in base.motion_commands() if t > pressed_at)
+    assert first_after.magnitude == 0
+    stop_at = next(t for t, cmd in base.motion_commands() if t > pressed_at and cmd.axis == 0)
+    assert stop_at - pressed_at < 0.05 + JITTER_S
+    assert moving_commands_after(base, stop_at) == []
+    wait_for(lambda: base.velocity() == (0.0, 0.0), 2.0, "the base at rest")
+    print(f"\nbumper: fault in status after {latency * 1e3:.0f} ms, stop at the base after "
+          f"{(stop_at - pressed_at) * 1e3:.0f} ms")
+
+    # The reset works with the bumper still pressed, so the operator can drive away.
+    robot.clear_fault()
+    assert robot.status().fault == "" and robot.status().bumper is True
+    keep_sending(robot, -0.3, 0.5)
+    assert base.velocity()[0] < 0.0 and robot.status().fault == ""
+
+    # A release and a new contact latch again.
+    base.set_bumper(0, FRONT)
+    wait_for(lambda: robot.status().bumper is False, 1.0, "the release")
+    assert robot.status().fault == ""
+    base.set_bumper(0x0001, ATRV_MINI.bumper_panels[1][0])
+    wait_for(lambda: robot.status().fault, 1.0, "the second fault")
+    assert robot.status().fault == "bumper contact (rear)"
+    wait_for(lambda: base.velocity() == (0.0, 0.0), 2.0, "the base at rest again")
+
+
+def test_bits_outside_the_bumper_mask_and_other_addresses_are_not_contacts(make_base, make_robot) -> None:
+    base = make_base()
+    robot = make_robot(base.path)
+    wait_for(lambda: robot.status().bumper is False, 1.0, "the first DIO report")
+    base.set_bumper(0x0FF0, FRONT)  # above the panel's corner bits
+    time.sleep(0.3)
+    assert robot.status().fault == "" and robot.status().bumper is False
+
+
+def test_a_base_that_starts_pressed_is_held_from_the_first_report(make_base, make_robot) -> None:
+    base = make_base()
+    base.set_bumper(0x0008, FRONT)
+    robot = make_robot(base.path)
+    wait_for(lambda: robot.status().fault, 1.0, "the fault")
+    assert robot.status().fault == "bumper contact (front)"
+    keep_sending(robot, 0.5, 0.3)
+    assert base.velocity() == (0.0, 0.0)
+
+
+def test_dio_reports_are_requested_at_start_up_and_stopped_at_shutdown(make_base) -> None:
+    base = make_base()
+    robot = RflexRobot(base.path)
+    assert robot.wait_link(2.0)
+    robot.close()
+    wait_for(lambda: len([f for _, f in base.received() if (f.port, f.opcode) == (Port.DIO, DioOp.REPORTS_REQ)]) == 2,
+             1.0, "DIO on and off at the base")
+    on, off = [f.raw for _, f in base.received() if (f.port, f.opcode) == (Port.DIO, DioOp.REPORTS_REQ)]
+    assert (on, off) == (dio(True, ATRV_MINI), dio(False, ATRV_MINI))
+    assert on == bytes.fromhex("1B 02 05 00 00 04 00 01 86 A0 26 1B 03")
+    assert off == bytes.fromhex("1B 02 05 00 00 04 00 00 00 00 01 1B 03")
+
+
+def test_the_simulated_base_keeps_a_bounded_frame_log() -> None:
+    model = SimRflexModel(ATRV_MINI)
+    for k in range(LOG_FRAMES + 100):
+        model.receive(Frame(Port.MOT, 10), k * 1e-3)
+    assert len(model.log) == LOG_FRAMES
+    assert model.log[0][0] == pytest.approx(100e-3)  # the oldest frames went, the newest stayed
+
+
+def test_set_bumper_refuses_unknown_panels_and_wide_values() -> None:
+    model = SimRflexModel(ATRV_MINI)
+    with pytest.raises(ValueError, match="DIO address"):
+        model.set_bumper(1, 0x31)
+    with pytest.raises(ValueError, match="16 bits"):
+        model.set_bumper(0x10000)
