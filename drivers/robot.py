@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import sys
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -73,10 +74,7 @@ def command_fault(command: Command, max_v: float, max_omega: float) -> str | Non
     for name, value in (("v", getattr(command, "v", None)), ("omega", getattr(command, "omega", None))):
         if isinstance(value, bool) or not isinstance(value, numbers.Real):
             return f"refused command: {name} is not a number ({type(value).__name__})"
-        try:
-            values.append(float(value))
-        except OverflowError:  # an int beyond float range
-            values.append(math.inf if int(value) > 0 else -math.inf)
+        values.append(_as_float(value))
     v, omega = values
     text = f"refused command v={v:.6g} omega={omega:.6g}"
     if not (math.isfinite(v) and math.isfinite(omega)):
@@ -86,3 +84,10 @@ def command_fault(command: Command, max_v: float, max_omega: float) -> str | Non
     if abs(omega) > max_omega * (1.0 + LIMIT_TOLERANCE):
         return f"{text}: |omega| above {max_omega:g} rad/s"
     return None
+
+
+def _as_float(value: numbers.Real) -> float:
+    """``value`` as a float; an int beyond the float range (``float()`` would raise) as the infinity of its sign."""
+    if isinstance(value, int) and abs(value) > sys.float_info.max:
+        return math.inf if value > 0 else -math.inf
+    return float(value)
