@@ -92,13 +92,15 @@ class SolvedObjective:
 @dataclass(frozen=True, slots=True)
 class Decision:
     """One evaluation of the tree: the leaf, the world velocity to follow (m/s), the descent direction that the
-    base must respect (unit vector or None), the Lyapunov value V and which field defines it."""
+    base must respect (unit vector or None), the Lyapunov value V and which field defines it. ``reason`` says what
+    was wrong for a ``Leaf.FAULT`` decision, and is empty otherwise."""
 
     leaf: Leaf
     velocity: tuple[float, float]
     descent: tuple[float, float] | None
     lyapunov: float
     running: str
+    reason: str = ""
 
 
 def _reuse(previous: tuple[float, float] | None) -> tuple[float, float]:

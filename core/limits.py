@@ -165,6 +165,26 @@ CLI_LIMITS: dict[str, Limit] = {
 }
 
 
+#: Relative slack on the base limits in :func:`velocity_problem`: a command computed exactly at a limit may round a
+#: few ulps above it, which is not a fault.
+VELOCITY_TOLERANCE = 1e-9
+
+
+def velocity_problem(v: object, omega: object, max_speed: float, max_turn_rate: float) -> str | None:
+    """None if the command ``(v, omega)`` (m/s, rad/s) is finite and within the base's limits, else what is wrong.
+
+    Checked, not clamped: NaN slips through any min/max clamp (``min(1.3, nan)`` is 1.3), and a value out of range
+    means the stage that computed it is broken. Limits that are themselves not finite refuse every command.
+    """
+    for name, value, most, unit in (("v", v, max_speed, "m/s"), ("omega", omega, max_turn_rate, "rad/s")):
+        number = as_float(value)
+        if number is None or not math.isfinite(number):
+            return f"{name} must be a finite number, got {shown(value)}"
+        if not abs(number) <= most * (1.0 + VELOCITY_TOLERANCE):
+            return f"|{name}| must be at most {most:g} {unit}, got {number:g}"
+    return None
+
+
 def apply_settings(spec: PlannerSpec, changes: Mapping[str, object]) -> PlannerSpec:
     """``spec`` with ``changes`` (PlannerSpec field name -> new value) applied, all or nothing.
 
