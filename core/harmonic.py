@@ -6,87 +6,111 @@ On the FREE cells of an int8 label map (``core.grid``: FREE, OBSTACLE, GOAL; arr
 5-point Laplace equation with Dirichlet values at every non-free cell: ``phi = 1`` on obstacles and ``phi = 0`` on
 goals, the paper's convention. Cells outside the grid count as obstacles, so the map border is a wall.
 
-Why v, and why the solver looks the way it does
------------------------------------------------
+Why v, and why relative accuracy
+--------------------------------
 * ``phi`` sits just below 1 far from the goal; on an office map of 32-cell rooms ``1 - phi`` falls by ~2.5 decades
   per room, far below float64 resolution at 1.0. So the unknown is ``v = 1 - phi`` (goal 1, obstacle 0), whose
   floating point is relative near 0. ``phi`` is derived from ``v`` and may round to exactly 1.0; ``v`` is the field
   to descend on.
-* Because ``v`` spans hundreds of decades, accuracy and convergence are measured *relatively*, cell by cell: the
-  solver stops when no cell changed by more than ``tol`` times its own value in a sweep. A cell still at 0 that
-  becomes positive has an infinite relative change, so the test cannot pass before the solution front has reached
-  every goal-connected cell; no separate sweep floor is needed for information to cross the grid.
-* The iteration is red-black SOR (consistently ordered, so Young's theory applies) with ``omega`` from the Jacobi
-  spectral radius of the *masked* operator, ``omega = 2 / (1 + sqrt(1 - rho_J**2))``. ``rho_J`` is the largest
-  eigenvalue of the (symmetric) masked Jacobi matrix, found by a short Lanczos run that costs a few dozen sweeps.
-  Obstacles make it markedly smaller than for an empty box, and the textbook omega of the box is not just slower
-  here: on the 256**2 office map it never met the relative test (still 7 decades off after 6000 sweeps), while the
-  estimated omega (1.83) converges in ~530 sweeps.
+* Because ``v`` spans hundreds of decades (158 on the 1024**2 office map), accuracy and convergence are measured
+  *relatively*, cell by cell: an iteration stops when no cell changed by more than ``tol`` times its own value. A
+  cell revived from 0 counts as a change of at least 1, so the test cannot pass before every goal-connected cell is
+  positive. Off-the-shelf solvers test an absolute residual instead: pyamg on the ``v`` form returns zero or
+  negative ``v`` on most of a 1024**2 office map.
+* Free cells in a component that contains no goal get ``v = 0`` (``phi = 1``) exactly and are not iterated (a
+  flood fill from the goals finds them), so they can neither stall the stopping test nor count as a failure.
+* Values below ``1e-300`` are flushed to 0: subnormal arithmetic is ~10x slower. That is the documented floor.
+
+Method "multigrid" (the default): multiplicative aggregation multigrid
+-----------------------------------------------------------------------
+The aggregation/disaggregation method for Markov chains, on the 2x2 blocks of the grid (``core.harmonic_mg``):
+
+* *Coarse operators from positive terms only.* With the current iterate ``x`` as weights, ``v_k = x_k y_B`` for the
+  cells ``k`` of block ``B``; summing the block's equations gives a coarse equation for ``y`` whose diagonal is the
+  block's leak to walls and goals plus its couplings out of the block, all ``x``-weighted sums of positive terms.
+  Nothing is subtracted, so the coarse equations keep full relative precision however many decades ``x`` spans
+  (the usual residual-correction multigrid subtracts ``A x`` from ``b`` and loses everything below ``1e-16 * b``).
+* *Multiplicative correction.* Each fine cell is multiplied by its block's coarse factor ``y`` (near 1 once
+  converged), so a correction is relative, never pushes a positive value to 0 or below, and a fixed point of the
+  cycle is a fixed point of its Gauss-Seidel smoother, i.e. the exact solution.
+* *Smoother: red-black Gauss-Seidel* (omega = 1), one sweep before and one after the coarse correction, in W-cycles
+  (two coarse cycles per level; the coarsest level, at most 2x2, is smoothed to 1e-12). Gauss-Seidel has a
+  nonnegative error propagator, so rounding noise is damped like the solution itself and needs no special guard;
+  over-relaxed (SOR) smoothing measured worse.
+* *Over-correction.* A block-constant correction under-corrects smooth errors; raising the fine-level factor to the
+  power 1.8 (``y ** 1.8``) cut the cycles on the 256**2 office map from 46 to 22 (power 2 needs 29 there). Raising
+  it on the coarse levels as well diverged on office maps (the prototype's finding).
+* *Start.* A cold start is ``v = 1`` on every goal-connected cell (the maximum principle's upper bound): positive,
+  which the multiplicative correction needs, and the first cycle skips its pre-smoothing sweep, so the coarse
+  levels see the map before any fine work is done. Starting from a full-multigrid pass down the hierarchy (coarse
+  solves with geometric weights first) was measured and saved nothing: the geometric coarse problems leak through
+  walls and leave errors of ~50 decades on the 1024**2 office map, the same as the plain start after one cycle.
+* *Stopping test.* A cycle's relative change is bounded by the sum of its pre-smoothing change, its largest
+  correction ``|y ** 1.8 - 1|`` and its post-smoothing change, each a per-cell maximum computed inside the kernels
+  (no copy of the iterate, no separate convergence pass). The solve stops once that bound is ``<= tol``. The cycle
+  contracts the error by ~0.35 (256**2) to ~0.5 (1024**2) per cycle, so the remaining relative error is about
+  ``tol``: at ``tol = 1e-8`` the measured error against a direct solve is below ``5e-9`` decades on every map.
+* *Threads.* Kernels are serial ``njit(nogil=True)``: on the shared 2-core machine a second thread did not pay.
+
+Method "sor": red-black SOR (``core.harmonic_sor``), the user's original design, kept selectable
+-------------------------------------------------------------------------------------------------
+* ``omega`` comes from the Jacobi spectral radius of the *masked* operator, ``omega = 2 / (1 + sqrt(1 - rho_J**2))``,
+  ``rho_J`` from a short Lanczos run that costs a few dozen sweeps. Obstacles make it markedly smaller than for an
+  empty box, and the textbook omega of the box never met the relative test on the 256**2 office map.
+* ``omega`` is estimated for the labels being solved, also on a warm start. Reusing the previous field's ``omega``
+  was the cause of a reported 2600-sweep warm office solve (5x a cold one): when the previous objective had many
+  more goal cells (a smaller ``rho_J``), its ``omega`` is far below the optimum for the new labels, and SOR is very
+  sensitive to an ``omega`` below the optimum (measured on the 256**2 office map: 2174 sweeps warm with the stale
+  ``omega`` 1.64, against 534 cold with the estimated 1.83).
 * Over-relaxation has two known failure modes on ``v``, and both are removed:
 
   - *Overshoot below zero.* A cell may never lose more than half its value in one update (projection onto
     ``[v_old / 2, 1]``). Positive values stay positive, the bound is inactive at the solution, and fixed points of
     the projected iteration are exactly the solution, so it only affects the transient.
-  - *A rounding-noise floor.* Converged cells keep flipping by an ulp each sweep. SOR's error propagator has
-    negative entries, so it carries such noise from large-v regions into regions with v 100 decades smaller
-    without the attenuation the true solution has there; measured on the 1024**2 office map this left ~10 decades
-    of error at omega = 1.8 however long it ran. Updates smaller than a few ulps (``_STILL_ULPS``) are therefore not
-    written: converged regions become exactly stationary, the noise source disappears, and the far field
-    converges to ~1e-13 relative error (the cost is a residual of a few ulps per cell, the same as rounding).
+  - *A rounding-noise floor.* SOR's error propagator has negative entries, so it carries ulp-sized flips of
+    converged cells from large-v regions into regions with v 100 decades smaller; measured on the 1024**2 office
+    map this left ~10 decades of error at omega = 1.8. Updates smaller than a few ulps are therefore not written:
+    converged regions become exactly stationary and the far field converges to ~1e-13 relative error.
 
-* Free cells in a component that contains no goal get ``v = 0`` (``phi = 1``) exactly and are not iterated (a
-  flood fill from the goals finds them), so they can neither stall the stopping test nor count as a failure.
+* It needs 474-1734 sweeps where the multigrid needs 20-40 cycles, because the relative error injected near the
+  goal crosses the map as a signed SOR transient before it decays; warm starts barely shorten that transient.
 
-Guarantees of a converged field (``converged=True``): ``0 <= v <= 1``; ``v > 0`` on every goal-connected free cell
-whose exact value is above ~1e-300 (float64 underflow below that); ``v`` agrees with a direct solve to a relative
-error of about ``tol / (1 - (omega - 1))`` per cell; hence every goal-connected free cell has a 4-neighbour with
-strictly larger ``v`` wherever the exact field's neighbour gap exceeds that error (always, near walls, where it is
-at least a third of the cell's value).
-
-Cost, and what a warm start can and cannot save
------------------------------------------------
-Relative accuracy everywhere costs more sweeps than the usual absolute test (max-update < 1e-8), which leaves the
-far field of an office map meaningless: a relative error injected near the goal travels outwards as a signed SOR
-transient before it decays, so the far field is final only once that transient has crossed the map. Moving the goal
-changes every far-field value by a finite factor, so a warm start after a goal move saves only a few per cent of
-the sweeps; re-solving an unchanged map from its previous field takes 1-16 sweeps (measured, 64**2 to 256**2).
-Point iterations that contract relative errors monotonically (Gauss-Seidel, omega <= 1) were measured too: they are
-10x slower.
+Guarantees of a converged field (``converged=True``), both methods: ``0 <= v <= 1``; ``v > 0`` on every
+goal-connected free cell whose exact value is above ~1e-300; ``v`` agrees with a direct solve to a relative error
+of about ``tol`` per cell (multigrid) or ``tol / (2 - omega)`` (SOR); hence every goal-connected free cell has a
+4-neighbour with strictly larger ``v`` wherever the exact field's neighbour gap exceeds that error (always, near
+walls, where it is at least a third of the cell's value). NaN never passes a stopping test.
 
 Warm starts
 -----------
 ``init`` (a previous :class:`HarmonicField`, or its ``v`` array) only seeds the iteration. Its values are used on the
-cells that are free and goal-connected *now*; cells that are now obstacles, goals or cut off from every goal are
-reset to their exact values (0, 1, 0), and seeded values are clipped to ``[0, 1]``. Nothing in the solver relies on
-starting below the solution (it is not a monotone-from-below scheme), and the stopping test is the same relative
-per-cell test as for a cold start, so a stale or even wildly wrong seed can only cost sweeps, never change the
-answer beyond ``tol``. A seed with NaN or inf on a free cell is rejected: it would mean the caller's state is
-corrupt, and silently discarding it would hide that.
+cells that are free and goal-connected *now*, clipped to ``[0, 1]``; cells that are now obstacles, goals or cut off
+from every goal are reset to their exact values (0, 1, 0). For the multigrid, seeded cells at 0 (former obstacles,
+newly connected regions) start at 1 like a cold start, since a multiplicative correction cannot lift a zero. The
+stopping test is the same relative per-cell test as for a cold start, so a stale or even wildly wrong seed can
+only cost iterations, never change the answer beyond ``tol``. A seed with NaN or inf on a free cell is rejected:
+it would mean the caller's state is corrupt, and silently discarding it would hide that.
 """
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
+from typing import Literal
 
 import numba
 import numpy as np
 
+from core import harmonic_mg, harmonic_sor
+from core.errors import ViewpointError
 from core.grid import FREE, GOAL, LABEL_DTYPE, OBSTACLE
 
-# An update below this many rounding errors of the SOR formula (whose terms sum to (2 omega - 1) v) is treated as
-# noise and not written.
-_STILL_ULPS = 8.0
+Method = Literal["multigrid", "sor"]
+METHODS: tuple[str, ...] = ("multigrid", "sor")
 
-# Values below this are flushed to 0: subnormal arithmetic is ~10x slower, and the cold-start front would otherwise
-# drag a tail of subnormals across the grid. It is the documented floor of v.
-_TINY = 1e-300
 
-# Lanczos iterations for rho_J: minimum, maximum, and how often the Ritz value is checked for convergence.
-_LANCZOS_MIN = 20
-_LANCZOS_MAX = 200
-_LANCZOS_STEP = 10
+class HarmonicInputError(ViewpointError, ValueError):
+    """Bad labels, seed or option passed to :func:`solve` (a ValueError too, for callers that catch that)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -96,14 +120,20 @@ class HarmonicField:
     ``phi``: float64 ``(ny, nx)``, paper convention, 1 at obstacles and 0 at goals; far from goals it rounds to 1.0.
     ``v``: float64 ``(ny, nx)``, ``1 - phi`` without cancellation: 1 at goals, 0 at obstacles and at free cells with
     no goal in their component, strictly positive elsewhere (down to ~1e-300). Descend on this one.
-    ``sweeps``: red-black SOR sweeps performed (each updates every free cell once).
+    ``method``: ``"multigrid"`` or ``"sor"``, the method that ran.
+    ``cycles``: multigrid cycles performed (0 for SOR).
+    ``sweeps``: fine-grid sweeps performed (each updates every free cell once): the SOR sweeps, or the multigrid's
+    fine-level smoothing sweeps (two per cycle, one fewer on a cold start).
     ``converged``: the relative stopping test passed (never true if a value is NaN).
-    ``omega``: the relaxation factor used. ``max_update``: the largest relative change ``|dv| / v`` in the last sweep.
+    ``omega``: the relaxation factor of the fine sweeps (1.0 for the multigrid's Gauss-Seidel smoother).
+    ``max_update``: the largest relative change ``|dv| / v`` in the last sweep (SOR) or cycle (multigrid, a bound).
     ``seconds``: wall time of the solve, including the omega estimate. ``warm``: whether ``init`` seeded it.
     """
 
     phi: np.ndarray
     v: np.ndarray
+    method: str
+    cycles: int
     sweeps: int
     converged: bool
     omega: float
@@ -116,8 +146,8 @@ class HarmonicField:
 def _setup(labels: np.ndarray, v: np.ndarray, active: np.ndarray) -> int:
     """Write Dirichlet values into the padded ``v`` and mark goal-connected free cells in ``active``.
 
-    ``labels`` is ``(ny, nx)``; ``v`` and ``active`` are ``(ny + 2, nx + 2)`` with a zero (obstacle) border, and
-    ``v`` already holds the seed on free cells. Free cells with no goal in their 4-connected component are set to 0.
+    ``labels`` is ``(ny, nx)``; ``v`` and ``active`` are at least ``(ny + 2, nx + 2)`` with a zero (obstacle)
+    border, and ``v`` already holds the seed on free cells. Free cells with no goal in their 4-connected component are set to 0.
     Returns the number of active cells.
     """
     ny, nx = labels.shape
@@ -154,142 +184,6 @@ def _setup(labels: np.ndarray, v: np.ndarray, active: np.ndarray) -> int:
     return n_active
 
 
-@numba.njit(cache=True, nogil=True)
-def _jacobi_matvec(x: np.ndarray, active: np.ndarray, y: np.ndarray) -> None:
-    """``y = J x`` for the masked Jacobi matrix: a quarter of the sum of the active 4-neighbours, on active cells."""
-    ny = x.shape[0] - 2
-    nx = x.shape[1] - 2
-    for iy in range(1, ny + 1):
-        for ix in range(1, nx + 1):
-            if active[iy, ix]:
-                y[iy, ix] = 0.25 * (x[iy - 1, ix] + x[iy + 1, ix] + x[iy, ix - 1] + x[iy, ix + 1])
-
-
-@numba.njit(cache=True, nogil=True)
-def _top_eigenvalue(alpha: np.ndarray, beta: np.ndarray, m: int) -> float:
-    """Largest eigenvalue of the ``m x m`` symmetric tridiagonal (``alpha`` diagonal, ``beta`` off-diagonal).
-
-    Bisection on the Sturm count: the Jacobi spectrum lies in [-1, 1], so 60 halvings reach float64 resolution.
-    """
-    lo = -1.0
-    hi = 1.0
-    for _ in range(60):
-        x = 0.5 * (lo + hi)
-        above = 0
-        d = 1.0
-        for i in range(m):
-            off = beta[i - 1] * beta[i - 1] if i > 0 else 0.0
-            d = alpha[i] - x - (off / d if d != 0.0 else off / 1e-300)
-            if d > 0.0:
-                above += 1
-        if above > 0:
-            lo = x
-        else:
-            hi = x
-    return lo
-
-
-@numba.njit(cache=True, nogil=True)
-def _rho_jacobi(active: np.ndarray) -> float:
-    """Spectral radius of the masked Jacobi matrix (a quarter of the active-cell adjacency) by Lanczos.
-
-    Starts from the all-ones vector on active cells, which overlaps the positive Perron vector. No
-    reorthogonalisation: only the extreme Ritz value is wanted, and ghost copies do not move it. Stops once
-    ``1 - rho`` changes by less than 2 % over ``_LANCZOS_STEP`` steps, since omega depends on ``sqrt(1 - rho)``.
-    """
-    shape = active.shape
-    q = np.zeros(shape)
-    q_prev = np.zeros(shape)
-    w = np.zeros(shape)
-    alpha = np.zeros(_LANCZOS_MAX)
-    beta = np.zeros(_LANCZOS_MAX)
-    n = 0
-    for iy in range(shape[0]):
-        for ix in range(shape[1]):
-            if active[iy, ix]:
-                q[iy, ix] = 1.0
-                n += 1
-    if n == 0:
-        return 0.0
-    q /= math.sqrt(n)
-    b_prev = 0.0
-    gap_prev = np.inf
-    rho = 0.0
-    for k in range(_LANCZOS_MAX):
-        _jacobi_matvec(q, active, w)
-        a = 0.0
-        for iy in range(shape[0]):
-            for ix in range(shape[1]):
-                a += w[iy, ix] * q[iy, ix]
-        b = 0.0
-        for iy in range(shape[0]):
-            for ix in range(shape[1]):
-                t = w[iy, ix] - a * q[iy, ix] - b_prev * q_prev[iy, ix]
-                w[iy, ix] = t
-                b += t * t
-        b = math.sqrt(b)
-        alpha[k] = a
-        beta[k] = b
-        exhausted = b <= 1e-12
-        if exhausted or (k + 1 >= _LANCZOS_MIN and (k + 1) % _LANCZOS_STEP == 0):
-            rho = _top_eigenvalue(alpha, beta, k + 1)
-            gap = 1.0 - rho
-            if exhausted or abs(gap_prev - gap) <= 0.02 * gap:
-                return rho
-            gap_prev = gap
-        for iy in range(shape[0]):
-            for ix in range(shape[1]):
-                q_prev[iy, ix] = q[iy, ix]
-                q[iy, ix] = w[iy, ix] / b
-        b_prev = b
-    return rho
-
-
-@numba.njit(cache=True, nogil=True)
-def _sor(v: np.ndarray, active: np.ndarray, omega: float, tol: float, max_sweeps: int) -> tuple[int, bool, float]:
-    """Red-black SOR on the padded ``v`` over active cells until every relative update is ``<= tol``.
-
-    Returns ``(sweeps, converged, max_update)``; ``max_update`` is the largest ``|dv| / v`` of the last sweep. NaN
-    never passes the test (comparisons are written so that NaN fails them).
-    """
-    ny = v.shape[0] - 2
-    nx = v.shape[1] - 2
-    w4 = 0.25 * omega
-    keep = 1.0 - omega
-    still = _STILL_ULPS * np.finfo(np.float64).eps * (2.0 * omega - 1.0)
-    worst = np.inf
-    for sweep in range(max_sweeps):
-        ok = True
-        worst = 0.0
-        for color in range(2):
-            for iy in range(1, ny + 1):
-                for ix in range(1 + ((iy + color) & 1), nx + 1, 2):
-                    if active[iy, ix]:
-                        old = v[iy, ix]
-                        new = keep * old + w4 * (v[iy - 1, ix] + v[iy + 1, ix] + v[iy, ix - 1] + v[iy, ix + 1])
-                        if new < 0.5 * old:
-                            new = 0.5 * old
-                        elif new > 1.0:
-                            new = 1.0
-                        if new < _TINY:
-                            new = 0.0
-                        d = abs(new - old)
-                        if d <= still * old:
-                            continue
-                        v[iy, ix] = new
-                        if not (d <= tol * new):
-                            ok = False
-                        if not (d <= worst * new):
-                            worst = d / new if new > 0.0 else np.inf
-        if ok:
-            return sweep + 1, True, worst
-    return max_sweeps, False, worst
-
-
-def _omega_from_rho(rho: float) -> float:
-    """Young's optimal SOR factor for a consistently ordered matrix with Jacobi spectral radius ``rho``."""
-    rho = min(max(rho, 0.0), 1.0 - 1e-12)
-    return 2.0 / (1.0 + math.sqrt(1.0 - rho * rho))
 
 
 def _default_max_sweeps(shape: tuple[int, int]) -> int:
@@ -298,11 +192,50 @@ def _default_max_sweeps(shape: tuple[int, int]) -> int:
     return 20 * (shape[0] + shape[1]) + 2000
 
 
+def _default_max_cycles(shape: tuple[int, int]) -> int:
+    # Cycles needed grow slowly with the grid (22 at 256**2, 38 at 1024**2 on office maps); twenty levels' worth of
+    # margin keeps a pathological map from looping for minutes.
+    return 200 + 20 * max(shape).bit_length()
+
+
+def _check_labels(labels: np.ndarray) -> np.ndarray:
+    labels = np.asarray(labels)
+    if labels.dtype != LABEL_DTYPE:
+        raise HarmonicInputError(f"harmonic.solve: labels must be int8 (FREE/OBSTACLE/GOAL), got dtype {labels.dtype}")
+    if labels.ndim != 2:
+        raise HarmonicInputError(f"harmonic.solve: labels must be 2-D (ny, nx), got shape {labels.shape}")
+    if not np.isin(labels, (FREE, OBSTACLE, GOAL)).all():
+        raise HarmonicInputError("harmonic.solve: labels may only hold FREE (0), OBSTACLE (1) or GOAL (2)")
+    return np.ascontiguousarray(labels)
+
+
+def _check_count(name: str, value: object) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise HarmonicInputError(f"harmonic.solve: {name} must be an integer >= 0, got {value!r}")
+    return int(value)
+
+
+def _seed(init: HarmonicField | np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """The seed ``v`` ``(ny, nx)`` from ``init``, clipped to ``[0, 1]``; rejects a wrong shape, type or non-finite value."""
+    raw = init.v if isinstance(init, HarmonicField) else init
+    try:
+        seed = np.asarray(raw, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise HarmonicInputError(f"harmonic.solve: init must be a HarmonicField or a float array ({exc})") from None
+    if seed.shape != labels.shape:
+        raise HarmonicInputError(f"harmonic.solve: init has shape {seed.shape}, labels have {labels.shape}")
+    if not np.isfinite(seed[labels == FREE]).all():
+        raise HarmonicInputError("harmonic.solve: init holds NaN or inf on free cells")
+    return np.clip(seed, 0.0, 1.0)
+
+
 def solve(
     labels: np.ndarray,
     *,
     init: HarmonicField | np.ndarray | None = None,
+    method: Method = "multigrid",
     tol: float = 1e-8,
+    max_cycles: int | None = None,
     max_sweeps: int | None = None,
     omega: float | None = None,
 ) -> HarmonicField:
@@ -310,74 +243,81 @@ def solve(
 
     ``labels``: int8 ``(ny, nx)`` with FREE / OBSTACLE / GOAL, indexed ``[iy, ix]``; outside the grid is obstacle.
     ``init``: a previous :class:`HarmonicField` or a float ``v`` array ``(ny, nx)`` to warm-start from (default None,
-    a cold start from ``v = 0``). Only its values on cells that are free and goal-connected now are used, clipped to
-    ``[0, 1]``; it must be finite there (ValueError otherwise). If it is a HarmonicField and ``omega`` is None, its
-    ``omega`` is reused, which skips the Lanczos estimate (the map changes little between planning cycles).
-    ``tol``: relative stopping tolerance (default 1e-8): stop after the first sweep in which every cell changed by
-    at most ``tol * v``. The per-cell relative error is then about ``tol / (2 - omega)``. Must be in [1e-14, 1).
-    ``max_sweeps``: sweep budget (default None: ``20 * (ny + nx) + 2000``). Hitting it gives ``converged=False``.
-    ``omega``: SOR factor in (0, 2) (default None: Young's optimum from the masked operator's Jacobi spectral radius).
+    a cold start). Only its values on cells that are free and goal-connected now are used, clipped to ``[0, 1]``;
+    it must be finite on free cells.
+    ``method``: ``"multigrid"`` (default) or ``"sor"``.
+    ``tol``: relative stopping tolerance (default 1e-8): stop once no cell changed by more than ``tol * v`` in a
+    multigrid cycle or SOR sweep. Must be in [1e-14, 1).
+    ``max_cycles`` (multigrid only; default ``200 + 20 * bit_length(max(ny, nx))``) and ``max_sweeps`` (SOR only;
+    default ``20 * (ny + nx) + 2000``): the budget; hitting it gives ``converged=False``.
+    ``omega`` (SOR only): relaxation factor in (0, 2); default None, Young's optimum for these labels' masked
+    operator, estimated on every call (also on a warm start: a previous field's omega may be stale).
+    Bad input raises :class:`HarmonicInputError` (a ``ViewpointError``) with a one-line message.
     """
     t0 = time.perf_counter()
-    labels = np.asarray(labels)
-    if labels.dtype != LABEL_DTYPE:
-        raise ValueError(f"harmonic.solve: labels must be int8 (FREE/OBSTACLE/GOAL), got dtype {labels.dtype}")
-    if labels.ndim != 2:
-        raise ValueError(f"harmonic.solve: labels must be 2-D (ny, nx), got shape {labels.shape}")
-    if not np.isin(labels, (FREE, OBSTACLE, GOAL)).all():
-        raise ValueError("harmonic.solve: labels may only hold FREE (0), OBSTACLE (1) or GOAL (2)")
-    if not (1e-14 <= tol < 1.0):
-        raise ValueError(f"harmonic.solve: tol must be in [1e-14, 1), got {tol}")
-    if omega is not None and not (0.0 < omega < 2.0):
-        raise ValueError(f"harmonic.solve: omega must be in (0, 2), got {omega}")
-    if max_sweeps is None:
-        max_sweeps = _default_max_sweeps(labels.shape)
-    elif max_sweeps < 0:
-        raise ValueError(f"harmonic.solve: max_sweeps must be >= 0, got {max_sweeps}")
-    labels = np.ascontiguousarray(labels)
+    labels = _check_labels(labels)
+    if method not in METHODS:
+        raise HarmonicInputError(f"harmonic.solve: method must be one of {', '.join(METHODS)}, got {method!r}")
+    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not (1e-14 <= tol < 1.0):
+        raise HarmonicInputError(f"harmonic.solve: tol must be a number in [1e-14, 1), got {tol!r}")
+    if method == "multigrid" and (omega is not None or max_sweeps is not None):
+        raise HarmonicInputError("harmonic.solve: omega and max_sweeps apply to method 'sor' only")
+    if method == "sor" and max_cycles is not None:
+        raise HarmonicInputError("harmonic.solve: max_cycles applies to method 'multigrid' only")
+    if omega is not None and (isinstance(omega, bool) or not isinstance(omega, (int, float)) or not 0.0 < omega < 2.0):
+        raise HarmonicInputError(f"harmonic.solve: omega must be a number in (0, 2), got {omega!r}")
     ny, nx = labels.shape
 
-    v = np.zeros((ny + 2, nx + 2))
-    warm = init is not None
-    if warm:
-        if isinstance(init, HarmonicField):
-            seed = init.v
-            if omega is None:
-                omega = init.omega
-        else:
-            seed = np.asarray(init, dtype=np.float64)
-        if seed.shape != labels.shape:
-            raise ValueError(f"harmonic.solve: init has shape {seed.shape}, labels have {labels.shape}")
-        if not np.isfinite(seed[labels == FREE]).all():
-            raise ValueError("harmonic.solve: init holds NaN or inf on free cells")
-        v[1:-1, 1:-1] = np.clip(seed, 0.0, 1.0)
-    active = np.zeros((ny + 2, nx + 2), dtype=np.uint8)
+    storage = harmonic_mg.padded_shape(ny, nx)
+    v = np.zeros(storage)
+    seeded = init is not None
+    if seeded:
+        v[1 : ny + 1, 1 : nx + 1] = _seed(init, labels)
+    active = np.zeros(storage, dtype=np.uint8)
     n_active = _setup(labels, v, active)
 
-    if omega is None:
-        omega = _omega_from_rho(_rho_jacobi(active)) if n_active else 1.0
-    sweeps, converged, max_update = (0, True, 0.0) if n_active == 0 else _sor(v, active, omega, tol, max_sweeps)
+    cycles = 0
+    if method == "multigrid":
+        budget = _default_max_cycles(labels.shape) if max_cycles is None else _check_count("max_cycles", max_cycles)
+        inner = v[1 : ny + 1, 1 : nx + 1]
+        inner[(active[1 : ny + 1, 1 : nx + 1] == 1) & (inner <= 0.0)] = 1.0
+        omega = 1.0
+        if n_active == 0:
+            cycles, sweeps, converged, max_update = 0, 0, True, 0.0
+        else:
+            cycles, sweeps, converged, max_update = harmonic_mg.solve(labels, v, active, tol, budget, not seeded)
+    else:
+        budget = _default_max_sweeps(labels.shape) if max_sweeps is None else _check_count("max_sweeps", max_sweeps)
+        if omega is None:
+            omega = harmonic_sor.omega_from_rho(harmonic_sor.rho_jacobi(active)) if n_active else 1.0
+        if n_active == 0:
+            sweeps, converged, max_update = 0, True, 0.0
+        else:
+            sweeps, converged, max_update = harmonic_sor.sor(v, active, omega, tol, budget)
 
-    v = np.ascontiguousarray(v[1:-1, 1:-1])
+    v = np.ascontiguousarray(v[1 : ny + 1, 1 : nx + 1])
     v.setflags(write=False)
     phi = 1.0 - v
     phi.setflags(write=False)
     return HarmonicField(
         phi=phi,
         v=v,
+        method=method,
+        cycles=int(cycles),
         sweeps=int(sweeps),
         converged=bool(converged),
         omega=float(omega),
         max_update=float(max_update),
         seconds=time.perf_counter() - t0,
-        warm=warm,
+        warm=seeded,
     )
 
 
 def warmup() -> None:
-    """JIT-compile (or load from the numba cache) every kernel on a tiny grid, so no compilation happens later."""
-    labels = np.zeros((6, 6), dtype=LABEL_DTYPE)
+    """JIT-compile (or load from the numba cache) every kernel of both methods on a tiny grid."""
+    labels = np.zeros((6, 7), dtype=LABEL_DTYPE)
     labels[2, 3] = OBSTACLE
     labels[4, 4] = GOAL
-    field = solve(labels)
-    solve(labels, init=field)
+    for method in METHODS:
+        field = solve(labels, method=method)
+        solve(labels, init=field, method=method)

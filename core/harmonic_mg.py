@@ -1,0 +1,325 @@
+"""Multiplicative aggregation multigrid for ``v`` on the padded grid of :mod:`core.harmonic` (see its docstring).
+
+Every level holds the equation ``d_i u_i = wu_i u_up + wd_i u_down + wl_i u_left + wr_i u_right + g_i`` on a padded
+``(my + 2, mx + 2)`` grid (border and inactive cells have zero coefficients and ``u = 0``), with ``d_i = leak_i +``
+the couplings *out of* ``i`` into its neighbours' equations, so every coefficient is a sum of positive terms. Level 0
+is the fine grid itself and is never stored in that form: its couplings are the ``active`` mask (1 between active
+4-neighbours), ``d = 4`` and goals are Dirichlet cells holding ``v = 1``. Level ``l + 1`` aggregates the 2x2 blocks
+of level ``l``: with ``u_k = x_k y_B`` for the cells ``k`` of block ``B`` and ``x`` the current level-``l`` iterate,
+summing the block's equations gives the coarse equation for ``y``, whose coefficients are sums of ``x``-weighted
+fine coefficients (no differences, so no cancellation however many decades ``x`` spans).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numba.typed import List
+
+from core.grid import GOAL
+
+# Values below this are flushed to 0 (subnormal arithmetic is ~10x slower); it is the documented floor of v.
+TINY = 1e-300
+
+# Rows of a coarse level's coefficient array.
+D, LEAK, WU, WD, WL, WR, G = range(7)
+
+# The fine-level correction is raised to this power (see core.harmonic: block corrections under-correct).
+FINE_POWER = 1.8
+# Recursive calls per coarse level: 2 is a W-cycle.
+GAMMA = 2
+# The coarsest level (at most 2x2) is smoothed to this relative change, in at most this many sweeps.
+COARSEST_TOL = 1e-12
+COARSEST_SWEEPS = 100
+
+
+@numba.njit(cache=True, nogil=True)
+def padded_shape(ny: int, nx: int) -> tuple[int, int]:
+    """Storage shape of a level with ``(ny, nx)`` cells: a one-cell border, interior rounded up to even sizes.
+
+    The even interior means every 2x2 block and the edge cells beside it exist in storage, so the restriction needs
+    no bounds tests.
+    """
+    return ny + 2 + (ny & 1), nx + 2 + (nx & 1)
+
+
+@numba.njit(cache=True, nogil=True)
+def _fine_smooth(v: np.ndarray, active: np.ndarray, sweeps: int) -> float:
+    """``sweeps`` red-black Gauss-Seidel sweeps of the fine level; returns the largest relative change of the last.
+
+    A change is measured as ``|dv| / max(v_new, TINY)``, so a cell revived from 0 counts as a change of at least 1
+    and a value flushed to 0 from below ``TINY`` counts as none. NaN compares false and gives ``inf``.
+    """
+    ny = v.shape[0] - 2
+    nx = v.shape[1] - 2
+    worst = 0.0
+    for _ in range(sweeps):
+        worst = 0.0
+        for color in range(2):
+            for iy in range(1, ny + 1):
+                for ix in range(1 + ((iy + color) & 1), nx + 1, 2):
+                    if active[iy, ix]:
+                        old = v[iy, ix]
+                        new = 0.25 * (v[iy - 1, ix] + v[iy + 1, ix] + v[iy, ix - 1] + v[iy, ix + 1])
+                        if new < TINY:
+                            new = 0.0
+                        v[iy, ix] = new
+                        d = abs(new - old)
+                        if not (d <= worst * max(new, TINY)):
+                            worst = d / max(new, TINY) if new == new else np.inf
+    return worst
+
+
+@numba.njit(cache=True, nogil=True)
+def _smooth(u: np.ndarray, c: np.ndarray, sweeps: int) -> float:
+    """``sweeps`` red-black Gauss-Seidel sweeps of a coarse level (``c``: its coefficients); largest relative change."""
+    ny = u.shape[0] - 2
+    nx = u.shape[1] - 2
+    worst = 0.0
+    for _ in range(sweeps):
+        worst = 0.0
+        for color in range(2):
+            for iy in range(1, ny + 1):
+                for ix in range(1 + ((iy + color) & 1), nx + 1, 2):
+                    diag = c[D, iy, ix]
+                    if diag > 0.0:
+                        old = u[iy, ix]
+                        new = (
+                            c[WU, iy, ix] * u[iy - 1, ix]
+                            + c[WD, iy, ix] * u[iy + 1, ix]
+                            + c[WL, iy, ix] * u[iy, ix - 1]
+                            + c[WR, iy, ix] * u[iy, ix + 1]
+                            + c[G, iy, ix]
+                        ) / diag
+                        u[iy, ix] = new
+                        d = abs(new - old)
+                        if not (d <= worst * new):
+                            worst = d / new if new > 0.0 else np.inf
+    return worst
+
+
+@numba.njit(cache=True, nogil=True)
+def _restrict_fine(v: np.ndarray, active: np.ndarray, g1: np.ndarray, c: np.ndarray, y: np.ndarray) -> None:
+    """Level-1 coefficients ``c`` from the fine iterate ``v``; ``g1`` is the constant level-1 right side; ``y = 1``.
+
+    Fine couplings are 1 between active 4-neighbours, and a fine cell's leak is ``4 -`` its active neighbours (the
+    part of its diagonal that goes to goals, walls and cut-off cells).
+    """
+    my = c.shape[1] - 2
+    mx = c.shape[2] - 2
+    for by in range(1, my + 1):
+        r0 = 2 * by - 1
+        r1 = r0 + 1
+        for bx in range(1, mx + 1):
+            c0 = 2 * bx - 1
+            c1 = c0 + 1
+            leak = 0.0
+            into = 0.0  # couplings from the block's cells into neighbouring blocks' equations
+            for r in (r0, r1):
+                for col in (c0, c1):
+                    if active[r, col]:
+                        n = active[r - 1, col] + active[r + 1, col] + active[r, col - 1] + active[r, col + 1]
+                        leak += (4.0 - n) * v[r, col]
+            wu = 0.0
+            wd = 0.0
+            wl = 0.0
+            wr = 0.0
+            for col in (c0, c1):
+                if active[r0, col] and active[r0 - 1, col]:
+                    wu += v[r0 - 1, col]
+                    into += v[r0, col]
+                if active[r1, col] and active[r1 + 1, col]:
+                    wd += v[r1 + 1, col]
+                    into += v[r1, col]
+            for r in (r0, r1):
+                if active[r, c0] and active[r, c0 - 1]:
+                    wl += v[r, c0 - 1]
+                    into += v[r, c0]
+                if active[r, c1] and active[r, c1 + 1]:
+                    wr += v[r, c1 + 1]
+                    into += v[r, c1]
+            diag = leak + into
+            c[D, by, bx] = diag
+            c[LEAK, by, bx] = leak
+            c[WU, by, bx] = wu
+            c[WD, by, bx] = wd
+            c[WL, by, bx] = wl
+            c[WR, by, bx] = wr
+            c[G, by, bx] = g1[by, bx]
+            y[by, bx] = 1.0 if diag > 0.0 else 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def _restrict(u: np.ndarray, c: np.ndarray, cc: np.ndarray, y: np.ndarray) -> None:
+    """Coefficients ``cc`` of the next coarser level from level coefficients ``c`` weighted by its iterate ``u``."""
+    my = cc.shape[1] - 2
+    mx = cc.shape[2] - 2
+    for by in range(1, my + 1):
+        r0 = 2 * by - 1
+        r1 = r0 + 1
+        for bx in range(1, mx + 1):
+            c0 = 2 * bx - 1
+            c1 = c0 + 1
+            leak = 0.0
+            g = 0.0
+            for r in (r0, r1):
+                for col in (c0, c1):
+                    leak += c[LEAK, r, col] * u[r, col]
+                    g += c[G, r, col]
+            # A coupling w of cell i to its neighbour k contributes w * u_k to the coarse coupling of i's block and,
+            # when i and k lie in different blocks, w * u_k to the diagonal of k's block.
+            wu = c[WU, r0, c0] * u[r0 - 1, c0] + c[WU, r0, c1] * u[r0 - 1, c1]
+            wd = c[WD, r1, c0] * u[r1 + 1, c0] + c[WD, r1, c1] * u[r1 + 1, c1]
+            wl = c[WL, r0, c0] * u[r0, c0 - 1] + c[WL, r1, c0] * u[r1, c0 - 1]
+            wr = c[WR, r0, c1] * u[r0, c1 + 1] + c[WR, r1, c1] * u[r1, c1 + 1]
+            into = (
+                c[WD, r0 - 1, c0] * u[r0, c0]
+                + c[WD, r0 - 1, c1] * u[r0, c1]
+                + c[WU, r1 + 1, c0] * u[r1, c0]
+                + c[WU, r1 + 1, c1] * u[r1, c1]
+                + c[WR, r0, c0 - 1] * u[r0, c0]
+                + c[WR, r1, c0 - 1] * u[r1, c0]
+                + c[WL, r0, c1 + 1] * u[r0, c1]
+                + c[WL, r1, c1 + 1] * u[r1, c1]
+            )
+            diag = leak + into
+            cc[D, by, bx] = diag
+            cc[LEAK, by, bx] = leak
+            cc[WU, by, bx] = wu
+            cc[WD, by, bx] = wd
+            cc[WL, by, bx] = wl
+            cc[WR, by, bx] = wr
+            cc[G, by, bx] = g
+            y[by, bx] = 1.0 if diag > 0.0 else 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def _correct_fine(v: np.ndarray, active: np.ndarray, y: np.ndarray, power: float) -> float:
+    """``v *= y_B ** power`` on active fine cells, clipped to ``[0, 1]``; returns the largest ``|y_B ** power - 1|``."""
+    my = y.shape[0] - 2
+    mx = y.shape[1] - 2
+    worst = 0.0
+    for by in range(1, my + 1):
+        for bx in range(1, mx + 1):
+            yb = y[by, bx]
+            # y = 0 marks a block with no active cell (or one whose factor underflowed: the smoother revives it).
+            if yb == 1.0 or yb == 0.0:
+                continue
+            if not (yb > 0.0):  # NaN (or a negative factor, which positive sums cannot produce)
+                worst = np.inf
+                continue
+            f = yb**power
+            change = abs(f - 1.0)
+            if not (change <= worst):
+                worst = change if f == f else np.inf
+            for r in (2 * by - 1, 2 * by):
+                for col in (2 * bx - 1, 2 * bx):
+                    if active[r, col]:
+                        x = v[r, col] * f
+                        if x > 1.0:
+                            x = 1.0
+                        elif x < TINY:
+                            x = 0.0
+                        v[r, col] = x
+    return worst
+
+
+@numba.njit(cache=True, nogil=True)
+def _correct(u: np.ndarray, c: np.ndarray, y: np.ndarray) -> None:
+    """``u *= y_B`` on the active cells of a coarse level."""
+    my = y.shape[0] - 2
+    mx = y.shape[1] - 2
+    for by in range(1, my + 1):
+        for bx in range(1, mx + 1):
+            yb = y[by, bx]
+            if yb == 1.0:
+                continue
+            for r in (2 * by - 1, 2 * by):
+                for col in (2 * bx - 1, 2 * bx):
+                    if c[D, r, col] > 0.0:
+                        u[r, col] *= yb
+
+
+@numba.njit(cache=True, nogil=True)
+def _coarse_cycle(level: int, us, cs, gamma: int, coarsest_sweeps: int, tol: float) -> int:
+    """One cycle on coarse ``level`` (level ``l`` is ``us[l - 1]``, ``cs[l - 1]``); returns ``level`` (for numba's typing).
+
+    The coarsest level is smoothed until its relative change is ``<= tol``, at most ``coarsest_sweeps`` times.
+    """
+    u = us[level - 1]
+    c = cs[level - 1]
+    if level == len(us):
+        for _ in range(coarsest_sweeps):
+            if _smooth(u, c, 1) <= tol:
+                break
+        return level
+    _smooth(u, c, 1)
+    _restrict(u, c, cs[level], us[level])
+    for _ in range(gamma):
+        _coarse_cycle(level + 1, us, cs, gamma, coarsest_sweeps, tol)
+    _correct(u, c, us[level])
+    _smooth(u, c, 1)
+    return level
+
+
+@numba.njit(cache=True, nogil=True)
+def _level_one_goals(labels: np.ndarray, active: np.ndarray, g1: np.ndarray) -> None:
+    """Level-1 right side ``g1``: per 2x2 block, the goal 4-neighbours summed over the block's active cells."""
+    ny, nx = labels.shape
+    for iy in range(ny):
+        for ix in range(nx):
+            if active[iy + 1, ix + 1]:
+                n = 0
+                if iy > 0 and labels[iy - 1, ix] == GOAL:
+                    n += 1
+                if iy + 1 < ny and labels[iy + 1, ix] == GOAL:
+                    n += 1
+                if ix > 0 and labels[iy, ix - 1] == GOAL:
+                    n += 1
+                if ix + 1 < nx and labels[iy, ix + 1] == GOAL:
+                    n += 1
+                g1[(iy + 2) // 2, (ix + 2) // 2] += n
+
+
+@numba.njit(cache=True, nogil=True)
+def solve(
+    labels: np.ndarray, v: np.ndarray, active: np.ndarray, tol: float, max_cycles: int, cold: bool
+) -> tuple[int, int, bool, float]:
+    """W(1,1) cycles on the padded ``v`` (storage ``padded_shape``) until a cycle changes no cell by more than ``tol``.
+
+    ``labels`` ``(ny, nx)``; ``v`` holds 1 on goals, 0 on obstacles and cut-off cells, and a positive seed on every
+    ``active`` cell. ``cold``: the seed carries no information, so the first cycle skips its pre-smoothing sweep.
+    A cycle's relative change is bounded by the sum of its pre-smoothing change, its largest correction
+    ``|y ** FINE_POWER - 1|`` and its post-smoothing change (each a per-cell maximum; NaN makes it inf).
+    Returns ``(cycles, fine sweeps, converged, that bound for the last cycle)``.
+    """
+    ny, nx = labels.shape
+    us = List()
+    cs = List()
+    my, mx = ny, nx
+    while True:
+        my, mx = (my + 1) // 2, (mx + 1) // 2
+        shape = padded_shape(my, mx)
+        us.append(np.zeros(shape))
+        cs.append(np.zeros((7, shape[0], shape[1])))
+        if max(my, mx) <= 2:
+            break
+    g1 = np.zeros(us[0].shape)
+    _level_one_goals(labels, active, g1)
+    worst = np.inf
+    sweeps = 0
+    for cycle in range(max_cycles):
+        pre = 0.0
+        if cycle > 0 or not cold:
+            pre = _fine_smooth(v, active, 1)
+            sweeps += 1
+        _restrict_fine(v, active, g1, cs[0], us[0])
+        for _ in range(GAMMA):
+            _coarse_cycle(1, us, cs, GAMMA, COARSEST_SWEEPS, COARSEST_TOL)
+        correction = _correct_fine(v, active, us[0], FINE_POWER)
+        post = _fine_smooth(v, active, 1)
+        sweeps += 1
+        worst = pre + correction + post
+        if worst <= tol:
+            return cycle + 1, sweeps, True, worst
+    return max_cycles, sweeps, False, worst
