@@ -8,6 +8,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from core.rig import wire_misfit
+
 
 @dataclass(frozen=True, slots=True)
 class RflexConfig:
@@ -92,6 +94,12 @@ class RflexConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"RflexConfig.{name} must be a positive number, got {value!r}")
+        misfit = wire_misfit(self)
+        if misfit is not None:
+            raise ValueError(f"RflexConfig.{misfit[0]}: {misfit[1]}")
+        if not 0 < self.dio_period_us <= 0xFFFFFFFF:
+            raise ValueError(f"RflexConfig.dio_period_us must fit DIO_REPORTS_REQ's 32-bit period and be > 0 "
+                             f"(0 is off), got {self.dio_period_us!r}")
         if any(not 0 <= address <= 0xFF for address, _ in self.bumper_panels) or not 0 < self.bumper_mask <= 0xFFFF:
             raise ValueError(f"RflexConfig.bumper_panels/bumper_mask must fit the DIO report's address byte and "
                              f"16-bit value (§4.7), got {self.bumper_panels}, {self.bumper_mask:#x}")

@@ -120,3 +120,21 @@ def test_console_runtime_on_a_rig_drives_the_rflex_link_and_reads_the_cameras(tm
         assert base.motion_commands(), "the runtime must be commanding the base (zero while idle)"
     finally:
         runtime.stop()
+
+
+@pytest.mark.parametrize("key, value, field", [
+    ("ticks_per_m", "1e300", "robot.ticks_per_m"),
+    ("trans_acc_mps2", "1e30", "robot.trans_acc_mps2"),
+    ("odometry_period_us", "4294967296", "robot.odometry_period_us"),
+    ("ticks_per_rad", "nan", "robot.ticks_per_rad"),
+])
+def test_rig_constants_that_cannot_fit_their_wire_fields_are_one_fail_line(tmp_path, capsys, key, value,
+                                                                          field) -> None:
+    """Before, these passed check-rig and then crashed the driver; now the file is refused, naming the field."""
+    import re
+
+    path = tmp_path / "bad.rig.toml"
+    path.write_text(re.sub(rf"^{key} = .*$", f"{key} = {value}", SHIPPED_RIG.read_text(), count=1, flags=re.M))
+    assert main(["check-rig", str(path)]) == 2
+    out = capsys.readouterr().out.splitlines()
+    assert len(out) == 1 and out[0].startswith(f"FAIL rig {path}: {path}: {field}: "), out

@@ -91,6 +91,36 @@ BAD = [
     ("centre outside", r"^cx = 320.0", "cx = 700.0", "cameras.stationary.calibration.donut.cx"),
     ("unknown donut key", r"^cy = 240.0", "cy = 240.0\nradius = 3", "cameras.stationary.calibration.donut.radius"),
     ("missing scene", r'^scene = "paper_room"', 'scene = "nowhere.toml"', "scene"),
+    # Constants that cannot fit the rFLEX frame fields they are sent in (issue 8, item 10).
+    ("ticks 1e300", r"^ticks_per_m = .*$", "ticks_per_m = 1e300", "robot.ticks_per_m"),
+    ("ticks inf", r"^ticks_per_rad = .*$", "ticks_per_rad = inf", "robot.ticks_per_rad"),
+    ("ticks nan", r"^ticks_per_m = .*$", "ticks_per_m = nan", "robot.ticks_per_m"),
+    ("ticks below one", r"^ticks_per_m = .*$", "ticks_per_m = 1e-300", "robot.ticks_per_m"),
+    ("ticks zero", r"^ticks_per_rad = .*$", "ticks_per_rad = 0.0", "robot.ticks_per_rad"),
+    ("ticks past 32 bits", r"^ticks_per_m = .*$", "ticks_per_m = 5e9", "robot.ticks_per_m"),
+    ("acceleration 1e30", r"^trans_acc_mps2 = .*$", "trans_acc_mps2 = 1e30", "robot.trans_acc_mps2"),
+    ("acceleration nan", r"^trans_acc_mps2 = .*$", "trans_acc_mps2 = nan", "robot.trans_acc_mps2"),
+    ("negative acceleration", r"^trans_acc_mps2 = .*$", "trans_acc_mps2 = -0.7", "robot.trans_acc_mps2"),
+    ("stop acceleration 1e30", r"^stop_trans_acc_mps2 = .*$", "stop_trans_acc_mps2 = 1e30",
+     "robot.stop_trans_acc_mps2"),
+    ("stop turn acceleration huge", r"^stop_rot_acc_radps2 = .*$", "stop_rot_acc_radps2 = 1e6",
+     "robot.stop_rot_acc_radps2"),
+    ("speed past 32 bits of ticks", r"^max_speed_mps = .*$", "max_speed_mps = 30000.0", "robot.max_speed_mps"),
+    ("turn rate inf", r"^max_turn_rate_radps = .*$", "max_turn_rate_radps = inf", "robot.max_turn_rate_radps"),
+    ("turn rate past 32 bits", r"^max_turn_rate_radps = .*$", "max_turn_rate_radps = 1e5",
+     "robot.max_turn_rate_radps"),
+    ("rot acc as a huge float", r"^rot_acc_ticks = .*$", "rot_acc_ticks = 1e30", "robot.rot_acc_ticks"),
+    ("rot acc past 32 bits", r"^rot_acc_ticks = .*$", "rot_acc_ticks = 4294967296", "robot.rot_acc_ticks"),
+    ("negative torque", r"^trans_torque = .*$", "trans_torque = -30000", "robot.trans_torque"),
+    ("odometry period past 32 bits", r"^odometry_period_us = .*$", "odometry_period_us = 4294967296",
+     "robot.odometry_period_us"),
+    ("odometry period zero", r"^odometry_period_us = .*$", "odometry_period_us = 0", "robot.odometry_period_us"),
+    ("odometry period nan", r"^odometry_period_us = .*$", "odometry_period_us = nan", "robot.odometry_period_us"),
+    ("sonar clamp past 16 bits", r"^sonar_max_raw = .*$", "sonar_max_raw = 65536", "robot.sonar_max_raw"),
+    ("17 sonar banks", r"^sonar_banks = .*$", "sonar_banks = [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]",
+     "robot.sonar_banks"),
+    ("battery offset nan", r"^power_offset_v = .*$", "power_offset_v = nan", "robot.power_offset_v"),
+    ("negative battery offset", r"^power_offset_v = .*$", "power_offset_v = -1.2", "robot.power_offset_v"),
     ("scene not a string", r'^scene = "paper_room"', "scene = 3", "scene"),
 ]
 
@@ -124,3 +154,14 @@ def test_a_broken_scene_is_the_scene_s_own_one_line_error(tmp_path: Path) -> Non
     with pytest.raises(SceneError) as info:
         load_rig(path)
     assert str(info.value).startswith(f"{tmp_path / 'room.toml'}: grid: ") and "\n" not in str(info.value)
+
+
+def test_constants_at_the_field_limits_load(tmp_path: Path) -> None:
+    """The bounds are the fields' sizes, not tighter: rate x ticks = 2^32 - 1 exactly and a 2^32 - 1 period load."""
+    text = _edit(r"^ticks_per_m = .*$", "ticks_per_m = 4294967295.0")
+    text = re.sub(r"^(max_speed_mps|trans_acc_mps2|stop_trans_acc_mps2) = .*$", r"\1 = 1.0", text, flags=re.MULTILINE)
+    text = re.sub(r"^odometry_period_us = .*$", "odometry_period_us = 4294967295", text, flags=re.MULTILINE)
+    text = re.sub(r"^sonar_max_raw = .*$", "sonar_max_raw = 65535", text, flags=re.MULTILINE)
+    rig = parse_rig(text, source=SHIPPED_RIG)
+    assert (rig.robot.ticks_per_m, rig.robot.max_v_mps, rig.robot.odometry_period_us) == (4294967295.0, 1.0,
+                                                                                          4294967295)
