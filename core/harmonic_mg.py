@@ -44,6 +44,16 @@ def padded_shape(ny: int, nx: int) -> tuple[int, int]:
 
 
 @numba.njit(cache=True, nogil=True)
+def _blocks(fine: np.ndarray) -> tuple[int, int]:
+    """Blocks of the next coarser level, from the finer level's storage: its even interior, halved.
+
+    A coarser level's own storage may be one row or column larger (rounded up to even for *its* blocks), so block
+    loops take their range from here, never from the coarse array.
+    """
+    return (fine.shape[0] - 2) // 2, (fine.shape[1] - 2) // 2
+
+
+@numba.njit(cache=True, nogil=True)
 def _fine_smooth(v: np.ndarray, active: np.ndarray, sweeps: int) -> float:
     """``sweeps`` red-black Gauss-Seidel sweeps of the fine level; returns the largest relative change of the last.
 
@@ -105,8 +115,7 @@ def _restrict_fine(v: np.ndarray, active: np.ndarray, g1: np.ndarray, c: np.ndar
     Fine couplings are 1 between active 4-neighbours, and a fine cell's leak is ``4 -`` its active neighbours (the
     part of its diagonal that goes to goals, walls and cut-off cells).
     """
-    my = c.shape[1] - 2
-    mx = c.shape[2] - 2
+    my, mx = _blocks(v)
     for by in range(1, my + 1):
         r0 = 2 * by - 1
         r1 = r0 + 1
@@ -152,8 +161,7 @@ def _restrict_fine(v: np.ndarray, active: np.ndarray, g1: np.ndarray, c: np.ndar
 @numba.njit(cache=True, nogil=True)
 def _restrict(u: np.ndarray, c: np.ndarray, cc: np.ndarray, y: np.ndarray) -> None:
     """Coefficients ``cc`` of the next coarser level from level coefficients ``c`` weighted by its iterate ``u``."""
-    my = cc.shape[1] - 2
-    mx = cc.shape[2] - 2
+    my, mx = _blocks(u)
     for by in range(1, my + 1):
         r0 = 2 * by - 1
         r1 = r0 + 1
@@ -196,8 +204,7 @@ def _restrict(u: np.ndarray, c: np.ndarray, cc: np.ndarray, y: np.ndarray) -> No
 @numba.njit(cache=True, nogil=True)
 def _correct_fine(v: np.ndarray, active: np.ndarray, y: np.ndarray, power: float) -> float:
     """``v *= y_B ** power`` on active fine cells, clipped to ``[0, 1]``; returns the largest ``|y_B ** power - 1|``."""
-    my = y.shape[0] - 2
-    mx = y.shape[1] - 2
+    my, mx = _blocks(v)
     worst = 0.0
     for by in range(1, my + 1):
         for bx in range(1, mx + 1):
@@ -227,8 +234,7 @@ def _correct_fine(v: np.ndarray, active: np.ndarray, y: np.ndarray, power: float
 @numba.njit(cache=True, nogil=True)
 def _correct(u: np.ndarray, c: np.ndarray, y: np.ndarray) -> None:
     """``u *= y_B`` on the active cells of a coarse level."""
-    my = y.shape[0] - 2
-    mx = y.shape[1] - 2
+    my, mx = _blocks(u)
     for by in range(1, my + 1):
         for bx in range(1, mx + 1):
             yb = y[by, bx]
@@ -241,25 +247,40 @@ def _correct(u: np.ndarray, c: np.ndarray, y: np.ndarray) -> None:
 
 
 @numba.njit(cache=True, nogil=True)
-def _coarse_cycle(level: int, us, cs, gamma: int, coarsest_sweeps: int, tol: float) -> int:
-    """One cycle on coarse ``level`` (level ``l`` is ``us[l - 1]``, ``cs[l - 1]``); returns ``level`` (for numba's typing).
+def _coarse_cycle(us, cs) -> None:
+    """One W-cycle on coarse level 1 (level ``l`` is ``us[l - 1]``, ``cs[l - 1]``; the last is the coarsest).
 
-    The coarsest level is smoothed until its relative change is ``<= tol``, at most ``coarsest_sweeps`` times.
+    Each level ``l`` above the coarsest smooths once, restricts to ``l + 1``, runs ``GAMMA`` cycles there, corrects
+    and smooths once; the coarsest is smoothed to ``COARSEST_TOL``. Written as a loop over an explicit count of the
+    cycles still owed per level, because numba's cache does not reload recursive functions safely.
     """
-    u = us[level - 1]
-    c = cs[level - 1]
-    if level == len(us):
-        for _ in range(coarsest_sweeps):
-            if _smooth(u, c, 1) <= tol:
-                break
-        return level
-    _smooth(u, c, 1)
-    _restrict(u, c, cs[level], us[level])
-    for _ in range(gamma):
-        _coarse_cycle(level + 1, us, cs, gamma, coarsest_sweeps, tol)
-    _correct(u, c, us[level])
-    _smooth(u, c, 1)
-    return level
+    deepest = len(us)
+    owed = np.zeros(deepest + 1, dtype=np.int64)
+    level = 1
+    entering = True
+    while True:
+        if entering:
+            if level < deepest:
+                _smooth(us[level - 1], cs[level - 1], 1)
+                _restrict(us[level - 1], cs[level - 1], cs[level], us[level])
+                owed[level] = GAMMA - 1
+                level += 1
+                continue
+            for _ in range(COARSEST_SWEEPS):
+                if _smooth(us[level - 1], cs[level - 1], 1) <= COARSEST_TOL:
+                    break
+        # ``level`` has finished a cycle: run its parent's next owed cycle, or finish the parent.
+        if level == 1:
+            return
+        parent = level - 1
+        if owed[parent] > 0:
+            owed[parent] -= 1
+            entering = True
+            continue
+        _correct(us[parent - 1], cs[parent - 1], us[parent])
+        _smooth(us[parent - 1], cs[parent - 1], 1)
+        level = parent
+        entering = False
 
 
 @numba.njit(cache=True, nogil=True)
@@ -315,7 +336,7 @@ def solve(
             sweeps += 1
         _restrict_fine(v, active, g1, cs[0], us[0])
         for _ in range(GAMMA):
-            _coarse_cycle(1, us, cs, GAMMA, COARSEST_SWEEPS, COARSEST_TOL)
+            _coarse_cycle(us, cs)
         correction = _correct_fine(v, active, us[0], FINE_POWER)
         post = _fine_smooth(v, active, 1)
         sweeps += 1

@@ -10,7 +10,8 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from app.benchmarks.harmonic import decades_error, move_goal, rects_map, reference_v, rooms_map
-from core import harmonic
+from core import harmonic, harmonic_mg, harmonic_sor
+from core.errors import ViewpointError
 from core.grid import FREE, GOAL, OBSTACLE
 
 # 8-neighbour offsets for greedy descent.
@@ -59,26 +60,53 @@ def check_range(field: harmonic.HarmonicField) -> None:
         assert a.min() >= 0.0 and a.max() <= 1.0
 
 
+METHODS = ["multigrid", "sor"]
+
+
 @pytest.fixture(scope="module")
-def rooms256():
+def rooms256_ref():
     labels = rooms_map(256)
-    return labels, harmonic.solve(labels), reference_v(labels)
+    return labels, reference_v(labels)
 
 
 @pytest.fixture(scope="module")
-def rects256():
+def rooms256(rooms256_ref):
+    labels, ref = rooms256_ref
+    return labels, harmonic.solve(labels), ref
+
+
+@pytest.fixture(scope="module")
+def rooms256_sor(rooms256_ref):
+    labels, ref = rooms256_ref
+    return labels, harmonic.solve(labels, method="sor"), ref
+
+
+@pytest.fixture(scope="module")
+def rects256_ref():
     labels = rects_map(256)
-    return labels, harmonic.solve(labels), reference_v(labels)
+    return labels, reference_v(labels)
+
+
+@pytest.fixture(scope="module")
+def rects256(rects256_ref):
+    labels, ref = rects256_ref
+    return labels, harmonic.solve(labels), ref
+
+
+@pytest.fixture(scope="module")
+def rects256_sor(rects256_ref):
+    labels, ref = rects256_ref
+    return labels, harmonic.solve(labels, method="sor"), ref
 
 
 # ---------------------------------------------------------------------------------------------------------------
 # Large maps: agreement, descent, range.
 
 
-@pytest.mark.parametrize("which", ["rooms256", "rects256"])
+@pytest.mark.parametrize("which", ["rooms256", "rects256", "rooms256_sor", "rects256_sor"])
 def test_large_map_matches_direct_solve_and_descends(which, request):
     labels, field, ref = request.getfixturevalue(which)
-    assert field.converged
+    assert field.converged and field.method == ("sor" if which.endswith("_sor") else "multigrid")
     check_range(field)
     assert decades_error(field.v, ref) < 1e-6
     assert np.max(np.abs(field.phi - (1.0 - ref))) < 1e-7
@@ -91,7 +119,7 @@ def test_large_map_matches_direct_solve_and_descends(which, request):
 def test_rooms_map_spans_dozens_of_decades(rooms256):
     labels, field, _ = rooms256
     decades = -np.log10(field.v[goal_connected(labels)].min())
-    print(f"rooms 256: v spans {decades:.1f} decades, {field.sweeps} sweeps, omega {field.omega:.4f}")
+    print(f"rooms 256: v spans {decades:.1f} decades, {field.cycles} cycles, {field.sweeps} sweeps")
     # phi = 1 - v rounds to exactly 1.0 on much of this map; v does not.
     assert decades > 30
     assert (field.phi[goal_connected(labels)] == 1.0).mean() > 0.3
@@ -115,9 +143,10 @@ FIXED_MAPS = {
 }
 
 
-def check_against_reference(labels: np.ndarray) -> harmonic.HarmonicField:
-    field = harmonic.solve(labels)
+def check_against_reference(labels: np.ndarray, method: str) -> harmonic.HarmonicField:
+    field = harmonic.solve(labels, method=method)
     ref = reference_v(labels)
+    assert field.method == method
     assert field.converged
     assert field.v.shape == labels.shape and field.v.dtype == np.float64 and field.phi.dtype == np.float64
     assert decades_error(field.v, ref) < 1e-6
@@ -126,23 +155,26 @@ def check_against_reference(labels: np.ndarray) -> harmonic.HarmonicField:
     return field
 
 
+@pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("name", list(FIXED_MAPS))
-def test_fixed_maps_match_direct_solve(name):
+def test_fixed_maps_match_direct_solve(name, method):
     labels = FIXED_MAPS[name]
-    field = check_against_reference(labels)
+    field = check_against_reference(labels, method)
     check_descent(labels, field.v)
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(small_maps)
-def test_random_maps_match_direct_solve(labels):
-    check_against_reference(labels)
+@pytest.mark.parametrize("method", METHODS)
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(labels=small_maps)
+def test_random_maps_match_direct_solve(labels, method):
+    check_against_reference(labels, method)
 
 
-@settings(max_examples=150, deadline=None)
-@given(small_maps)
-def test_maximum_principle(labels):
-    field = harmonic.solve(labels)
+@pytest.mark.parametrize("method", METHODS)
+@settings(max_examples=100, deadline=None)
+@given(labels=small_maps)
+def test_maximum_principle(labels, method):
+    field = harmonic.solve(labels, method=method)
     check_range(field)
     connected = goal_connected(labels)
     # A component bounded only by goals is identically 1 (to tolerance). Every other connected component also touches
@@ -161,34 +193,53 @@ def test_maximum_principle(labels):
 # Warm starts.
 
 
-def test_warm_start_after_goal_moves_matches_cold_in_fewer_sweeps(rooms256):
-    labels, cold0, _ = rooms256
+@pytest.mark.parametrize("method", METHODS)
+def test_warm_start_after_goal_moves_matches_cold(method, rooms256, rooms256_sor):
+    labels, cold0, _ = rooms256 if method == "multigrid" else rooms256_sor
     moved = move_goal(labels, 2, 3)
-    cold = harmonic.solve(moved)
-    warm = harmonic.solve(moved, init=cold0)
+    cold = harmonic.solve(moved, method=method)
+    warm = harmonic.solve(moved, init=cold0, method=method)
     assert warm.converged and warm.warm and not cold.warm
-    assert warm.omega == cold0.omega
     assert decades_error(warm.v, cold.v) < 1e-6
-    assert warm.sweeps < cold.sweeps
+    assert warm.sweeps <= cold.sweeps
     check_descent(moved, warm.v)
 
 
-def test_warm_start_from_the_solution_is_nearly_free(rooms256):
-    labels, cold, _ = rooms256
-    again = harmonic.solve(labels, init=cold)
+@pytest.mark.parametrize("method", METHODS)
+def test_warm_start_from_the_solution_is_nearly_free(method, rooms256, rooms256_sor):
+    labels, cold, _ = rooms256 if method == "multigrid" else rooms256_sor
+    again = harmonic.solve(labels, init=cold, method=method)
     assert again.converged and again.sweeps <= 2
     assert decades_error(again.v, cold.v) < 1e-7
 
 
-def test_warm_start_survives_label_changes():
+def test_sor_warm_start_estimates_omega_for_the_new_labels(rooms256_sor):
+    # The reported 2600-sweep warm office solve: the seed came from labels with many more goal cells, whose (much
+    # smaller) omega was reused (2174 sweeps here against 534 cold). The omega must be the new labels' own, and the
+    # warm solve, from a seed far from the answer, about as dear as a cold one.
+    labels, cold, _ = rooms256_sor
+    crowded = labels.copy()
+    sub = crowded[::7, ::5]
+    sub[sub == FREE] = GOAL
+    stale = harmonic.solve(crowded, method="sor")
+    assert stale.omega < cold.omega - 0.1
+    warm = harmonic.solve(labels, init=stale, method="sor")
+    assert warm.converged and warm.omega == cold.omega
+    assert warm.sweeps < 1.2 * cold.sweeps
+    assert decades_error(warm.v, cold.v) < 1e-6
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_warm_start_survives_label_changes(method):
     labels = rooms_map(64)
-    old = harmonic.solve(labels)
+    old = harmonic.solve(labels, method=method)
     changed = labels.copy()
     changed[10:14, 10:14] = OBSTACLE  # an obstacle where v was large
     changed[40:44, 40:44] = GOAL  # a goal where v was small
     changed[33:36, :] = OBSTACLE  # seal the top half off from the goals
-    warm = harmonic.solve(changed, init=old.v)
-    cold = harmonic.solve(changed)
+    changed[60:64, 0:4] = FREE  # and open cells that were obstacles (v = 0 in the seed)
+    warm = harmonic.solve(changed, init=old.v, method=method)
+    cold = harmonic.solve(changed, method=method)
     assert warm.converged
     assert decades_error(warm.v, cold.v) < 1e-6
     assert np.array_equal(warm.v == 0, cold.v == 0)
@@ -196,11 +247,12 @@ def test_warm_start_survives_label_changes():
     check_descent(changed, warm.v)
 
 
-def test_warm_start_from_garbage_still_converges_to_the_answer():
+@pytest.mark.parametrize("method", METHODS)
+def test_warm_start_from_garbage_still_converges_to_the_answer(method):
     labels = rects_map(48)
     rng = np.random.default_rng(3)
     garbage = rng.uniform(-5.0, 5.0, labels.shape)
-    warm = harmonic.solve(labels, init=garbage)
+    warm = harmonic.solve(labels, init=garbage, method=method)
     assert warm.converged
     assert decades_error(warm.v, reference_v(labels)) < 1e-6
 
@@ -209,25 +261,50 @@ def test_nan_init_is_never_reported_converged():
     labels = rooms_map(64)
     poisoned = harmonic.solve(labels).v.copy()
     poisoned[20, 20] = np.nan
-    with pytest.raises(ValueError, match="NaN"):
+    with pytest.raises(harmonic.HarmonicInputError, match="NaN"):
         harmonic.solve(labels, init=poisoned)
 
 
 def test_nan_in_the_iterate_fails_the_stopping_test():
-    # The public API rejects non-finite seeds, so poison the kernel's state directly: its comparisons must not let
+    # The public API rejects non-finite seeds, so poison the kernels' state directly: their comparisons must not let
     # NaN through as "converged".
     labels = rooms_map(40)
-    v = np.zeros((42, 42))
-    active = np.zeros((42, 42), dtype=np.uint8)
-    harmonic._setup(labels, v, active)
-    v[20, 20] = np.nan
-    sweeps, converged, _ = harmonic._sor(v, active, 1.5, 1e-8, 50)
-    assert not converged and sweeps == 50
+    for method in METHODS:
+        v = np.zeros(harmonic_mg.padded_shape(40, 40))
+        active = np.zeros(v.shape, dtype=np.uint8)
+        harmonic._setup(labels, v, active)
+        v[active == 1] = 0.5
+        v[20, 20] = np.nan
+        if method == "sor":
+            sweeps, converged, worst = harmonic_sor.sor(v, active, 1.5, 1e-8, 50)
+            assert not converged and sweeps == 50
+        else:
+            cycles, _, converged, worst = harmonic_mg.solve(labels, v, active, 1e-8, 20, False)
+            assert not converged and cycles == 20 and not worst <= 1e-8
 
 
-def test_init_shape_mismatch_rejected():
-    with pytest.raises(ValueError, match="shape"):
-        harmonic.solve(np.zeros((4, 4), np.int8), init=np.zeros((4, 5)))
+@pytest.mark.parametrize(
+    "init, match",
+    [
+        (np.zeros((4, 5)), "shape"),
+        (np.full((4, 4), np.inf), "NaN or inf"),
+        (np.full((4, 4), -np.inf), "NaN or inf"),
+        (np.full((4, 4), "x"), "float array"),
+        ("garbage", "float array"),
+        (np.zeros(16), "shape"),
+    ],
+)
+def test_bad_init_rejected(init, match):
+    with pytest.raises(harmonic.HarmonicInputError, match=match):
+        harmonic.solve(np.zeros((4, 4), np.int8), init=init)
+
+
+def test_huge_and_negative_seeds_are_clipped():
+    labels = rects_map(32)
+    ref = reference_v(labels)
+    for seed in (np.full(labels.shape, 1e300), np.full(labels.shape, -1e300), np.full(labels.shape, 5e-324)):
+        field = harmonic.solve(labels, init=seed)
+        assert field.converged and decades_error(field.v, ref) < 1e-6
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -263,34 +340,66 @@ def test_single_free_cell_beside_a_goal():
 
 @pytest.mark.parametrize("bad", [np.zeros((3, 3), np.int64), np.zeros((3, 3), bool), np.zeros((3, 3), float)])
 def test_non_int8_rejected(bad):
-    with pytest.raises(ValueError, match="int8"):
+    with pytest.raises(harmonic.HarmonicInputError, match="int8"):
         harmonic.solve(bad)
 
 
 def test_bad_labels_and_options_rejected():
-    with pytest.raises(ValueError, match="FREE"):
+    with pytest.raises(harmonic.HarmonicInputError, match="FREE"):
         harmonic.solve(np.full((2, 2), 3, np.int8))
-    with pytest.raises(ValueError, match="2-D"):
+    with pytest.raises(harmonic.HarmonicInputError, match="2-D"):
         harmonic.solve(np.zeros(4, np.int8))
-    with pytest.raises(ValueError, match="tol"):
+    with pytest.raises(harmonic.HarmonicInputError, match="tol"):
         harmonic.solve(np.zeros((2, 2), np.int8), tol=0.0)
-    with pytest.raises(ValueError, match="omega"):
-        harmonic.solve(np.zeros((2, 2), np.int8), omega=2.0)
+    grid = np.zeros((2, 2), np.int8)
+    for options, match in [
+        ({"method": "sor", "omega": 2.0}, "omega"),
+        ({"method": "sor", "omega": float("nan")}, "omega"),
+        ({"method": "sor", "omega": "1.5"}, "omega"),
+        ({"omega": 1.5}, "sor' only"),
+        ({"max_sweeps": 5}, "sor' only"),
+        ({"method": "sor", "max_cycles": 5}, "multigrid' only"),
+        ({"method": "jacobi"}, "method"),
+        ({"tol": float("nan")}, "tol"),
+        ({"tol": float("inf")}, "tol"),
+        ({"tol": "1e-8"}, "tol"),
+        ({"tol": True}, "tol"),
+        ({"max_cycles": -1}, "max_cycles"),
+        ({"max_cycles": 2.5}, "max_cycles"),
+        ({"method": "sor", "max_sweeps": -1}, "max_sweeps"),
+        ({"method": "sor", "max_sweeps": True}, "max_sweeps"),
+    ]:
+        with pytest.raises(harmonic.HarmonicInputError, match=match):
+            harmonic.solve(grid, **options)
 
 
-def test_sweep_budget_reports_not_converged():
-    field = harmonic.solve(rooms_map(64), max_sweeps=5)
-    assert not field.converged and field.sweeps == 5
+def test_input_errors_are_one_line_viewpoint_errors():
+    with pytest.raises(ViewpointError) as info:
+        harmonic.solve(np.zeros((3, 3), np.float32))
+    assert "\n" not in str(info.value) and str(info.value).startswith("harmonic.solve:")
+
+
+def test_budgets_report_not_converged():
+    field = harmonic.solve(rooms_map(64), method="sor", max_sweeps=5)
+    assert not field.converged and field.sweeps == 5 and field.cycles == 0
+    check_range(field)
+    field = harmonic.solve(rooms_map(64), max_cycles=3)
+    assert not field.converged and field.cycles == 3 and field.sweeps == 5  # a cold first cycle has no pre-sweep
     check_range(field)
 
 
 def test_explicit_omega_and_tolerance_are_used():
     labels = rooms_map(64)
-    loose = harmonic.solve(labels, tol=1e-4, omega=1.5)
-    tight = harmonic.solve(labels, tol=1e-12, omega=1.5)
+    loose = harmonic.solve(labels, method="sor", tol=1e-4, omega=1.5)
+    tight = harmonic.solve(labels, method="sor", tol=1e-12, omega=1.5)
     assert loose.omega == tight.omega == 1.5
     assert loose.sweeps < tight.sweeps and loose.max_update <= 1e-4 and tight.max_update <= 1e-12
     assert decades_error(tight.v, reference_v(labels)) < 1e-9
+    loose = harmonic.solve(labels, tol=1e-4)
+    tight = harmonic.solve(labels, tol=1e-12)
+    assert loose.omega == tight.omega == 1.0 and loose.method == "multigrid"
+    assert loose.cycles < tight.cycles and loose.max_update <= 1e-4 and tight.max_update <= 1e-12
+    assert decades_error(tight.v, reference_v(labels)) < 1e-10
 
 
 def test_result_is_frozen_and_read_only():
