@@ -246,3 +246,22 @@ def test_esc_free_is_the_smallest_value_at_or_above_without_a_1b_byte(value: int
     skipped = range(value, nudged)
     assert all(0x1B in x.to_bytes(4, "big") for x in (skipped[:50] if len(skipped) > 50 else skipped))
     assert all(0x1B in x.to_bytes(4, "big") for x in skipped[-50:])
+
+
+@given(v=st.floats(allow_nan=True, allow_infinity=True), w=st.floats(allow_nan=True, allow_infinity=True))
+def test_no_value_reaches_a_frame_beyond_the_limits(v: float, w: float) -> None:
+    """What the driver lets through (command_fault) encodes within the limits; anything non-finite never encodes."""
+    from core.messages import Command
+    from drivers.robot import command_fault
+
+    allowed = command_fault(Command(v, w, 0.0), ATRV_MINI.max_v_mps, ATRV_MINI.max_omega_rps) is None
+    if not (math.isfinite(v) and math.isfinite(w)):
+        assert not allowed
+        with pytest.raises(ValueError):
+            velocity_commands(v, w, ATRV_MINI)
+        return
+    trans, rot = _velocities(v, w)
+    assert trans.magnitude <= round(ATRV_MINI.max_v_mps * ATRV_MINI.ticks_per_m)
+    assert rot.magnitude <= round(ATRV_MINI.max_omega_rps * ATRV_MINI.ticks_per_rad) + 256  # + the 0x1B nudge
+    if allowed:
+        assert trans.signed_velocity == pytest.approx(v * ATRV_MINI.ticks_per_m, abs=1.0)

@@ -304,7 +304,7 @@ def keep_sending(robot: RflexRobot, v: float, seconds: float) -> None:
         time.sleep(0.02)
 
 
-@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1e300, 2.0 * ATRV_MINI.max_v_mps], ids=repr)
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1e300, 2.0 * ATRV_MINI.max_v_mps, "fast"], ids=repr)
 def test_a_refused_command_stops_the_base_and_latches(make_base, make_robot, bad: float) -> None:
     """Before: ``min(max_v, nan)`` is max_v, so NaN drove the base at +1.3 m/s. Now it is a stop and a fault."""
     base = make_base()
@@ -314,7 +314,7 @@ def test_a_refused_command_stops_the_base_and_latches(make_base, make_robot, bad
     robot.send(Command(bad, 0.0, refused_at))
     wait_for(lambda: base.velocity() == (0.0, 0.0), 2.0, "the base at rest")
     fault = robot.status().fault
-    assert fault.startswith("refused command v=") and "\n" not in fault
+    assert fault.startswith("refused command") and "\n" not in fault
     assert moving_commands_after(base, refused_at + 0.05) == []  # nothing but stops since
     top = round(ATRV_MINI.max_v_mps * ATRV_MINI.ticks_per_m)
     assert all(cmd.magnitude < top for _, cmd in base.motion_commands())  # never full speed
