@@ -14,7 +14,9 @@ from app.robots import make_robot, make_world, pacer
 from app.vision import FrameSource, simulated_vision
 from app.warmup import warmup
 from core.correspondence import TrackState
+from core.errors import ViewpointError
 from core.geometry import bearing
+from core.limits import CLI_LIMITS
 from core.messages import Bearing, Pose2D
 from core.scene import Ordering, Scene
 from drivers.sim.observations import SimulatedBearings
@@ -82,8 +84,7 @@ def run_headless(
     ``cameras``, if given, wraps each rendered camera (called with its name and the camera) before the vision stage
     sees it: tests use it to feed bad frames or make a camera vanish.
     """
-    if observations not in ("vision", "ideal"):
-        raise ValueError(f"unknown observations {observations!r} (vision or ideal)")
+    _check_arguments(duration, seed, observations)
     if ordering is not None:
         scene = scene.with_planner(ordering=ordering)
     warmup()
@@ -93,6 +94,16 @@ def run_headless(
         return _loop(scene, world, base, pacer(robot), duration, seed, progress, on_cycle, observations, cameras)
     finally:
         close_base()
+
+
+def _check_arguments(duration: float, seed: int, observations: str) -> None:
+    """Raise a one-line ViewpointError unless the run's arguments are inside ``CLI_LIMITS`` (a bounded run)."""
+    for name, value in (("duration", duration), ("seed", seed)):
+        problem = CLI_LIMITS[name].problem(value)
+        if problem is not None:
+            raise ViewpointError(f"{name}: {problem}")
+    if observations not in ("vision", "ideal"):
+        raise ViewpointError(f"observations: unknown observations {observations!r} (vision or ideal)")
 
 
 def _loop(

@@ -39,9 +39,10 @@ class Limit:
 
     def describe(self) -> str:
         """What a valid value is, e.g. ``a finite number in [0.05, 1.5] m/s``."""
-        kind = "an integer" if self.integer else "a finite number"
         unit = f" {self.unit}" if self.unit else ""
-        return f"{kind} in [{self.minimum:g}, {self.maximum:g}]{unit}"
+        if self.integer:
+            return f"an integer in [{int(self.minimum)}, {int(self.maximum)}]{unit}"
+        return f"a finite number in [{self.minimum:g}, {self.maximum:g}]{unit}"
 
     def problem(self, value: object) -> str | None:
         """None when ``value`` is valid, else what is wrong, e.g. ``must be a finite number in [0.05, 1.5] m/s, got nan``.

@@ -269,7 +269,8 @@ def read_toml(path: Path, error: type[ViewpointError]) -> str:
 
 def _check_regular(path: Path, mode: int, error: type[ViewpointError]) -> None:
     if not stat.S_ISREG(mode):
-        kind = "a directory" if stat.S_ISDIR(mode) else "a FIFO" if stat.S_ISFIFO(mode) else "not a regular file"
+        kinds = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"))
+        kind = next((name for test, name in kinds if test(mode)), "a device")
         raise error(one_line(f"{path}: cannot read file: {kind}, expected a regular file"))
 
 

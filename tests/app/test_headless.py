@@ -86,7 +86,7 @@ def test_cli_bad_flags_exit_2_without_traceback(tmp_path):
     assert res.returncode == 2
     assert res.stderr.strip() == f"viewpoint: error: {tmp_path / 'nope.toml'}: file not found"
     res = subprocess.run([sys.executable, "-m", "app.cli", "headless", "--duration", "-3"], capture_output=True, text=True)
-    assert res.returncode == 2 and "must be > 0" in res.stderr and "Traceback" not in res.stderr
+    assert res.returncode == 2 and "argument --duration: must be a finite number in" in res.stderr and "Traceback" not in res.stderr
 
 
 def test_progress_bar_draws_on_a_terminal_and_stays_silent_otherwise():
