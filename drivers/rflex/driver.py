@@ -67,9 +67,10 @@ class RflexRobot:
 
     Opening fails with :class:`LinkError` if the port cannot be opened or another driver (here or in another
     process) holds it; later losses are reported through ``status()`` ("LINK LOST ...") and repaired by
-    reconnecting; faults (a refused command, a bumper contact) through ``status().fault`` until :meth:`clear_fault`. ``pose()`` is in the odometry frame, which starts at
-    ``initial_pose`` (world frame, m/rad) when both counters have reported. Call :meth:`close` (or use ``with``) to
-    stop the base, set the brake and shut the streams down.
+    reconnecting, and faults (a refused command, a bumper contact) through ``status().fault`` until
+    :meth:`clear_fault`. ``pose()`` is in the odometry frame, which starts at ``initial_pose`` (world frame, m/rad)
+    when both counters have reported. Call :meth:`close` (or use ``with``) to stop the base, set the brake and shut
+    the streams down.
     """
 
     def __init__(self, port: str, config: RflexConfig = ATRV_MINI, *, initial_pose: Pose2D = Pose2D(0.0, 0.0, 0.0),
@@ -223,8 +224,9 @@ class RflexRobot:
                                  xonxoff=False, rtscts=False, dsrdtr=False, exclusive=True)
         except (serial.SerialException, OSError, ValueError) as exc:
             cause = exc.__context__ if isinstance(exc.__context__, OSError) else exc
-            if isinstance(cause, BlockingIOError):
-                raise LinkError(f"rFLEX port {self.port} is in use by another program (the device is locked)") from exc
+            if isinstance(cause, BlockingIOError):  # exclusive=True found the device flocked
+                reason = "in use by another program (the device is locked)"
+                raise LinkError(f"rFLEX port {self.port} is {reason}") from exc
             reason = getattr(cause, "strerror", None) or str(cause)
             raise LinkError(f"cannot open rFLEX port {self.port}: {reason}") from exc
         port.reset_input_buffer()  # §1: the input buffer is flushed on open
@@ -414,7 +416,7 @@ class RflexRobot:
             # A stale command (the runtime froze), an exact zero (E-STOP; the controller's own stops ramp down to
             # it, so only unramped stops arrive as a jump to zero) and a latched fault stop at the stop
             # accelerations.
-            extra = []
+            extra: list[bytes] = []
             if now >= next_status:
                 extra.append(status_request())  # §4.6: not too often, it "overwhelms" the base
                 next_status = now + self._status_period_s
