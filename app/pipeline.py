@@ -98,7 +98,10 @@ class EStop:
 
 @dataclass(frozen=True, slots=True)
 class ResetEStop:
-    pass
+    """Release the E-STOP latch. ``serial`` is the engagement the operator saw when pressing Reset (None: whatever
+    holds it); an E-STOP pressed after that is not released by this reset (see ``app.estop``)."""
+
+    serial: int | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -208,7 +211,10 @@ class Pipeline:
 
     def _apply(self, cmd: OperatorCommand, now: float) -> None:
         if isinstance(cmd, ResetEStop):
-            held = self.latch.reset()
+            held = self.latch.reset(cmd.serial)
+            if held is None and self.latch.engaged:
+                self.events.record(EventKind.REFUSED, "reset ignored: E-STOP was pressed again after Reset")
+                return
             self.robot.clear_fault()
             self._fault = ""
             self.controller.reset(now)
@@ -336,7 +342,7 @@ class Pipeline:
             self.controller.reset(now)
             output = ControlOutput(Command.stop(now), _hold(Leaf.HOLD))
         if output.decision.leaf is Leaf.FAULT:
-            self.events.record(EventKind.FAULT, "controller fault: the controller refused its own command")
+            self.events.record(EventKind.FAULT, f"controller fault: {output.decision.reason}")
         self.robot.send(output.command)
         self.output = output
         self.timings_ms["control"] = (time.perf_counter() - t0) * 1e3

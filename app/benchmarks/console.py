@@ -51,12 +51,13 @@ class WireClient:
     """
 
     def __init__(self, port: int, host: str = "127.0.0.1", origin: str | None = "same",
-                 headers: dict[str, str] | None = None, flood: list[dict[str, Any]] | None = None,
+                 host_header: str | None = None, flood: list[dict[str, Any]] | None = None,
                  flood_hz: float = 0.0):
-        self.url = f"ws://{host}:{port}"
+        # ``host_header`` connects to host:port but names another host (as a DNS-rebinding page would).
+        self.url = f"ws://{host_header or f'{host}:{port}'}"
+        self.address = {"host": host, "port": port} if host_header else {}
         # A browser tab of the console sends its own origin; None sends none (a script: read-only).
         self.origin = f"http://{host}:{port}" if origin == "same" else origin
-        self.headers = dict(headers or {})
         self.flood = flood or []
         self.flood_hz = flood_hz
         self.sent = 0
@@ -77,7 +78,7 @@ class WireClient:
         try:
             async with websockets.connect(
                 self.url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None, open_timeout=10,
-                origin=self.origin, additional_headers=self.headers or None,
+                origin=self.origin, **self.address,
             ) as ws:
                 await ws.send(msgspec.msgpack.encode(camera_message()))
                 self.connected.set()

@@ -293,10 +293,13 @@ class Gate:
     def process_request(self, connection: Any, request: Request) -> Response | None:
         """websockets' ``process_request``: 403 for a refused Host (any request) or Origin (websocket upgrades)."""
         headers = request.headers
-        host = headers.get("Host")
-        upgrade = "websocket" in headers.get("Upgrade", "").lower()
-        if upgrade:
-            standing, why = self.policy.standing(host, headers.get("Origin"))
+        hosts, origins = headers.get_all("Host"), headers.get_all("Origin")
+        host = hosts[0] if len(hosts) == 1 else None  # none, or several: refused (a proxy or client that lies)
+        upgrade = "websocket" in ",".join(headers.get_all("Upgrade")).lower()
+        if len(origins) > 1:
+            standing, why = Standing.REFUSED, "several Origin headers"
+        elif upgrade:
+            standing, why = self.policy.standing(host, origins[0] if origins else None)
         else:
             refusal = self.policy.host_refusal(host)
             standing, why = (Standing.REFUSED, refusal) if refusal else (Standing.READ_ONLY, "http")

@@ -104,8 +104,10 @@ class Session:
             self.events.record(EventKind.ESTOP, f"E-STOP pressed by {who}", source=who)
 
     def reset_estop(self, who: str) -> None:
+        """Release the engagement the operator sees now; a press after this one is not released by it."""
+        state = self.latch.state
         self.events.record(EventKind.OPERATOR, f"Reset E-STOP by {who}", source=who)
-        self._runtime.submit(ResetEStop())
+        self._runtime.submit(ResetEStop(state.serial if state is not None else None))
 
     def submit(self, command: OperatorCommand, who: str) -> bool:
         """Queue an operator command for the control stage (logged with who sent it)."""

@@ -113,3 +113,68 @@ def test_edited_cells_reach_the_plan_and_the_world():
     rig.pipeline.submit(EditCells(cells, False))
     rig.run(0.5)
     assert rig.pipeline.latest_plan.cspace.sum() == before
+
+
+# ---- safety: the latch, validated settings, the last check before the robot, the event log
+
+
+def test_a_reset_queued_before_a_second_estop_does_not_release_it():
+    rig = Rig()
+    p = rig.pipeline
+    p.submit(EStop())
+    first = p.latch.state
+    p.submit(ResetEStop(first.serial))  # the operator's Reset, still queued...
+    rig.cycle()
+    assert not p.estopped
+    p.submit(EStop())
+    second = p.latch.state
+    p.submit(ResetEStop(first.serial))  # ...a stale Reset for the first press, applied after the second press
+    out = rig.cycle()
+    assert p.estopped and p.latch.state == second and out.command.v == 0.0
+    assert any("pressed again" in e["message"] for e in p.events.recent())
+
+
+@pytest.mark.parametrize("key, value", [("c", float("nan")), ("c", float("inf")), ("c", 1e9), ("c", -0.5),
+                                        ("c", "0.5"), ("c", True), ("precision_goals", 2.5), ("clearance", -1.0),
+                                        ("control_rate_hz", 1e12), ("no_such_setting", 1.0), ("ordering", "sideways")])
+def test_invalid_settings_change_nothing_and_are_reported(key, value):
+    rig = Rig()
+    p = rig.pipeline
+    before = p.settings
+    p.submit(ChangeSettings((("visibility_margin", 0.6), (key, value))))  # all or nothing
+    rig.cycle()
+    assert p.settings == before
+    assert any(e["kind"] == "refused" and key in e["message"] for e in p.events.recent())
+
+
+def test_a_settings_change_is_logged_old_to_new():
+    rig = Rig()
+    p = rig.pipeline
+    p.submit(ChangeSettings((("c", 0.3),)))
+    rig.cycle()
+    assert p.settings.c == 0.3
+    entry = next(e for e in p.events.recent() if e["kind"] == "settings")
+    assert entry["key"] == "c" and entry["old"] == pytest.approx(0.6) and entry["new"] == 0.3
+
+
+def test_a_bad_command_never_reaches_the_robot(monkeypatch):
+    """Whatever the controller produces, the pipeline's last check stops the base and latches E-STOP."""
+    from core.controller import ControlOutput
+    from core.messages import Command
+
+    rig = Rig()
+    p = rig.pipeline
+    sent = []
+    monkeypatch.setattr(p.robot, "send", sent.append)
+    monkeypatch.setattr(p.controller, "step", lambda *a, **k: ControlOutput(Command(float("nan"), 0.0, 0.0),
+                                                                            _leaf_decision()))
+    out = rig.cycle()
+    assert sent[-1].v == 0.0 and sent[-1].omega == 0.0 and out.command.v == 0.0
+    assert p.estopped and "command refused" in p.latch.state.reason
+    assert any(e["kind"] == "fault" for e in p.events.recent())
+
+
+def _leaf_decision():
+    from core.compose import Decision
+
+    return Decision(Leaf.RUNNING, (float("nan"), 0.0), None, float("nan"), "")
