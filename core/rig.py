@@ -205,6 +205,8 @@ def parse_rig(text: str, source: str | Path = "<rig>") -> Rig:
 
     s = top.table("serial")
     port = _nonempty(s, "port")
+    if any(ord(ch) < 0x20 or ord(ch) == 0x7F for ch in port):
+        s.fail("port", f"must be a device path without control characters, got {port!r}")
     baud = s.integer("baud", RFLEX_BAUD)
     if baud != RFLEX_BAUD:
         s.fail("baud", f"the rFLEX only speaks {RFLEX_BAUD} baud (fact sheet §1), got {baud}")

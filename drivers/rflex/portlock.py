@@ -40,8 +40,9 @@ class PortLock:
         self.path = lock_path(port, folder)
         try:
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
-        except OSError as exc:
-            raise LinkError(f"cannot lock rFLEX port {port}: lock file {self.path}: {exc.strerror or exc}") from None
+        except (OSError, ValueError) as exc:  # ValueError: a NUL in the folder
+            reason = getattr(exc, "strerror", None) or exc
+            raise LinkError(f"cannot lock rFLEX port {port}: lock file {self.path}: {reason}") from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:

@@ -66,6 +66,8 @@ BAD = [
     ("missing port", r'^port = "/dev/ttyS1".*$', "", "serial.port"),
     ("empty port", r'^port = "/dev/ttyS1"', 'port = ""', "serial.port"),
     ("wrong baud", r"^baud = 115200", "baud = 9600", "serial.baud"),
+    ("NUL in the port", r'^port = "/dev/ttyS1"', 'port = "/dev/tty\\\\u0000S1"', "serial.port"),
+    ("newline in the port", r'^port = "/dev/ttyS1"', 'port = "/dev/ttyS1\\\\nFAIL"', "serial.port"),
     ("baud as string", r"^baud = 115200", 'baud = "115200"', "serial.baud"),
     ("ticks not a number", r"^ticks_per_m = .*$", 'ticks_per_m = "lots"', "robot.ticks_per_m"),
     ("negative ticks", r"^ticks_per_rad = .*$", "ticks_per_rad = -1.0", "robot.ticks_per_rad"),
