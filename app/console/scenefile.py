@@ -15,9 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from core.errors import SceneError
-from core.scene import Obstacle, PlannerSpec, Scene, rasterize
+from core.scene import MAX_NAME_CHARS, Obstacle, PlannerSpec, Scene, rasterize
 
-#: Longest save name, in UTF-8 bytes (with ".toml" and a temporary suffix it stays under the usual 255-byte limit).
+#: Longest save name, in UTF-8 bytes (with ".toml" and a temporary suffix it stays under the usual 255-byte limit)
+#: and in characters (the file's stem becomes the scene's name, which the loader caps).
 MAX_NAME_BYTES = 200
 
 
@@ -151,8 +152,8 @@ def save_path(directory: Path, file_name: str) -> Path:
     shown = repr(file_name) if len(file_name) <= 60 else repr(file_name[:57] + "...")
     if not name or name.startswith(".") or any(ch in "/\\" or not ch.isprintable() for ch in name):
         raise SceneError(f"{shown}: save name must be a plain file name (no /, \\, control characters or leading dot)")
-    if len(name.encode("utf-8", "surrogatepass")) > MAX_NAME_BYTES:
-        raise SceneError(f"{shown}: save name longer than {MAX_NAME_BYTES} bytes")
+    if len(name) > MAX_NAME_CHARS or len(name.encode("utf-8", "surrogatepass")) > MAX_NAME_BYTES:
+        raise SceneError(f"{shown}: save name longer than {MAX_NAME_CHARS} characters or {MAX_NAME_BYTES} bytes")
     try:
         name.encode("utf-8")
     except UnicodeEncodeError:
