@@ -2,10 +2,11 @@
 
 :class:`SimRflexModel` is the base itself with no thread and no clock: it takes decoded host frames and the time,
 integrates skid-steer (unicycle) kinematics under acceleration limits into the two cumulative counters, and
-produces the byte strings the base would send (odometry, sonar, status, digital IO with the bumper bits). :class:`SimRflexBase` runs it on a thread
-behind ``os.openpty()``: a driver opens :attr:`SimRflexBase.path` (a symlink the base owns, so the path survives
-an unplug/replug) with pyserial exactly as it would open ``/dev/ttyS1``. Faults (corrupt bytes, dropped frames,
-silence, port gone, a bumper contact) are injected on the base -> host direction and are deterministic for a seed.
+produces the byte strings the base would send (odometry, sonar, status, digital IO with the bumper bits).
+:class:`SimRflexBase` runs it on a thread behind ``os.openpty()``: a driver opens :attr:`SimRflexBase.path` (a
+symlink the base owns, so the path survives an unplug/replug) with pyserial exactly as it would open
+``/dev/ttyS1``. Faults (corrupt bytes, dropped frames, silence, port gone, a bumper contact) are injected on the
+base -> host direction and are deterministic for a seed.
 """
 
 from __future__ import annotations

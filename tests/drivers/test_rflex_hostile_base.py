@@ -1,0 +1,125 @@
+"""RflexRobot against a base the test plays byte by byte on a raw pty: malformed, oversized and adversarial reports
+must never crash the driver, grow its memory or move the base; known fields of longer reports are still read."""
+
+from __future__ import annotations
+
+import os
+import select
+import time
+import tty
+from collections.abc import Iterator
+
+import pytest
+
+from drivers.rflex.config import ATRV_MINI
+from drivers.rflex.driver import RflexRobot
+from drivers.rflex.framing import MAX_FRAME_WIRE, START, Frame, FrameDecoder, encode
+from drivers.rflex.protocol import DioReport, MotionReport, MotOp, Port, SystemStatus
+
+FRONT = ATRV_MINI.bumper_panels[0][0]
+
+
+class Line:
+    """The base's end of a raw pty: write wire bytes to the driver, read back what it sent."""
+
+    def __init__(self) -> None:
+        self.master, self._slave = os.openpty()
+        tty.setraw(self._slave)
+        os.set_blocking(self.master, False)
+        self.path = os.ttyname(self._slave)
+        self._decoder = FrameDecoder()
+        self.frames: list[Frame] = []
+
+    def send(self, wire: bytes) -> None:
+        view = memoryview(wire)
+        while view:
+            select.select([], [self.master], [], 1.0)
+            try:
+                view = view[os.write(self.master, view):]
+            except BlockingIOError:
+                self.drain()  # the driver's frames fill the other direction while we flood this one
+
+    def drain(self) -> list[Frame]:
+        """Decode everything the driver has written so far; the new frames."""
+        new: list[Frame] = []
+        while True:
+            try:
+                chunk = os.read(self.master, 65536)
+            except BlockingIOError:
+                break
+            new += self._decoder.feed(chunk)
+        self.frames += new
+        return new
+
+    def close(self) -> None:
+        os.close(self.master)
+        os.close(self._slave)
+
+
+@pytest.fixture
+def line() -> Iterator[Line]:
+    pty_line = Line()
+    yield pty_line
+    pty_line.close()
+
+
+@pytest.fixture
+def robot(line: Line) -> Iterator[RflexRobot]:
+    driver = RflexRobot(line.path, link_timeout_s=30.0, sonar_on=False)
+    line.send(SystemStatus(2400, False).encode(1))
+    assert driver.wait_link(2.0)
+    yield driver
+    driver.close()
+
+
+def wait_for(predicate, timeout_s: float = 2.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.005)
+    return True
+
+
+def dio_frame(address: int, value: int, extra: bytes = b"") -> bytes:
+    report = DioReport(address, value).encode()
+    frame = FrameDecoder().feed(report)[0]
+    return encode(Port.DIO, 1, frame.data + extra, 3)
+
+
+def test_malformed_and_foreign_dio_reports_are_not_contacts(line: Line, robot: RflexRobot) -> None:
+    bad_before = robot.stats().bad_packets
+    line.send(encode(Port.DIO, 1, bytes(6)))  # one byte short of timestamp, address, value
+    line.send(dio_frame(0x31, 0xFFFF))  # the B21r's heading-home address: not a bumper here
+    line.send(dio_frame(0x99, 0xFFFF))
+    assert wait_for(lambda: robot.stats().bad_packets == bad_before + 1)
+    time.sleep(0.1)
+    status = robot.status()
+    assert status.fault == "" and status.bumper is None
+
+
+def test_a_longer_dio_report_still_latches_the_bumper(line: Line, robot: RflexRobot) -> None:
+    line.send(dio_frame(FRONT, 0x0004, extra=b"\x1b" * 40))
+    assert wait_for(lambda: robot.status().fault == "bumper contact (front)")
+    assert robot.status().bumper is True
+
+
+@pytest.mark.parametrize("extra", [0, 1, 230])
+def test_odometry_reports_of_any_length_from_25_are_read(line: Line, robot: RflexRobot, extra: int) -> None:
+    for axis, position in ((0, 1000), (1, 0)):
+        data = FrameDecoder().feed(MotionReport(axis, position).encode())[0].data
+        line.send(encode(Port.MOT, MotOp.SYSTEM_REPORT, data + bytes(extra), 7))
+    assert wait_for(lambda: robot.pose() is not None)
+
+
+def test_a_flood_of_fillers_from_the_base_costs_nothing_and_the_link_carries_on(line: Line, robot: RflexRobot) -> None:
+    flood = START + b"\x1b\x01" * 1_000_000  # 2 MB; 128 KB of this took 35 s before
+    started = time.monotonic()
+    line.send(flood)
+    line.send(SystemStatus(2300, True).encode(2))
+    assert wait_for(lambda: robot.status().brake_on is True, timeout_s=20.0)
+    elapsed = time.monotonic() - started
+    assert robot._decoder.buffered < MAX_FRAME_WIRE  # noqa: SLF001 (the bound is the point of this test)
+    assert robot.status().fault == "" and robot.status().link_ok
+    assert elapsed < 15.0, elapsed
+    print(f"\nflood: 2 MB of 1B 01 fillers through the pty and decoded in {elapsed:.2f} s")
