@@ -202,8 +202,22 @@ def _restrict(u: np.ndarray, c: np.ndarray, cc: np.ndarray, y: np.ndarray) -> No
 
 
 @numba.njit(cache=True, nogil=True)
+def _over_correct(y: float, power: float) -> float:
+    """``y ** power`` for ``y`` in ``[1/2, 2]``; beyond, ``y`` times the over-correction reached at the range's ends.
+
+    Over-correcting a factor that is far from 1 (the first cycles of a cold start) would overshoot by decades and can
+    push a block below the 1e-300 floor, where a multiplicative correction can never lift it again.
+    """
+    if y > 2.0:
+        return y * 2.0 ** (power - 1.0)
+    if y < 0.5:
+        return y * 0.5 ** (power - 1.0)
+    return y**power
+
+
+@numba.njit(cache=True, nogil=True)
 def _correct_fine(v: np.ndarray, active: np.ndarray, y: np.ndarray, power: float) -> float:
-    """``v *= y_B ** power`` on active fine cells, clipped to ``[0, 1]``; returns the largest ``|y_B ** power - 1|``."""
+    """``v *= _over_correct(y_B)`` on active fine cells, clipped to ``[0, 1]``; returns the largest ``|factor - 1|``."""
     my, mx = _blocks(v)
     worst = 0.0
     for by in range(1, my + 1):
@@ -215,7 +229,7 @@ def _correct_fine(v: np.ndarray, active: np.ndarray, y: np.ndarray, power: float
             if not (yb > 0.0):  # NaN (or a negative factor, which positive sums cannot produce)
                 worst = np.inf
                 continue
-            f = yb**power
+            f = _over_correct(yb, power)
             change = abs(f - 1.0)
             if not (change <= worst):
                 worst = change if f == f else np.inf
@@ -303,17 +317,8 @@ def _level_one_goals(labels: np.ndarray, active: np.ndarray, g1: np.ndarray) -> 
 
 
 @numba.njit(cache=True, nogil=True)
-def solve(
-    labels: np.ndarray, v: np.ndarray, active: np.ndarray, tol: float, max_cycles: int, cold: bool
-) -> tuple[int, int, bool, float]:
-    """W(1,1) cycles on the padded ``v`` (storage ``padded_shape``) until a cycle changes no cell by more than ``tol``.
-
-    ``labels`` ``(ny, nx)``; ``v`` holds 1 on goals, 0 on obstacles and cut-off cells, and a positive seed on every
-    ``active`` cell. ``cold``: the seed carries no information, so the first cycle skips its pre-smoothing sweep.
-    A cycle's relative change is bounded by the sum of its pre-smoothing change, its largest correction
-    ``|y ** FINE_POWER - 1|`` and its post-smoothing change (each a per-cell maximum; NaN makes it inf).
-    Returns ``(cycles, fine sweeps, converged, that bound for the last cycle)``.
-    """
+def hierarchy(labels: np.ndarray, active: np.ndarray):
+    """The coarse levels' iterates and coefficients (typed lists, level 1 first, down to at most 2x2) and ``g1``."""
     ny, nx = labels.shape
     us = List()
     cs = List()
@@ -327,20 +332,41 @@ def solve(
             break
     g1 = np.zeros(us[0].shape)
     _level_one_goals(labels, active, g1)
+    return us, cs, g1
+
+
+@numba.njit(cache=True, nogil=True)
+def cycle(v: np.ndarray, active: np.ndarray, us, cs, g1: np.ndarray, presmooth: bool) -> float:
+    """One fine W(1,1) cycle on ``v``; returns a bound on its largest relative change of a cell.
+
+    The bound is the sum of the pre-smoothing change, the largest correction factor's distance from 1 and the
+    post-smoothing change, each a per-cell maximum (NaN makes it inf).
+    """
+    pre = _fine_smooth(v, active, 1) if presmooth else 0.0
+    _restrict_fine(v, active, g1, cs[0], us[0])
+    for _ in range(GAMMA):
+        _coarse_cycle(us, cs)
+    correction = _correct_fine(v, active, us[0], FINE_POWER)
+    return pre + correction + _fine_smooth(v, active, 1)
+
+
+@numba.njit(cache=True, nogil=True)
+def solve(
+    labels: np.ndarray, v: np.ndarray, active: np.ndarray, tol: float, max_cycles: int, cold: bool
+) -> tuple[int, int, bool, float]:
+    """W(1,1) cycles on the padded ``v`` (storage ``padded_shape``) until a cycle changes no cell by more than ``tol``.
+
+    ``labels`` ``(ny, nx)``; ``v`` holds 1 on goals, 0 on obstacles and cut-off cells, and a positive seed on every
+    ``active`` cell. ``cold``: the seed carries no information, so the first cycle skips its pre-smoothing sweep.
+    Returns ``(cycles, fine sweeps, converged, the last cycle's change bound)``.
+    """
+    us, cs, g1 = hierarchy(labels, active)
     worst = np.inf
     sweeps = 0
-    for cycle in range(max_cycles):
-        pre = 0.0
-        if cycle > 0 or not cold:
-            pre = _fine_smooth(v, active, 1)
-            sweeps += 1
-        _restrict_fine(v, active, g1, cs[0], us[0])
-        for _ in range(GAMMA):
-            _coarse_cycle(us, cs)
-        correction = _correct_fine(v, active, us[0], FINE_POWER)
-        post = _fine_smooth(v, active, 1)
-        sweeps += 1
-        worst = pre + correction + post
+    for k in range(max_cycles):
+        presmooth = k > 0 or not cold
+        worst = cycle(v, active, us, cs, g1, presmooth)
+        sweeps += 1 + presmooth
         if worst <= tol:
-            return cycle + 1, sweeps, True, worst
+            return k + 1, sweeps, True, worst
     return max_cycles, sweeps, False, worst
