@@ -34,10 +34,15 @@ class Objective:
         return self.labels == OBSTACLE
 
 
+def distances_from(grid: GridSpec, center: tuple[float, float] | np.ndarray) -> np.ndarray:
+    """float64 (ny, nx): distance (m) from every cell centre to ``center`` (world m)."""
+    xs, ys = grid.cell_centers()
+    return np.hypot(xs - center[0], ys - center[1])
+
+
 def disc_mask(grid: GridSpec, center: tuple[float, float] | np.ndarray, radius: float) -> np.ndarray:
     """bool (ny, nx): cells whose centre lies within ``radius`` (m) of ``center`` (world m)."""
-    xs, ys = grid.cell_centers()
-    return np.hypot(xs - center[0], ys - center[1]) < radius
+    return distances_from(grid, center) < radius
 
 
 def line_band_mask(
@@ -64,6 +69,11 @@ def distance_to(mask: np.ndarray, resolution: float) -> np.ndarray:
     return cv2.distanceTransform(src, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * np.float32(resolution)
 
 
+def _inside(mask: np.ndarray, cell: tuple[int, int]) -> bool:
+    """Whether ``cell = (ix, iy)`` indexes ``mask`` (ny, nx) without wrapping around."""
+    return 0 <= cell[1] < mask.shape[0] and 0 <= cell[0] < mask.shape[1]
+
+
 def _obstacles_around_robot(
     hard: np.ndarray, soft: np.ndarray, fixed: np.ndarray, robot_cell: tuple[int, int] | None
 ) -> np.ndarray:
@@ -78,12 +88,49 @@ def _obstacles_around_robot(
     if robot_cell is None:
         return blocked
     ix, iy = robot_cell
-    if not (0 <= iy < blocked.shape[0] and 0 <= ix < blocked.shape[1]) or fixed[iy, ix]:
+    if not _inside(blocked, robot_cell) or fixed[iy, ix]:
         return blocked
     if soft[iy, ix]:
         blocked = blocked & ~component_of(soft & ~hard & ~fixed, robot_cell)
     blocked[iy, ix] = False
     return blocked
+
+
+@dataclass(frozen=True, slots=True)
+class VisibilityConstraints:
+    """What phi_v's boundary conditions are made of before a dominant objective or the robot's release is applied.
+
+    bool (ny, nx) each: ``hard`` (configuration space and the person's keep-out disc), ``invisible`` (free cells
+    that do not see the target: soft obstacles), ``goal_cells`` (visible cells clear of every invisible one by the
+    margin). Built once per plan, it serves both phi_v and phi_v|p.
+    """
+
+    hard: np.ndarray
+    invisible: np.ndarray
+    goal_cells: np.ndarray
+
+
+def visibility_constraints(
+    cspace: np.ndarray, visible: np.ndarray, keepout: np.ndarray, margin: float, resolution: float
+) -> VisibilityConstraints:
+    """The parts of phi_v's boundary conditions (Section 5) shared by every use; arguments as in ``visibility_objective``."""
+    hard = cspace | keepout
+    invisible = ~visible & ~hard
+    clear_of_shadow = distance_to(invisible, resolution) >= max(margin, 1e-9)
+    return VisibilityConstraints(hard, invisible, visible & clear_of_shadow)
+
+
+def visibility_labels(
+    constraints: VisibilityConstraints,
+    allowed: np.ndarray | None = None,
+    robot_cell: tuple[int, int] | None = None,
+) -> Objective:
+    """phi_v's label map from its ``constraints``, within ``allowed`` and with the robot released (see below)."""
+    fixed = np.zeros_like(constraints.hard) if allowed is None else ~allowed
+    blocked = _obstacles_around_robot(constraints.hard, constraints.invisible, fixed, robot_cell)
+    labels = np.where(blocked, OBSTACLE, FREE).astype(LABEL_DTYPE)
+    labels[constraints.goal_cells & ~blocked] = GOAL
+    return Objective("visibility", labels)
 
 
 def visibility_objective(
@@ -102,14 +149,60 @@ def visibility_objective(
     visible free cells at least ``margin`` (m) from every invisible free cell, so the robot has room to keep up with
     the target before it loses sight. The rest is free. See ``_obstacles_around_robot`` for ``robot_cell``.
     """
+    constraints = visibility_constraints(cspace, visible, keepout, margin, resolution)
+    return visibility_labels(constraints, allowed, robot_cell)
+
+
+@dataclass(frozen=True, slots=True)
+class PrecisionConstraints:
+    """What phi_p's boundary conditions are made of before a dominant objective or the robot's release is applied.
+
+    ``hard``, ``soft`` (the singular band, the clearance disc and cells without a fix): bool (ny, nx). ``ranked``:
+    int64 (k,), the flat indices of the cells outside both, by increasing kappa with ties in index order; the goals
+    are its first ``n_goals`` eligible cells. Built once per plan (one sort), it serves both phi_p and phi_p|v.
+    """
+
+    hard: np.ndarray
+    soft: np.ndarray
+    ranked: np.ndarray
+    n_goals: int
+
+
+def precision_constraints(
+    kappa: np.ndarray,
+    kappa_valid: np.ndarray,
+    cspace: np.ndarray,
+    keepout: np.ndarray,
+    band: np.ndarray,
+    clearance_disc: np.ndarray,
+    n_goals: int,
+) -> PrecisionConstraints:
+    """The parts of phi_p's boundary conditions (Section 6.1) shared by every use; arguments as in ``precision_objective``."""
     hard = cspace | keepout
+    soft = (band | clearance_disc | ~kappa_valid) & ~hard
+    open_cells = np.flatnonzero(~(hard | soft))
+    # A stable sort, so equal kappa keeps index order: the goal choice is deterministic.
+    ranked = open_cells[np.argsort(kappa.ravel()[open_cells], kind="stable")]
+    return PrecisionConstraints(hard, soft, ranked, n_goals)
+
+
+def precision_labels(
+    constraints: PrecisionConstraints,
+    allowed: np.ndarray | None = None,
+    robot_cell: tuple[int, int] | None = None,
+) -> Objective:
+    """phi_p's label map from its ``constraints``, within ``allowed`` and with the robot released (see below)."""
+    hard, soft = constraints.hard, constraints.soft
     fixed = np.zeros_like(hard) if allowed is None else ~allowed
-    invisible = ~visible & ~hard
-    blocked = _obstacles_around_robot(hard, invisible, fixed, robot_cell)
+    blocked = _obstacles_around_robot(hard, soft, fixed, robot_cell)
     labels = np.where(blocked, OBSTACLE, FREE).astype(LABEL_DTYPE)
-    clear_of_shadow = distance_to(invisible, resolution) >= max(margin, 1e-9)
-    labels[visible & clear_of_shadow & ~blocked] = GOAL
-    return Objective("visibility", labels)
+    # Released cells stay out of the goal set: they are where the task says the robot should not be.
+    candidates = ~fixed
+    if robot_cell is not None and _inside(blocked, robot_cell) and not blocked[robot_cell[1], robot_cell[0]]:
+        candidates &= component_of(~blocked, robot_cell)
+    ranked = constraints.ranked
+    labels.ravel()[ranked[candidates.ravel()[ranked]][: constraints.n_goals]] = GOAL
+    return Objective("precision", labels)
 
 
 def precision_objective(
@@ -128,29 +221,17 @@ def precision_objective(
     Obstacles: configuration space, the person's keep-out disc, the singular ``band``, the ``clearance_disc`` around
     the target, and cells outside ``allowed``. Goals: the ``n_goals`` cells of lowest kappa among the remaining
     cells connected to the robot (without that the goals could sit beyond the singular band, where no path leads;
-    a robot outside ``allowed`` picks among all allowed cells). Ties break by cell index, so the choice is
+    a robot outside ``allowed``, in a blocked cell or outside the map picks among all allowed cells). Ties break by cell index, so the choice is
     deterministic.
     """
-    hard = cspace | keepout
-    fixed = np.zeros_like(hard) if allowed is None else ~allowed
-    soft = (band | clearance_disc | ~kappa_valid) & ~hard
-    blocked = _obstacles_around_robot(hard, soft, fixed, robot_cell)
-    labels = np.where(blocked, OBSTACLE, FREE).astype(LABEL_DTYPE)
-    # Released cells stay out of the goal set: they are where the task says the robot should not be.
-    candidates = ~(hard | soft | fixed)
-    if robot_cell is not None and not blocked[robot_cell[1], robot_cell[0]]:
-        candidates &= component_of(~blocked, robot_cell)
-    flat = np.flatnonzero(candidates)
-    if flat.size:
-        order = np.argsort(kappa.ravel()[flat], kind="stable")[:n_goals]
-        labels.ravel()[flat[order]] = GOAL
-    return Objective("precision", labels)
+    constraints = precision_constraints(kappa, kappa_valid, cspace, keepout, band, clearance_disc, n_goals)
+    return precision_labels(constraints, allowed, robot_cell)
 
 
 def component_of(passable: np.ndarray, cell: tuple[int, int]) -> np.ndarray:
     """bool (ny, nx): the 4-connected component of ``passable`` containing ``cell = (ix, iy)`` (empty if blocked)."""
     ix, iy = cell
-    if not (0 <= iy < passable.shape[0] and 0 <= ix < passable.shape[1]) or not passable[iy, ix]:
+    if not _inside(passable, cell) or not passable[iy, ix]:
         return np.zeros(passable.shape, dtype=bool)
     _, comp = cv2.connectedComponents(passable.astype(np.uint8), connectivity=4)
     return comp == comp[iy, ix]

@@ -1,8 +1,18 @@
 """The planning stage: from a target estimate, the robot's position and the map, to solved objectives (a Plan).
 
 One ``step`` builds the boundary conditions of the objectives the ordering needs, solves each with the harmonic
-solver (warm-started from the previous cycle's solution of the same objective) and returns a frozen ``Plan``. It holds
-no thread and reads no clock; ``now`` is passed in.
+solver and returns a frozen ``Plan``. It holds no thread and reads no clock; ``now`` is passed in.
+
+What does not change is not computed again, and what the objectives share is computed once:
+
+* per map: the configuration-space obstacles; per map and target: the visibility mask;
+* per plan: the distances to the target (both discs), and each objective's constraints (the shadow's distance
+  transform, the kappa ranking), which serve the objective on its own and within the dominant one;
+* per objective: a label map equal to the previous one's reuses its field (no solve, 0 sweeps); any other is solved
+  warm-started from that field.
+
+Every cache holds the last value only, so the planner's memory does not grow, and the Plan is the same as a fresh
+planner's would be (up to the solver's tolerance, through warm starts).
 """
 
 from __future__ import annotations
@@ -14,17 +24,37 @@ import numpy as np
 
 from core import harmonic
 from core.compose import SolvedObjective
+from core.errors import ViewpointError
 from core.geometry import kappa_field
 from core.grid import GridSpec
 from core.objectives import (
     Objective,
-    disc_mask,
+    PrecisionConstraints,
+    VisibilityConstraints,
+    distances_from,
     line_band_mask,
-    precision_objective,
-    visibility_objective,
+    precision_constraints,
+    precision_labels,
+    visibility_constraints,
+    visibility_labels,
 )
 from core.scene import Ordering, PlannerSpec, Scene
 from core.visibility import visible_from
+
+
+class PlannerInputError(ViewpointError, ValueError):
+    """A non-finite target or robot position, or a map that does not fit the scene's grid, given to ``step``."""
+
+
+def _finite_xy(name: str, xy: tuple[float, float]) -> tuple[float, float]:
+    """``xy`` as two finite floats, or a PlannerInputError naming ``name``."""
+    try:
+        x, y = float(xy[0]), float(xy[1])
+    except (TypeError, ValueError, IndexError, OverflowError):
+        raise PlannerInputError(f"Planner.step: {name} must be two numbers (x, y) in metres, got {xy!r}") from None
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise PlannerInputError(f"Planner.step: {name} must be finite, got ({x}, {y})")
+    return x, y
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,33 +94,53 @@ def _names(ordering: Ordering) -> tuple[str, str | None]:
     }[ordering]
 
 
+@dataclass(frozen=True, slots=True)
+class _Solved:
+    """One objective's last label map (int8 (ny, nx)) and its solution, for reuse and warm starts."""
+
+    labels: np.ndarray
+    field: harmonic.HarmonicField
+
+
 class Planner:
-    """Builds and solves the objectives for the scene's camera and robot. Holds the warm-start solutions."""
+    """Builds and solves the objectives for the scene's camera and robot. Holds the caches (see the module docstring)."""
 
     def __init__(self, scene: Scene, solver_options: dict | None = None):
         self.scene = scene
         self.grid: GridSpec = scene.grid
         self.solver_options = dict(solver_options or {})
-        self._warm: dict[str, harmonic.HarmonicField] = {}
-        self._cspace_key: bytes | None = None
+        self._solved: dict[str, _Solved] = {}
+        self._map_key: bytes | None = None  # the packed map the cached masks were derived from
         self._cspace: np.ndarray | None = None
+        self._visible_target: tuple[float, float] | None = None
+        self._visible: np.ndarray | None = None
 
-    def cspace(self, occupied: np.ndarray) -> np.ndarray:
-        """Configuration-space obstacles for ``occupied`` (bool (ny, nx)), cached until the map changes."""
+    def _map_derived(self, occupied: np.ndarray, target: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+        """``(cspace, visible)`` for map ``occupied`` (bool (ny, nx)) and ``target`` (world m), from the cache if
+        neither changed: configuration-space obstacles (per map) and the cells that see the target (per map and
+        target), both bool (ny, nx)."""
         key = np.packbits(occupied).tobytes()
-        if key != self._cspace_key:
+        if key != self._map_key:
+            self._map_key = key
             self._cspace = self.scene.cspace_mask(occupied)
-            self._cspace_key = key
+            self._visible = None
+        if self._visible is None or self._visible_target != target:
+            self._visible = visible_from(occupied, self.grid, target)
+            self._visible_target = target
         assert self._cspace is not None
-        return self._cspace
+        return self._cspace, self._visible
 
     def _solve(self, key: str, objective: Objective, sweeps: dict[str, int]) -> tuple[SolvedObjective, bool]:
-        prev = self._warm.get(key)
-        init = prev if prev is not None and prev.v.shape == objective.labels.shape else None
-        sol = harmonic.solve(objective.labels, init=init, **self.solver_options)
-        self._warm[key] = sol
-        sweeps[key] = int(sol.sweeps)
-        return SolvedObjective(objective.name, objective.labels, sol.v), bool(sol.converged)
+        prev = self._solved.get(key)
+        if prev is not None and np.array_equal(prev.labels, objective.labels):
+            sol = prev.field
+            sweeps[key] = 0
+        else:
+            init = prev.field if prev is not None and prev.labels.shape == objective.labels.shape else None
+            sol = harmonic.solve(objective.labels, init=init, **self.solver_options)
+            self._solved[key] = _Solved(objective.labels, sol)
+            sweeps[key] = int(sol.sweeps)
+        return SolvedObjective(key, objective.labels, sol.v), bool(sol.converged)
 
     def step(
         self,
@@ -100,31 +150,45 @@ class Planner:
         settings: PlannerSpec,
         now: float,
     ) -> Plan:
-        """Plan for ``target`` (world m) with the robot at ``robot_xy`` (world m) on map ``occupied`` (bool (ny, nx))."""
+        """Plan for ``target`` (world m) with the robot at ``robot_xy`` (world m) on map ``occupied`` (bool (ny, nx)).
+
+        Non-finite positions and a map of another shape or dtype raise :class:`PlannerInputError`. A target or robot
+        outside the map is planned for as it is (nothing sees such a target, no cell releases such a robot).
+        """
         grid = self.grid
         scene = self.scene
-        cspace = self.cspace(occupied)
+        target = _finite_xy("target", target)
+        robot_xy = _finite_xy("robot_xy", robot_xy)
+        occupied = np.asarray(occupied)
+        if occupied.shape != grid.shape or occupied.dtype != np.bool_:
+            raise PlannerInputError(
+                f"Planner.step: occupied must be bool {grid.shape}, got {occupied.dtype} {occupied.shape}"
+            )
+        cspace, visible = self._map_derived(occupied, target)
         robot_cell = grid.world_to_cell(robot_xy)
-        visible = visible_from(occupied, grid, target)
         # The person's keep-out disc shrinks to leave the robot's own cell outside it: when the person walks up to
         # the robot, the robot stays in free space and is pushed away instead of being trapped inside an obstacle.
         robot_center = grid.cell_center(*robot_cell)
         keep_radius = min(scene.subject.radius + scene.robot.radius, math.dist(robot_center, target))
-        keepout = disc_mask(grid, target, keep_radius)
+        to_target = distances_from(grid, target)
+        keepout = to_target < keep_radius
         kappa, kappa_valid = kappa_field(grid, scene.camera.position, target)
         band = line_band_mask(grid, scene.camera.position, target, settings.singular_band)
-        clearance = disc_mask(grid, target, settings.clearance)
+        clearance = to_target < settings.clearance
 
-        def build(name: str, allowed: np.ndarray | None) -> Objective:
+        def constraints(name: str) -> VisibilityConstraints | PrecisionConstraints:
             if name == "visibility":
-                return visibility_objective(
-                    cspace, visible, keepout, settings.visibility_margin, grid.resolution, allowed, robot_cell
-                )
-            return precision_objective(
-                kappa, kappa_valid, cspace, keepout, band, clearance, settings.precision_goals, allowed, robot_cell
-            )
+                return visibility_constraints(cspace, visible, keepout, settings.visibility_margin, grid.resolution)
+            return precision_constraints(kappa, kappa_valid, cspace, keepout, band, clearance, settings.precision_goals)
 
         dom_name, sub_name = _names(settings.ordering)
+        # Built once: the objective on its own and within the dominant one differ only in ``allowed``.
+        shared = {name: constraints(name) for name in (dom_name, sub_name) if name is not None}
+
+        def build(name: str, allowed: np.ndarray | None) -> Objective:
+            labels_of = visibility_labels if name == "visibility" else precision_labels
+            return labels_of(shared[name], allowed, robot_cell)
+
         sweeps: dict[str, int] = {}
         dominant_obj = build(dom_name, None)
         dominant, ok_d = self._solve(dom_name, dominant_obj, sweeps)
@@ -133,10 +197,9 @@ class Planner:
         if sub_name is not None:
             subordinate, ok_s = self._solve(sub_name, build(sub_name, None), sweeps)
             within, ok_w = self._solve(f"{sub_name}|{dom_name}", build(sub_name, dominant_obj.goals), sweeps)
-            within = SolvedObjective(f"{sub_name}|{dom_name}", within.labels, within.v)
         return Plan(
             stamp=now,
-            target=(float(target[0]), float(target[1])),
+            target=target,
             ordering=settings.ordering,
             dominant=dominant,
             subordinate=subordinate,

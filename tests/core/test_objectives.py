@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from core.geometry import kappa_field
 from core.grid import FREE, GOAL, OBSTACLE, GridSpec
@@ -10,6 +11,7 @@ from core.objectives import (
     component_of,
     disc_mask,
     distance_to,
+    distances_from,
     line_band_mask,
     precision_objective,
     visibility_objective,
@@ -109,3 +111,47 @@ def test_subject_to_mapping_puts_precision_goals_inside_visibility_goals():
         # Everything outside the dominant's goal set is an obstacle of phi_s|d (Section 7's mapping).
         assert np.all(within[~dominant_goals] == OBSTACLE)
         assert np.all(dominant_goals[within == GOAL])
+
+
+def test_precision_goals_among_equal_kappa_are_the_lowest_cell_indices():
+    kappa = np.ones(G.shape)
+    kappa[5, 5] = 0.5  # one strictly better cell, then a tie across the whole grid
+    none = np.zeros(G.shape, bool)
+    obj = precision_objective(kappa, ~none, none, none, none, none, n_goals=4)
+    goals = np.flatnonzero(obj.labels == GOAL)
+    assert sorted(goals) == sorted([5 * G.shape[1] + 5, 0, 1, 2])
+
+
+def test_precision_goals_within_allowed_skip_better_cells_outside_it():
+    cam, target = (0.5, 0.5), (4.0, 2.0)
+    kappa, valid = kappa_field(G, cam, target)
+    none = np.zeros(G.shape, bool)
+    allowed = np.zeros(G.shape, bool)
+    allowed[:, 20:] = True
+    obj = precision_objective(kappa, valid, none, none, none, none, 5, allowed=allowed)
+    goals = obj.labels == GOAL
+    assert goals.sum() == 5 and np.all(allowed[goals])
+    assert np.all(kappa[goals].max() <= kappa[allowed & ~goals & valid])
+    assert np.all(obj.labels[~allowed] == OBSTACLE)
+
+
+@pytest.mark.parametrize("robot", [(-1, -1), (-1, 5), (G.shape[1], 0), (10**9, 10**9)])
+def test_a_robot_outside_the_grid_releases_nothing_and_wraps_to_no_cell(robot):
+    occupied = np.zeros(G.shape, bool)
+    occupied[:, 15] = True  # a wall: a robot "at" the last cell (a wrapped -1) would only reach the right half
+    cam, target = (0.5, 0.5), (1.0, 2.0)
+    kappa, valid = kappa_field(G, cam, target)
+    none = np.zeros(G.shape, bool)
+    band = line_band_mask(G, cam, target, 0.1)
+    outside = precision_objective(kappa, valid, occupied, none, band, none, 6, robot_cell=robot)
+    unplaced = precision_objective(kappa, valid, occupied, none, band, none, 6)
+    np.testing.assert_array_equal(outside.labels, unplaced.labels)
+    visible = visible_from(occupied, G, target)
+    outside_v = visibility_objective(occupied, visible, none, 0.2, G.resolution, robot_cell=robot)
+    np.testing.assert_array_equal(outside_v.labels, visibility_objective(occupied, visible, none, 0.2, G.resolution).labels)
+
+
+def test_distances_from_and_disc_mask_agree():
+    d = distances_from(G, (1.3, 2.1))
+    assert d.shape == G.shape and d.min() >= 0
+    np.testing.assert_array_equal(disc_mask(G, (1.3, 2.1), 0.7), d < 0.7)
