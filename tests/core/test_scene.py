@@ -2,14 +2,32 @@
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from core.errors import SceneError
-from core.scene import SCENES_DIR, Ordering, load_scene, parse_scene
+from core.errors import SceneError, SettingsError
+from core.grid import GridSpec, inflate, inflation_reach
+from core.limits import PLANNER_LIMITS
+from core.scene import (
+    SCENES_DIR,
+    CameraSpec,
+    Obstacle,
+    Ordering,
+    PlannerSpec,
+    RobotSpec,
+    SimulationSpec,
+    SubjectSpec,
+    load_scene,
+    parse_scene,
+    rasterize,
+    rasterize_work,
+)
 
 SHIPPED = sorted(p.stem for p in SCENES_DIR.glob("*.toml"))
 
@@ -135,3 +153,120 @@ def test_rect_on_cell_boundaries_covers_exactly_its_cells():
     )
     mask = parse_scene(text, "edges.toml").obstacle_mask()
     assert sorted(map(tuple, np.argwhere(mask))) == [(4, 3), (4, 4), (4, 5), (4, 6)]
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# Bounds, defaults and the size of derived work
+
+
+@pytest.mark.parametrize("field_name", sorted(PLANNER_LIMITS))
+def test_planner_settings_are_checked_against_the_shared_limits(field_name, tmp_path):
+    limit = PLANNER_LIMITS[field_name]
+    key = {"clearance": "clearance_m", "visibility_margin": "visibility_margin_m", "singular_band": "singular_band_m"}
+    too_big = int(limit.maximum) + 1 if limit.integer else limit.maximum * 2
+    with pytest.raises(SceneError) as info:
+        parse_scene(BASE + f"[planner]\n{key.get(field_name, field_name)} = {too_big}\n", "p.toml")
+    assert f"must be {limit.describe()}, got {too_big:g}" in str(info.value)
+
+
+def test_absent_fields_take_the_dataclass_defaults():
+    s = parse_scene(BASE + "[planner]\n[simulation]\n", "base.toml")
+    assert s.robot == RobotSpec(start=(4.0, 1.0))
+    assert s.camera == CameraSpec(position=(0.75, 0.75))
+    assert s.subject == SubjectSpec(waypoints=((1.0, 3.5), (4.5, 3.5)))
+    assert s.planner == PlannerSpec() and s.simulation == SimulationSpec()
+    assert s.grid.origin == GridSpec((8, 10), 0.5).origin and s.obstacles[0].color == Obstacle("x").color
+
+
+def test_bearing_noise_is_bounded_in_the_files_degrees():
+    assert parse_scene(BASE + "[simulation]\nbearing_noise_deg = 45\n").simulation.bearing_noise == pytest.approx(
+        math.pi / 4
+    )
+    with pytest.raises(SceneError, match=r"simulation.bearing_noise_deg: must be a finite number in \[0, 45\] deg"):
+        parse_scene(BASE + "[simulation]\nbearing_noise_deg = 46\n")
+
+
+def test_with_planner_validates_the_change():
+    s = parse_scene(BASE)
+    assert s.with_planner(c=1.0).planner.c == 1.0
+    with pytest.raises(SettingsError, match="^c: must be a finite number"):
+        s.with_planner(c=math.nan)
+
+
+def reference_ids(grid: GridSpec, obstacles: tuple[Obstacle, ...]) -> np.ndarray:
+    """The open-square coverage rule evaluated on every cell for every obstacle (no windows)."""
+    ids = np.zeros(grid.shape, dtype=np.int16)
+    xs, ys = grid.cell_centers()
+    half, e = grid.resolution / 2.0, 1e-6 * grid.resolution
+    for k, ob in enumerate(obstacles, start=1):
+        if ob.rect is not None:
+            x0, y0, x1, y1 = ob.rect
+            hit = (xs + half > x0 + e) & (xs - half < x1 - e) & (ys + half > y0 + e) & (ys - half < y1 - e)
+        else:
+            cx, cy, r = ob.circle
+            hit = np.hypot(np.maximum(np.abs(xs - cx) - half, 0), np.maximum(np.abs(ys - cy) - half, 0)) < r - e
+        ids[hit] = k
+    return ids
+
+
+SHAPES = st.tuples(
+    st.booleans(), st.floats(-2.0, 8.0), st.floats(-2.0, 8.0), st.floats(0.01, 4.0), st.floats(0.01, 4.0)
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(shapes=st.lists(SHAPES, min_size=1, max_size=6), resolution=st.sampled_from([0.1, 0.17, 0.3, 0.5]))
+def test_rasterizing_within_bounding_boxes_matches_the_whole_grid_rule(shapes, resolution):
+    grid = GridSpec((int(4.0 / resolution), int(6.0 / resolution)), resolution, (-0.3, 0.2))
+    obstacles = tuple(
+        Obstacle("r", rect=(x, y, x + w, y + h)) if is_rect else Obstacle("c", circle=(x, y, w))
+        for is_rect, x, y, w, h in shapes
+    )
+    assert np.array_equal(rasterize(grid, obstacles), reference_ids(grid, obstacles))
+    assert rasterize_work(grid, obstacles) <= len(obstacles) * grid.shape[0] * grid.shape[1]
+
+
+def test_rasterize_work_counts_only_the_bounding_boxes():
+    grid = GridSpec((100, 100), 0.1)
+    small = Obstacle("s", rect=(1.0, 1.0, 1.2, 1.2))  # 2 x 2 cells, plus one cell each way
+    assert rasterize_work(grid, (small,) * 10) == 10 * 4 * 4
+    assert rasterize_work(grid, (Obstacle("c", cells=((1, 1), (2, 2))),)) == 2
+
+
+def brute_force_inflation(obstacles: np.ndarray, radius: float, resolution: float) -> np.ndarray:
+    """Cells whose centre is closer than ``radius`` to an obstacle cell's square or to the outside of the map."""
+    ny, nx = obstacles.shape
+    out = np.zeros(obstacles.shape, dtype=bool)
+    occupied = np.argwhere(obstacles)
+    for iy in range(ny):
+        for ix in range(nx):
+            border = resolution * min(ix + 0.5, nx - ix - 0.5, iy + 0.5, ny - iy - 0.5)
+            gaps = [border] + [
+                resolution * math.hypot(max(abs(ix - ox) - 0.5, 0.0), max(abs(iy - oy) - 0.5, 0.0))
+                for oy, ox in occupied
+            ]
+            out[iy, ix] = min(gaps) < radius
+    return out
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    cells=st.lists(st.lists(st.booleans(), min_size=1, max_size=7), min_size=1, max_size=7).filter(
+        lambda rows: len({len(r) for r in rows}) == 1
+    ),
+    radius=st.floats(1e-3, 6.0),  # a robot always has a radius (at radius 0 the kernel is empty)
+)
+def test_inflate_marks_exactly_the_cells_within_the_radius(cells, radius):
+    obstacles = np.array(cells, dtype=bool)
+    assert np.array_equal(inflate(obstacles, radius, 1.0), brute_force_inflation(obstacles, radius, 1.0))
+
+
+def test_a_radius_beyond_the_map_marks_everything_without_a_kernel():
+    # A kernel for this radius would be 2e9 cells on a side; the whole map is within reach of its border anyway.
+    assert inflate(np.zeros((300, 400), dtype=bool), 1e9, 0.01).all()
+
+
+@pytest.mark.parametrize("radius, resolution", [(math.nan, 0.1), (math.inf, 0.1), (-1.0, 0.1), (0.5, 0.0)])
+def test_inflation_reach_refuses_unusable_sizes(radius, resolution):
+    with pytest.raises(ValueError, match="inflation needs a finite radius"):
+        inflation_reach(radius, resolution)
