@@ -1,10 +1,14 @@
-"""Benchmark of ``core.harmonic.solve`` against scipy's direct solve, on open and office-like maps.
+"""Benchmark of ``core.harmonic.solve`` (both methods) against pyamg and scipy's direct solve, on issue 11's maps.
+
+Every time comes with its ratio to an anchor measured in the same run: a cold solve against pyamg (Ruge-Stuben on
+the ``v`` form, setup included) and against spsolve; a warm re-solve against a cold solve of the same changed map.
+Every field comes with accuracy columns against spsolve on the goal-connected cells (see :func:`accuracy`).
 
 Maps (int8 labels indexed ``[iy, ix]``, see ``core.grid``): ``rects_map(n)`` is an open ``n x n`` room with six
 rectangular obstacles and one goal block; ``rooms_map(n)`` is an office grid of 32-cell rooms separated by 2-cell
 walls with a 4-cell door in the middle of every wall and a 4x4 goal in the corner room. ``reference_v`` is the
 independent reference: ``scipy.sparse.linalg.spsolve`` on the masked 5-point Laplacian, solved for ``v = 1 - phi``.
-scipy is a test/benchmark dependency only; it is imported lazily here and never by ``core``.
+scipy and pyamg are test/benchmark dependencies only; they are imported lazily here and never by ``core``.
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ import time
 import numpy as np
 
 from core import harmonic
+from core.errors import ViewpointError
 from core.grid import FREE, GOAL, LABEL_DTYPE, OBSTACLE
 
 ROOM = 32
@@ -118,6 +123,62 @@ def decades_error(v: np.ndarray, ref: np.ndarray, floor: float = 1e-300) -> floa
     return float(np.max(np.abs(np.log10(v[mask]) - np.log10(ref[mask]))))
 
 
+def goal_connected(labels: np.ndarray) -> np.ndarray:
+    """Bool ``(ny, nx)``: free cells whose 4-connected component of non-obstacle cells holds a goal."""
+    import scipy.ndimage as ndi
+
+    comp, _ = ndi.label(labels != OBSTACLE)
+    with_goal = np.unique(comp[labels == GOAL])
+    return (labels == FREE) & np.isin(comp, with_goal[with_goal > 0])
+
+
+def accuracy(v: np.ndarray, ref: np.ndarray, connected: np.ndarray) -> dict:
+    """Accuracy columns of a field ``v`` against the direct solve ``ref`` (both ``(ny, nx)``) on ``connected`` cells.
+
+    ``error_decades``: largest ``|log10 v - log10 ref|`` over connected cells where both are above 1e-300 (finite,
+    so the row stays valid JSON); ``nonpositive_cells``: connected cells with ``v <= 0`` or not finite, which no
+    error in decades can describe; ``stuck_cells``: connected cells with no strictly larger 8-neighbour, where a
+    greedy descent stops short of the goal.
+    """
+    ok = connected & (ref > 1e-300) & (v > 1e-300) & np.isfinite(v)
+    err = float(np.max(np.abs(np.log10(v[ok]) - np.log10(ref[ok])), initial=0.0))
+    ny, nx = v.shape
+    pad = np.pad(np.where(np.isfinite(v), v, -np.inf), 1, constant_values=-np.inf)
+    best = np.full(v.shape, -np.inf)
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            if dy or dx:
+                best = np.maximum(best, pad[1 + dy : 1 + dy + ny, 1 + dx : 1 + dx + nx])
+    return {
+        "error_decades": err,
+        "nonpositive_cells": int((connected & ~(v > 0)).sum()),
+        "stuck_cells": int((connected & ~(best > v)).sum()),
+    }
+
+
+def pyamg_v(labels: np.ndarray) -> np.ndarray:
+    """``v`` ``(ny, nx)`` from pyamg's Ruge-Stuben solver on the masked Laplacian, ``tol=1e-8`` relative to ``|b|``."""
+    try:
+        import pyamg
+    except ImportError:
+        raise ViewpointError("bench harmonic: pyamg (the solver's anchor) is not installed: pip install pyamg") from None
+    a, b, free = masked_laplacian(labels)
+    v = np.zeros(labels.shape)
+    v[labels == GOAL] = 1.0
+    if b.size:
+        v[free] = pyamg.ruge_stuben_solver(a.tocsr()).solve(b, tol=1e-8)
+    return v
+
+
+def add_obstacle(labels: np.ndarray, size: int = 3) -> np.ndarray:
+    """A copy of ``labels`` with a ``size x size`` obstacle (a chair, a person) at the map's centre, on free cells."""
+    changed = labels.copy()
+    iy, ix = labels.shape[0] // 2, labels.shape[1] // 2
+    block = changed[iy : iy + size, ix : ix + size]
+    block[block == FREE] = OBSTACLE
+    return changed
+
+
 def _best(fn, repeats: int):
     """Run ``fn`` ``repeats`` times; return the fastest wall time (s) and the last result."""
     best = np.inf
@@ -129,76 +190,66 @@ def _best(fn, repeats: int):
     return best, out
 
 
+def _cold_rows(kind: str, n: int, labels: np.ndarray, repeats: int, methods: tuple[str, ...]) -> list[dict]:
+    """Anchors (spsolve, pyamg) and cold solves of ``labels``, each with accuracy columns and ratios to the anchors."""
+    base = {"map": kind, "grid": f"{n}x{n}", "repeats": repeats}
+    connected = goal_connected(labels)
+    t_ref, ref = _best(lambda: reference_v(labels), repeats)
+    t_amg, amg = _best(lambda: pyamg_v(labels), repeats)
+    v_min = float(ref[connected & (ref > 0)].min())
+    rows = [
+        {**base, "name": f"harmonic spsolve {kind} {n}", "value": t_ref * 1e3, "unit": "ms",
+         "decades_spanned": -float(np.log10(v_min))},
+        {**base, "name": f"harmonic pyamg {kind} {n}", "value": t_amg * 1e3, "unit": "ms",
+         "ratio_vs_spsolve": t_amg / t_ref, **accuracy(amg, ref, connected)},
+    ]
+    for method in methods:
+        t, field = _best(lambda: harmonic.solve(labels, method=method), repeats)
+        rows.append(
+            {**base, "name": f"harmonic cold {method} {kind} {n}", "value": t * 1e3, "unit": "ms",
+             "ratio_vs_pyamg": t / t_amg, "ratio_vs_spsolve": t / t_ref, "method": field.method,
+             "cycles": field.cycles, "sweeps": field.sweeps, "converged": field.converged,
+             **accuracy(field.v, ref, connected)}
+        )
+    return rows
+
+
+def _warm_rows(kind: str, n: int, labels: np.ndarray, repeats: int, method: str) -> list[dict]:
+    """Warm re-solves after a one-cell goal move and after an added obstacle, each against a cold solve of the same
+    changed map in the same run (the anchor), with accuracy against a direct solve of the changed map."""
+    base = {"map": kind, "grid": f"{n}x{n}", "repeats": repeats, "method": method}
+    previous = harmonic.solve(labels, method=method)
+    rows = []
+    for change, changed in (("goal moved 1 cell", move_goal(labels, 0, 1)), ("obstacle added", add_obstacle(labels))):
+        t_cold, cold = _best(lambda: harmonic.solve(changed, method=method), repeats)
+        t_warm, warm = _best(lambda: harmonic.solve(changed, init=previous, method=method), repeats)
+        rows.append(
+            {**base, "name": f"harmonic warm {method} ({change}) {kind} {n}", "value": t_warm * 1e3, "unit": "ms",
+             "ratio_vs_cold": t_warm / t_cold, "cold_ms": t_cold * 1e3, "cycles": warm.cycles,
+             "cold_cycles": cold.cycles, "sweeps": warm.sweeps, "cold_sweeps": cold.sweeps,
+             "converged": warm.converged, **accuracy(warm.v, reference_v(changed), goal_connected(changed))}
+        )
+    return rows
+
+
 def run(quick: bool = False) -> list[dict]:
-    """Time cold and warm solves and spsolve on rects and rooms maps at 64**2, 256**2 (and 1024**2 unless quick)."""
+    """Cold solves against pyamg and spsolve, and warm re-solves against cold ones, on the issue-11 maps.
+
+    Maps: rooms 256**2, open (rects) 256**2 and, unless ``quick``, rooms 1024**2. Every time is the best of
+    ``_BEST_OF`` runs (one at 1024**2, where a direct solve takes seconds and ~2 GB; two when ``quick``). SOR is
+    timed cold at every size and warm at 256**2 only (its warm starts are documented not to pay).
+    """
     harmonic.warmup()
-    sizes = (64, 256) if quick else (64, 256, _BIG)
+    cases = [("rooms", 256, rooms_map), ("rects", 256, rects_map)] + ([] if quick else [("rooms", _BIG, rooms_map)])
     results: list[dict] = []
-    for kind, build in (("rects", rects_map), ("rooms", rooms_map)):
-        for n in sizes:
-            labels = build(n)
-            moved = move_goal(labels, 3, 3)
-            repeats = 1 if n >= _BIG else _BEST_OF
-            base = {"map": kind, "grid": f"{n}x{n}", "cells": n * n, "repeats": repeats}
-
-            t_ref, ref = _best(lambda: reference_v(labels), repeats)
-            ref_moved = reference_v(moved)
-            v_range = ref[(labels == FREE) & (ref > 0)]
-            results.append(
-                {
-                    **base,
-                    "name": f"harmonic spsolve {kind} {n}",
-                    "value": t_ref * 1e3,
-                    "unit": "ms",
-                    "v_min": float(v_range.min()),
-                    "decades_spanned": float(-np.log10(v_range.min())),
-                }
-            )
-
-            t_cold, cold = _best(lambda: harmonic.solve(labels), repeats)
-            results.append(
-                {
-                    **base,
-                    "name": f"harmonic cold {kind} {n}",
-                    "value": t_cold * 1e3,
-                    "unit": "ms",
-                    "sweeps": cold.sweeps,
-                    "converged": cold.converged,
-                    "omega": cold.omega,
-                    "ns_per_cell_sweep": t_cold / max(cold.sweeps, 1) / (n * n) * 1e9,
-                    "error_decades_vs_spsolve": decades_error(cold.v, ref),
-                    "phi_abs_error_vs_spsolve": float(np.max(np.abs(cold.phi - (1.0 - ref)))),
-                    "speedup_vs_spsolve": t_ref / t_cold,
-                }
-            )
-
-            t_warm, warm = _best(lambda: harmonic.solve(moved, init=cold), repeats)
-            results.append(
-                {
-                    **base,
-                    "name": f"harmonic warm (goal moved 3,3) {kind} {n}",
-                    "value": t_warm * 1e3,
-                    "unit": "ms",
-                    "sweeps": warm.sweeps,
-                    "converged": warm.converged,
-                    "error_decades_vs_spsolve": decades_error(warm.v, ref_moved),
-                    "speedup_vs_spsolve": t_ref / t_warm,
-                    "speedup_vs_cold": t_cold / t_warm,
-                }
-            )
-
-            t_same, same = _best(lambda: harmonic.solve(labels, init=cold), repeats)
-            results.append(
-                {
-                    **base,
-                    "name": f"harmonic warm (unchanged map) {kind} {n}",
-                    "value": t_same * 1e3,
-                    "unit": "ms",
-                    "sweeps": same.sweeps,
-                    "converged": same.converged,
-                    "speedup_vs_cold": t_cold / t_same,
-                }
-            )
+    for kind, n, build in cases:
+        labels = build(n)
+        repeats = 1 if n >= _BIG else (2 if quick else _BEST_OF)
+        results += _cold_rows(kind, n, labels, repeats, harmonic.METHODS)
+        if kind == "rooms":
+            results += _warm_rows(kind, n, labels, repeats, "multigrid")
+            if n < _BIG:
+                results += _warm_rows(kind, n, labels, repeats, "sor")
     return results
 
 
