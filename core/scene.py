@@ -10,6 +10,7 @@ are errors too, so a typo never silently falls back to a default.
 from __future__ import annotations
 
 import enum
+import itertools
 import math
 from dataclasses import MISSING, dataclass, field, fields, replace
 from pathlib import Path
@@ -407,6 +408,10 @@ def _parse_subject(s: Table, grid: GridSpec) -> SubjectSpec:
     waypoints = tuple((x, y) for x, y in points)
     for i, p in enumerate(waypoints):
         _check_inside(s, f"waypoints_m[{i}]", p, grid)
+    walk_cells = sum(math.dist(a, b) for a, b in itertools.pairwise(waypoints)) / grid.resolution
+    problem = SUBJECT_LIMITS["walk_cells"].problem(walk_cells)
+    if problem is not None:
+        s.fail("waypoints_m", f"the walk's length in cells (metres / resolution_m) {problem}")
     subject = SubjectSpec(
         waypoints=waypoints,
         speed=s.number("speed_mps", d["speed"], limit=SUBJECT_LIMITS["speed"]),

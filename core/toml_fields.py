@@ -35,7 +35,8 @@ MAX_TOML_BYTES = 4 * 1024 * 1024
 MAX_MESSAGE_CHARS = 400
 
 _UTF8_BOM = b"\xef\xbb\xbf"
-_CONTROL = re.compile(r"[\x00-\x1f\x7f]")
+#: Characters that break or hide a line: C0 and C1 controls (NEL among them) and the Unicode line separators.
+_CONTROL = re.compile("[\x00-\x1f\x7f-\x9f\u2028\u2029]")
 
 
 class Table:
@@ -232,8 +233,13 @@ def describe(value: Any) -> str:
 
 def one_line(message: str) -> str:
     """``message`` with control characters escaped (a key may hold a newline) and cut to ``MAX_MESSAGE_CHARS``."""
-    text = _CONTROL.sub(lambda m: f"\\x{ord(m.group()):02x}", message)
+    text = _CONTROL.sub(_escape, message)
     return text if len(text) <= MAX_MESSAGE_CHARS else text[: MAX_MESSAGE_CHARS - 3] + "..."
+
+
+def _escape(match: re.Match[str]) -> str:
+    code = ord(match.group())
+    return f"\\x{code:02x}" if code < 0x100 else f"\\u{code:04x}"
 
 
 def read_toml(path: Path, error: type[ViewpointError]) -> str:

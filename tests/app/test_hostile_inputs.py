@@ -125,6 +125,9 @@ FILES: list[tuple[str, str | bytes, str]] = [
     ("waypoint nan", setting("waypoints_m", "[[nan, 1.0]]"), "subject.waypoints_m[0]: expected a list of 2 numbers"),
     ("waypoints many", setting("waypoints_m", "[" + ", ".join(["[1.0, 3.5]"] * 5000) + "]"),
      "subject.waypoints_m: at most 1000 [x, y] pairs, got 5000"),
+    ("walk long", grid(0.005, 10000, 400).replace("rect_m = [2.0, 2.0, 3.0, 3.0]", "rect_m = [2.0, 1.9, 2.1, 2.0]")
+     .replace("waypoints_m = [[1.0, 3.5], [4.5, 3.5]]", "waypoints_m = [" + ", ".join(["[0.1, 0.1], [49.9, 1.9]"] * 500) + "]"),
+     "subject.waypoints_m: the walk's length in cells (metres / resolution_m) must be a finite number in [0, 200000]"),
     ("c nan", setting("c", "nan"), "planner.c: must be a finite number in [0.05, 1.5] m/s, got nan"),
     ("c huge", setting("c", "1e9"), "planner.c: must be a finite number in [0.05, 1.5] m/s, got 1e+09"),
     ("c string", setting("c", '"fast"'), "planner.c: expected a number, got str"),

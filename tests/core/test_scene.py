@@ -134,9 +134,9 @@ def test_check_scene_cli_exit_codes(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(edit("cells = [10, 8]", "cells = 10"))
     run = [sys.executable, "-m", "app.cli", "check-scene"]
-    ok = subprocess.run(run + [str(SCENES_DIR / "paper_room.toml")], capture_output=True, text=True)
+    ok = subprocess.run(run + [str(SCENES_DIR / "paper_room.toml")], capture_output=True, text=True, check=False)
     assert ok.returncode == 0 and "ok: paper_room" in ok.stdout
-    res = subprocess.run(run + [str(bad)], capture_output=True, text=True)
+    res = subprocess.run(run + [str(bad)], capture_output=True, text=True, check=False)
     assert res.returncode == 2
     assert res.stdout == ""
     lines = res.stderr.strip().splitlines()

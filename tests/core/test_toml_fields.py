@@ -162,6 +162,7 @@ def test_one_line_is_one_bounded_line(message: str) -> None:
 
 def test_one_line_escapes_control_characters_and_keeps_unicode() -> None:
     assert one_line("a\nb\tc\x00 é ◁") == "a\\x0ab\\x09c\\x00 é ◁"
+    assert one_line("nel\x85 ls\u2028 ps\u2029") == "nel\\x85 ls\\u2028 ps\\u2029"
 
 
 def test_a_table_message_is_one_line_whatever_the_key() -> None:
