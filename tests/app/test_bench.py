@@ -20,7 +20,10 @@ def test_quick_pipeline_benchmark_reports_figures(capsys):
     rows = run_benchmarks(["pipeline"], quick=True)
     assert rows and all({"benchmark", "name", "value", "unit"} <= set(r) for r in rows)
     assert all(r["value"] > 0 for r in rows)
-    assert "plan warm paper_room" in capsys.readouterr().err
+    assert "plan warm p95 paper_room" in capsys.readouterr().err
+    # Every warm plan figure comes with its ratio to the cold anchor measured in the same run.
+    warm = [r for r in rows if r["name"].startswith("plan warm")]
+    assert warm and all(0 < r["ratio_vs_cold"] for r in warm)
 
 
 def test_unknown_benchmark_is_one_line_error():
