@@ -282,7 +282,7 @@ def parse_scene(text: str, source: str | Path = "<scene>") -> Scene:
     src = str(source)
     top = _Table(src, "", parse_toml(text, src, SceneError))
     name = top.string("name", max_length=MAX_NAME_CHARS)
-    description = top.string("description", "")
+    description = top.string("description", "", max_length=MAX_DESCRIPTION_CHARS)
     grid, cleared = _parse_grid(top.table("grid"))
     obstacles = _parse_obstacles(top, grid)
     camera = _parse_camera(top.table("stationary_camera"), grid)
@@ -311,6 +311,8 @@ def parse_scene(text: str, source: str | Path = "<scene>") -> Scene:
 
 #: The longest scene or obstacle name (characters, one line): names are shown in the console and in CLI lines.
 MAX_NAME_CHARS = 120
+#: The longest scene description (characters, one line), shown under the console's scene picker.
+MAX_DESCRIPTION_CHARS = 1000
 
 
 def _defaults(cls: type) -> dict[str, Any]:

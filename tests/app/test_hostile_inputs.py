@@ -147,6 +147,7 @@ FILES: list[tuple[str, str | bytes, str]] = [
     ("key with a newline", top_level('"evil\\nkey" = 1'), ': evil\\x0akey: unknown key'),
     ("name with a newline", BASE.replace('name = "hostile"', 'name = "a\\nb"'), "name: must be one line of at most"),
     ("name a megabyte", BASE.replace('name = "hostile"', f'name = "{"n" * 1_000_000}"'), "name: must be one line"),
+    ("description a megabyte", BASE.replace("a valid scene", "a" * 1_000_000), "description: must be one line of at"),
     ("grid not a table", BASE.replace("[grid]", "grid = 3\n[grid_]"), "grid: must be a table, got int 3"),
     ("obstacles not an array", top_level("obstacles = 3").replace(
         '[[obstacles]]\nname = "box"\nrect_m = [2.0, 2.0, 3.0, 3.0]\n', ""), "obstacles: expected an array of tables"),
