@@ -204,6 +204,9 @@ class ClientPanel:
 
     def _unlock(self, token: str) -> None:
         access, session = self.console.access, self.console.session
+        # viser 1.1.1 has no password input: the field is cleared after every attempt so the token never stays on
+        # screen (and this tab's field is its own: no other tab ever sees it).
+        self.token.value = ""
         wait = access.locked_out_for()
         if wait > 0:
             session.refused(self.who, "token attempt refused: too many wrong tokens")
