@@ -285,7 +285,7 @@ def solve(
         if n_active == 0:
             cycles, sweeps, converged, max_update = 0, 0, True, 0.0
         else:
-            cycles, sweeps, converged, max_update = harmonic_mg.solve(labels, v, active, tol, budget, not seeded)
+            cycles, sweeps, converged, max_update = harmonic_mg.solve(v, active, tol, budget, not seeded)
     else:
         budget = _default_max_sweeps(labels.shape) if max_sweeps is None else _check_count("max_sweeps", max_sweeps)
         if omega is None:

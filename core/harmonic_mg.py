@@ -16,7 +16,6 @@ import numba
 import numpy as np
 from numba.typed import List
 
-from core.grid import GOAL
 
 # Values below this are flushed to 0 (subnormal arithmetic is ~10x slower); it is the documented floor of v.
 TINY = 1e-300
@@ -261,15 +260,67 @@ def _correct(u: np.ndarray, c: np.ndarray, y: np.ndarray) -> None:
 
 
 @numba.njit(cache=True, nogil=True)
-def _coarse_cycle(us, cs) -> None:
-    """One W-cycle on coarse level 1 (level ``l`` is ``us[l - 1]``, ``cs[l - 1]``; the last is the coarsest).
+def _accelerate(y: np.ndarray, y1: np.ndarray, c: np.ndarray) -> None:
+    """Replace a level's second cycle iterate ``y`` by the best combination ``1 + a (y1 - 1) + b (y - y1)``.
 
-    Each level ``l`` above the coarsest smooths once, restricts to ``l + 1``, runs ``GAMMA`` cycles there, corrects
-    and smooths once; the coarsest is smoothed to ``COARSEST_TOL``. Written as a loop over an explicit count of the
+    ``y1`` is the iterate after the first of the level's two cycles (both started from 1). ``a, b`` minimise the
+    2-norm of the residual ``g + W y - D y`` weighted by ``1 / D`` (per-row relative, so the far field counts as
+    much as the goal's neighbourhood): a Krylov step on the pair of cycles, as in a K-cycle. Each cell stays within
+    a factor 2 of ``y``, so positivity never depends on the fit; an ill-conditioned or non-finite fit keeps ``y``.
+    """
+    ny = y.shape[0] - 2
+    nx = y.shape[1] - 2
+    a11 = 0.0
+    a12 = 0.0
+    a22 = 0.0
+    b1 = 0.0
+    b2 = 0.0
+    for iy in range(1, ny + 1):
+        for ix in range(1, nx + 1):
+            diag = c[D, iy, ix]
+            if diag > 0.0:
+                wu = c[WU, iy, ix]
+                wd = c[WD, iy, ix]
+                wl = c[WL, iy, ix]
+                wr = c[WR, iy, ix]
+                r0 = (c[G, iy, ix] + wu + wd + wl + wr - diag) / diag
+                s1 = wu * y1[iy - 1, ix] + wd * y1[iy + 1, ix] + wl * y1[iy, ix - 1] + wr * y1[iy, ix + 1]
+                s2 = wu * y[iy - 1, ix] + wd * y[iy + 1, ix] + wl * y[iy, ix - 1] + wr * y[iy, ix + 1]
+                # A d for d1 = y1 - 1 and d2 = y - y1 (inactive neighbours hold 0 and have zero couplings)
+                q1 = (s1 - (wu + wd + wl + wr) - diag * (y1[iy, ix] - 1.0)) / diag
+                q2 = (s2 - s1 - diag * (y[iy, ix] - y1[iy, ix])) / diag
+                a11 += q1 * q1
+                a12 += q1 * q2
+                a22 += q2 * q2
+                b1 -= r0 * q1
+                b2 -= r0 * q2
+    det = a11 * a22 - a12 * a12
+    if not (det > 1e-12 * a11 * a22):
+        return
+    a = (b1 * a22 - b2 * a12) / det
+    b = (a11 * b2 - a12 * b1) / det
+    if not (np.isfinite(a) and np.isfinite(b)):
+        return
+    for iy in range(1, ny + 1):
+        for ix in range(1, nx + 1):
+            if c[D, iy, ix] > 0.0:
+                last = y[iy, ix]
+                new = 1.0 + a * (y1[iy, ix] - 1.0) + b * (last - y1[iy, ix])
+                y[iy, ix] = min(max(new, 0.5 * last), 2.0 * last)
+
+
+@numba.njit(cache=True, nogil=True)
+def _coarse_solve(us, cs, saved) -> None:
+    """``GAMMA`` accelerated W-cycles on level 1's problem (level ``l`` is ``us[l - 1]``, ``cs[l - 1]``).
+
+    Each level ``l`` above the coarsest smooths once, restricts to ``l + 1``, runs ``GAMMA`` cycles there (their
+    first iterate kept in ``saved``, then combined by :func:`_accelerate`), corrects and smooths once; the coarsest is
+    smoothed to ``COARSEST_TOL``. Level 1's own cycles are accelerated the same way. Written as a loop over the
     cycles still owed per level, because numba's cache does not reload recursive functions safely.
     """
     deepest = len(us)
     owed = np.zeros(deepest + 1, dtype=np.int64)
+    owed[0] = GAMMA - 1
     level = 1
     entering = True
     while True:
@@ -283,14 +334,17 @@ def _coarse_cycle(us, cs) -> None:
             for _ in range(COARSEST_SWEEPS):
                 if _smooth(us[level - 1], cs[level - 1], 1) <= COARSEST_TOL:
                     break
-        # ``level`` has finished a cycle: run its parent's next owed cycle, or finish the parent.
-        if level == 1:
-            return
+        # ``level`` has finished a cycle: run its parent's next owed cycle, or accelerate and finish the parent.
         parent = level - 1
         if owed[parent] > 0:
+            if owed[parent] == GAMMA - 1:
+                saved[level - 1][:] = us[level - 1]
             owed[parent] -= 1
             entering = True
             continue
+        _accelerate(us[level - 1], saved[level - 1], cs[level - 1])
+        if parent == 0:
+            return
         _correct(us[parent - 1], cs[parent - 1], us[parent])
         _smooth(us[parent - 1], cs[parent - 1], 1)
         level = parent
@@ -298,28 +352,30 @@ def _coarse_cycle(us, cs) -> None:
 
 
 @numba.njit(cache=True, nogil=True)
-def _level_one_goals(labels: np.ndarray, active: np.ndarray, g1: np.ndarray) -> None:
-    """Level-1 right side ``g1``: per 2x2 block, the goal 4-neighbours summed over the block's active cells."""
-    ny, nx = labels.shape
-    for iy in range(ny):
-        for ix in range(nx):
-            if active[iy + 1, ix + 1]:
-                n = 0
-                if iy > 0 and labels[iy - 1, ix] == GOAL:
-                    n += 1
-                if iy + 1 < ny and labels[iy + 1, ix] == GOAL:
-                    n += 1
-                if ix > 0 and labels[iy, ix - 1] == GOAL:
-                    n += 1
-                if ix + 1 < nx and labels[iy, ix + 1] == GOAL:
-                    n += 1
-                g1[(iy + 2) // 2, (ix + 2) // 2] += n
+def _level_one_rhs(v: np.ndarray, active: np.ndarray, g1: np.ndarray) -> None:
+    """Level-1 right side ``g1``: per 2x2 block, the Dirichlet values (``v`` of inactive 4-neighbours: 1 on goals,
+    0 on walls) summed over the block's active cells."""
+    my, mx = _blocks(v)
+    for iy in range(1, 2 * my + 1):
+        for ix in range(1, 2 * mx + 1):
+            if active[iy, ix]:
+                g = 0.0
+                if not active[iy - 1, ix]:
+                    g += v[iy - 1, ix]
+                if not active[iy + 1, ix]:
+                    g += v[iy + 1, ix]
+                if not active[iy, ix - 1]:
+                    g += v[iy, ix - 1]
+                if not active[iy, ix + 1]:
+                    g += v[iy, ix + 1]
+                g1[(iy + 1) // 2, (ix + 1) // 2] += g
 
 
 @numba.njit(cache=True, nogil=True)
-def hierarchy(labels: np.ndarray, active: np.ndarray):
-    """The coarse levels' iterates and coefficients (typed lists, level 1 first, down to at most 2x2) and ``g1``."""
-    ny, nx = labels.shape
+def hierarchy(v: np.ndarray, active: np.ndarray):
+    """Coarse levels (typed lists, level 1 first, down to at most 2x2): iterates, coefficients, first-cycle iterates
+    (for :func:`_accelerate`), and the constant level-1 right side ``g1``."""
+    ny, nx = v.shape[0] - 2, v.shape[1] - 2
     us = List()
     cs = List()
     my, mx = ny, nx
@@ -331,12 +387,15 @@ def hierarchy(labels: np.ndarray, active: np.ndarray):
         if max(my, mx) <= 2:
             break
     g1 = np.zeros(us[0].shape)
-    _level_one_goals(labels, active, g1)
-    return us, cs, g1
+    _level_one_rhs(v, active, g1)
+    saved = List()
+    for u in us:
+        saved.append(np.zeros_like(u))
+    return us, cs, saved, g1
 
 
 @numba.njit(cache=True, nogil=True)
-def cycle(v: np.ndarray, active: np.ndarray, us, cs, g1: np.ndarray, presmooth: bool) -> float:
+def cycle(v: np.ndarray, active: np.ndarray, us, cs, saved, g1: np.ndarray, presmooth: bool) -> float:
     """One fine W(1,1) cycle on ``v``; returns a bound on its largest relative change of a cell.
 
     The bound is the sum of the pre-smoothing change, the largest correction factor's distance from 1 and the
@@ -344,28 +403,25 @@ def cycle(v: np.ndarray, active: np.ndarray, us, cs, g1: np.ndarray, presmooth: 
     """
     pre = _fine_smooth(v, active, 1) if presmooth else 0.0
     _restrict_fine(v, active, g1, cs[0], us[0])
-    for _ in range(GAMMA):
-        _coarse_cycle(us, cs)
+    _coarse_solve(us, cs, saved)
     correction = _correct_fine(v, active, us[0], FINE_POWER)
     return pre + correction + _fine_smooth(v, active, 1)
 
 
 @numba.njit(cache=True, nogil=True)
-def solve(
-    labels: np.ndarray, v: np.ndarray, active: np.ndarray, tol: float, max_cycles: int, cold: bool
-) -> tuple[int, int, bool, float]:
+def solve(v: np.ndarray, active: np.ndarray, tol: float, max_cycles: int, cold: bool) -> tuple[int, int, bool, float]:
     """W(1,1) cycles on the padded ``v`` (storage ``padded_shape``) until a cycle changes no cell by more than ``tol``.
 
-    ``labels`` ``(ny, nx)``; ``v`` holds 1 on goals, 0 on obstacles and cut-off cells, and a positive seed on every
-    ``active`` cell. ``cold``: the seed carries no information, so the first cycle skips its pre-smoothing sweep.
+    ``v`` holds the Dirichlet values on inactive cells (1 on goals, 0 on walls and cut-off cells) and a positive seed
+    on every ``active`` cell. ``cold``: the seed carries no information, so the first cycle skips its pre-smoothing sweep.
     Returns ``(cycles, fine sweeps, converged, the last cycle's change bound)``.
     """
-    us, cs, g1 = hierarchy(labels, active)
+    us, cs, saved, g1 = hierarchy(v, active)
     worst = np.inf
     sweeps = 0
     for k in range(max_cycles):
         presmooth = k > 0 or not cold
-        worst = cycle(v, active, us, cs, g1, presmooth)
+        worst = cycle(v, active, us, cs, saved, g1, presmooth)
         sweeps += 1 + presmooth
         if worst <= tol:
             return k + 1, sweeps, True, worst

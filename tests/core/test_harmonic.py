@@ -125,6 +125,34 @@ def test_rooms_map_spans_dozens_of_decades(rooms256):
     assert (field.phi[goal_connected(labels)] == 1.0).mean() > 0.3
 
 
+def snake_map(rows: int, width: int) -> np.ndarray:
+    """A one-cell-wide corridor folded ``rows`` times across a ``width``-cell map, with the goal at one end.
+
+    Along a one-cell corridor ``v`` falls by a factor ``2 + sqrt(3)`` per cell (``4 v_i = v_(i-1) + v_(i+1)``), so
+    the far end sits hundreds of decades below the goal.
+    """
+    labels = np.zeros((2 * rows - 1, width), dtype=np.int8)
+    for k, r in enumerate(range(1, 2 * rows - 1, 2)):
+        labels[r, :] = OBSTACLE
+        labels[r, width - 1 if k % 2 == 0 else 0] = FREE  # the turn, at alternating ends
+    labels[0, 0] = GOAL
+    return labels
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_more_than_250_decades_match_direct_solve(method):
+    labels = snake_map(12, 40)
+    ref = reference_v(labels)
+    connected = goal_connected(labels)
+    assert -np.log10(ref[connected].min()) > 250
+    field = harmonic.solve(labels, method=method)
+    assert field.converged
+    check_range(field)
+    assert (field.v[connected] > 0).all()
+    assert decades_error(field.v, ref) < 1e-6
+    check_descent(labels, field.v)
+
+
 # ---------------------------------------------------------------------------------------------------------------
 # Random small maps against the direct solve; maximum principle.
 
@@ -279,7 +307,7 @@ def test_nan_in_the_iterate_fails_the_stopping_test():
             sweeps, converged, worst = harmonic_sor.sor(v, active, 1.5, 1e-8, 50)
             assert not converged and sweeps == 50
         else:
-            cycles, _, converged, worst = harmonic_mg.solve(labels, v, active, 1e-8, 20, False)
+            cycles, _, converged, worst = harmonic_mg.solve(v, active, 1e-8, 20, False)
             assert not converged and cycles == 20 and not worst <= 1e-8
 
 
