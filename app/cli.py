@@ -13,6 +13,7 @@ import re
 import sys
 from collections.abc import Callable, Sequence
 from typing import NoReturn
+from urllib.parse import urlsplit
 
 from core.errors import ViewpointError
 from core.limits import CLI_LIMITS, Limit
@@ -74,6 +75,19 @@ def _host(text: str) -> str:
     if 0 < len(text) <= 253 and not numeric and all(_HOST_LABEL.fullmatch(label) for label in labels):
         return text
     raise argparse.ArgumentTypeError(f"expected an IP address or a host name, got {_quoted(text)}")
+
+
+def _origin(text: str) -> str:
+    """An argparse type: a web origin ``http(s)://host[:port]``, nothing more (no path, user or query)."""
+    try:
+        parts = urlsplit(text)
+        ok = parts.scheme in ("http", "https") and bool(parts.hostname) and parts.path in ("", "/")
+        ok = ok and not (parts.query or parts.fragment or parts.username) and (parts.port is None or parts.port > 0)
+    except ValueError:
+        ok = False
+    if not ok:
+        raise argparse.ArgumentTypeError(f"expected an origin such as https://robot.lab, got {_quoted(text)}")
+    return text
 
 
 def _cmd_headless(args: argparse.Namespace) -> int:
@@ -203,6 +217,10 @@ def build_parser() -> argparse.ArgumentParser:
         default="vision",
         help="in simulation: bearings from rendered images, or ideal bearings (default: %(default)s)",
     )
+    k.add_argument("--allow-host", type=_host, action="append", default=[], metavar="NAME",
+                   help="also accept this name in the Host header (e.g. a TLS reverse proxy's); repeatable")
+    k.add_argument("--allow-origin", type=_origin, action="append", default=[], metavar="URL",
+                   help="also give control to pages of this origin, e.g. https://robot.lab; repeatable")
     k.set_defaults(func=_cmd_console)
     return parser
 

@@ -608,9 +608,8 @@ def serve(args: Any) -> int:
     def make_setup(s: Scene) -> Setup:
         return build_setup(s, **options)
 
-    console = Console(scene, make_setup, host=args.host, port=args.port,
-                      allowed_hosts=tuple(getattr(args, "allow_host", None) or ()),
-                      allowed_origins=tuple(getattr(args, "allow_origin", None) or ()))
+    console = Console(scene, make_setup, host=args.host, port=args.port, allowed_hosts=tuple(args.allow_host),
+                      allowed_origins=tuple(args.allow_origin))
     console.start()
     print(f"viewpoint console: {console.url}  (scene {scene.name})", flush=True)
     print(f"viewpoint console: event log {console.session.events.path}", flush=True)

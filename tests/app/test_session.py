@@ -59,7 +59,9 @@ def test_bad_host_or_port_fails_fast_with_one_line(host, port, message):
     assert "\n" not in str(err.value)
 
 
-@pytest.mark.parametrize("flags", [["--port", "99999"], ["--host", "10.99.99.99", "--port", "8080"]])
+@pytest.mark.parametrize("flags", [["--port", "99999"], ["--host", "10.99.99.99", "--port", "8080"],
+                                   ["--allow-origin", "javascript:alert(1)"], ["--allow-origin", "https://a/b?c"],
+                                   ["--allow-host", "evil..example"]])
 def test_viewpoint_console_exits_2_within_seconds_on_a_bad_port_or_host(flags, tmp_path):
     t0 = time.monotonic()
     proc = subprocess.run([sys.executable, "-m", "app.cli", "console", "--observations", "ideal", *flags],
