@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -12,9 +13,11 @@ from hypothesis import strategies as st
 
 from core.compose import Leaf, SolvedObjective
 from core.controller import Controller
+from core.errors import SettingsError
 from core.grid import FREE, GOAL
+from core.limits import apply_settings
 from core.messages import Command, Pose2D
-from core.planner import Plan
+from core.planner import Plan, Planner
 from core.scene import Ordering, Scene, load_scene
 
 SCENE = load_scene("paper_room")
@@ -179,3 +182,38 @@ def test_sane_inputs_never_fault(c: float, x: float, y: float, yaw: float) -> No
 
 def test_the_scene_fixture_is_the_paper_room() -> None:
     assert isinstance(SCENE, Scene) and SCENE.grid.shape == EAST.shape
+
+
+@functools.cache
+def real_plan(ordering: Ordering) -> Plan:
+    """The planner's plan for the paper room's first waypoint, the robot at its start (solved once per ordering)."""
+    settings_ = apply_settings(SCENE.planner, {"ordering": ordering})
+    return Planner(SCENE).step(SCENE.subject.waypoints[0], SCENE.robot.start, SCENE.obstacle_mask(), settings_, 0.0)
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+@settings(max_examples=200, deadline=None)
+@given(
+    ordering=st.sampled_from(list(Ordering)),
+    c=st.one_of(HOSTILE, st.integers(), st.text(max_size=3), st.booleans()),
+    x=st.one_of(HOSTILE, st.floats(0.0, 6.3)),
+    y=st.one_of(HOSTILE, st.floats(0.0, 6.3)),
+    yaw=HOSTILE,
+)
+def test_settings_to_command_never_gives_a_bad_command(
+    ordering: Ordering, c: object, x: float, y: float, yaw: float
+) -> None:
+    """The command path from a settings change to the base: a refused change keeps the valid gain, and whatever
+    reaches the controller, the command is finite and inside the limits."""
+    spec = SCENE.planner
+    try:
+        spec = apply_settings(spec, {"c": c})
+    except SettingsError:
+        pass
+    controller = Controller(SCENE)
+    for k in range(3):
+        out = controller.step(real_plan(ordering), Pose2D(x, y, yaw), spec.c, k * DT, DT)
+        assert_safe(controller, out.command)
+        # The only faults here are poses that are not finite or more than a map size (6.3 m) off the map.
+        near = all(math.isfinite(v) and -6.3 <= v <= 12.6 for v in (x, y))
+        assert (out.decision.leaf is Leaf.FAULT) == (not near or not math.isfinite(yaw)), out.decision.reason
