@@ -8,6 +8,7 @@ fails for another reason (a different check catching it by accident) fails the t
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import subprocess
@@ -361,3 +362,23 @@ def test_worst_paths_and_flags_in_a_subprocess(argv: list[str], expected: str, t
     status, err, rss = run_subprocess(argv, tmp_path)
     assert status == 2 and len(err.splitlines()) == 1 and expected in err and "Traceback" not in err, err
     assert rss < SUBPROCESS_RSS
+
+
+@pytest.mark.parametrize(
+    "kwargs, expected",
+    [
+        ({"duration": math.inf}, "duration: must be a finite number in [0.001, 3600] s, got inf"),
+        ({"duration": -1.0}, "duration: must be a finite number in"),
+        ({"seed": -1}, "seed: must be an integer in [0, 4294967295], got -1"),
+        ({"seed": 2**40}, "seed: must be an integer in [0, 4294967295]"),
+        ({"observations": "psychic"}, "observations: unknown observations 'psychic'"),
+    ],
+)
+def test_run_headless_checks_its_arguments_before_building_anything(kwargs: dict[str, object], expected: str) -> None:
+    from app.headless import run_headless
+    from core.errors import ViewpointError
+    from core.scene import load_scene
+
+    with pytest.raises(ViewpointError) as info:
+        run_headless(load_scene("paper_room"), **kwargs)  # type: ignore[arg-type]
+    assert str(info.value).startswith(expected)
