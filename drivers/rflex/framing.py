@@ -115,13 +115,16 @@ class FrameDecoder:
     checksum matches (§2.2), and otherwise resumes the hunt one byte after the rejected start (§2.5), so garbage
     before, inside or between frames costs at most the frames it touches. It never raises on input, and between
     calls it buffers less than one maximal frame (:data:`MAX_FRAME_WIRE`): a candidate that has not ended within
-    that many bytes is rejected. Each candidate is read at most that far, so decoding is linear in the input.
+    that many bytes is rejected. Each candidate is read at most that far, and a candidate still waiting for bytes
+    resumes its ESC scan where the last call left it, so decoding is linear in the input however it is chunked.
     """
 
     def __init__(self, family: Family = Family.AUTO) -> None:
         self.family = family
         self.stats = DecoderStats()
         self._buf = bytearray()
+        # The ESC reading of the candidate that waits at the buffer's head: (start, resume index, decoded so far).
+        self._scan: tuple[int, int, bytearray] | None = None
 
     @property
     def buffered(self) -> int:
@@ -131,6 +134,7 @@ class FrameDecoder:
     def reset(self) -> None:
         """Forget any partial frame (e.g. after the port is reopened); its bytes count as discarded."""
         self._buf.clear()
+        self._scan = None
 
     def feed(self, chunk: bytes | bytearray | memoryview) -> list[Frame]:
         """Append ``chunk`` and return every frame it completes, in stream order."""
@@ -149,6 +153,7 @@ class FrameDecoder:
             if result is _WAIT:
                 i = j
                 break
+            self._scan = None
             if result is _FAIL:
                 self.stats.rejected += 1
                 i = j + 1
@@ -158,6 +163,9 @@ class FrameDecoder:
             self.stats.frames += 1
             self.stats.frame_bytes += end - j
             i = end
+        # Only a waiting candidate's scan survives, moved with the bytes before it that are dropped now.
+        scan = self._scan
+        self._scan = (0, scan[1] - i, scan[2]) if scan is not None and scan[0] == i else None
         del buf[:i]
         return out
 
@@ -206,25 +214,32 @@ class FrameDecoder:
             return _FAIL
         return _frame(body, bytes(buf[j : j + total + 1])), j + total + 1
 
-    @staticmethod
-    def _try_escape(buf: bytearray, j: int):
+    def _try_escape(self, buf: bytearray, j: int):
         """§2.4.3 ESC state machine: ``1B 00`` -> ``1B``, ``1B 01`` dropped, ``1B 03`` ends; anything else fails.
 
-        The frame must end within :data:`MAX_FRAME_WIRE` bytes of its start, fillers included.
+        The frame must end within :data:`MAX_FRAME_WIRE` bytes of its start, fillers included. A wait leaves the
+        scan in ``_scan``; the next call for the same start resumes it instead of reading the bytes again.
         """
-        decoded = bytearray()
-        k = j + 2
+        if self._scan is not None and self._scan[0] == j:
+            _, k, decoded = self._scan
+        else:
+            k, decoded = j + 2, bytearray()
+        self._scan = None
         end_of_buf = len(buf)
         limit = j + MAX_FRAME_WIRE  # the end marker's last byte lies before this index
         while True:
             e = buf.find(ESC, k, limit)
             if e < 0:
                 decoded += buf[k:min(end_of_buf, limit)]
-                return _FAIL if len(decoded) > _MAX_BODY or end_of_buf >= limit else _WAIT
+                if len(decoded) > _MAX_BODY or end_of_buf >= limit:
+                    return _FAIL
+                self._scan = (j, end_of_buf, decoded)
+                return _WAIT
             decoded += buf[k:e]
             if len(decoded) > _MAX_BODY or e + 1 >= limit:
                 return _FAIL
             if e + 1 >= end_of_buf:
+                self._scan = (j, e, decoded)  # resume at the ESC, once the byte after it is in
                 return _WAIT
             code = buf[e + 1]
             k = e + 2

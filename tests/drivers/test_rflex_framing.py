@@ -344,6 +344,22 @@ def test_many_restarts_among_fillers_are_linear() -> None:
     assert decoder.stats.rejected >= 6000 - 1
 
 
+def test_a_waiting_candidate_is_not_rescanned_on_every_byte() -> None:
+    """Starts just under one maximal frame apart, fed a byte at a time (a fast reader on a slow line): each feed
+    resumes the waiting candidate's scan, so the cost per byte stays constant (it was ~260 ESC steps per byte,
+    14 KB/s, about the line rate itself)."""
+    piece = START + FILLER * 259
+    stream = piece * 200  # 104 KB
+    decoder = FrameDecoder()
+    started = time.perf_counter()
+    for i in range(len(stream)):
+        assert decoder.feed(stream[i:i + 1]) == []
+    elapsed = time.perf_counter() - started
+    assert decoder.stats.rejected == 199
+    assert elapsed < 3.0, elapsed  # measured 0.3 s; 7.5 s before the scan was resumed
+    print(f"\nbyte-at-a-time starts among fillers: {len(stream) / elapsed / 1e3:.0f} KB/s")
+
+
 def test_the_longest_frames_still_decode() -> None:
     """Every body byte a 1B (escaped to 1B 00), and a short frame padded with fillers up to the bound."""
     longest = encode(2, 33, b"\x1b" * 255, 0x1B, escape=True)
