@@ -170,7 +170,8 @@ class SimRflexModel:
     def set_bumper(self, value: int, address: int | None = None) -> None:
         """Set the bumper bits of the panel at DIO ``address`` (default: the first configured panel); 0 releases."""
         address = self.config.bumper_panels[0][0] if address is None else address
-        if address not in self._bumpers or not 0 <= value <= 0xFFFF:
+        valid = isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= 0xFFFF
+        if address not in self._bumpers or not valid:
             raise ValueError(f"no bumper panel at DIO address {address!r}, or value {value!r} is not 16 bits")
         if self._bumpers[address] != value:
             self._bumpers[address] = value
@@ -207,6 +208,9 @@ class SimRflexModel:
                 period = DioRequest.decode(frame).period
                 self._dio_period = period * 1e-6  # believed µs, like odometry's
                 self._next_dio = now + self._dio_period if period else math.inf
+                # Our choice (no source says): the state goes out at once, so a base already pressed is known
+                # before the first period.
+                self._bumpers_changed = set(self._bumpers) if period else set()
             elif key == (Port.MOT, MotOp.BRAKE_SET):
                 self.brake_on = True
             elif key == (Port.MOT, MotOp.BRAKE_RELEASE):
@@ -245,7 +249,7 @@ class SimRflexModel:
     def _dio_reports(self, now: float) -> list[bytes]:
         """The bumper panels' DIO reports due at ``now``: all of them each period, a changed one at once."""
         if self._next_dio == math.inf:
-            return []  # the host has not asked (or has stopped them); a change is reported once it asks
+            return []  # the host has not asked (or has stopped them); the state goes out once it asks
         if now >= self._next_dio:
             due = list(self._bumpers)
             self._next_dio = max(self._next_dio + self._dio_period, now)

@@ -12,11 +12,13 @@ from drivers.rflex.config import ATRV_MINI
 from drivers.rflex.framing import FrameDecoder
 from drivers.rflex.odometry import OdometryIntegrator
 from drivers.rflex.protocol import (
+    DioReport,
     MotionReport,
     SonarReport,
     SystemStatus,
     brake,
     decode_report,
+    dio,
     odometry,
     sonar,
     status_request,
@@ -170,3 +172,33 @@ def test_recovery_at_a_corruption_rate_matches_the_probability_of_an_intact_fram
     assert false_accepts <= 0.02 * (len(frames) - recovered)
     print(f"\ncorrupt rate {corrupt_rate:g}/byte: {100 * recovered / len(frames):.1f} % of frames recovered "
           f"(intact: {100 * expected:.1f} %), {false_accepts} corrupted frames accepted")
+
+
+def _dio_reports(wires: list[bytes]) -> list[DioReport]:
+    return [r for r in map(decode_report, FrameDecoder().feed(b"".join(wires))) if isinstance(r, DioReport)]
+
+
+def test_dio_reports_follow_the_request_and_a_change_goes_out_at_once() -> None:
+    model = SimRflexModel(ATRV_MINI)
+    model.set_bumper(0x0002)
+    assert model.advance(1.0) == []  # nothing until the host asks (§4.7)
+    _send(model, [dio(True, ATRV_MINI)], 1.0)
+    first = _dio_reports(model.advance(1.0))  # the state at once, then every period
+    assert [(r.address, r.value) for r in first] == [(0x40, 0x0002), (0x41, 0)]
+    assert _dio_reports(model.advance(1.05)) == []
+    assert len(_dio_reports(model.advance(1.11))) == 2
+    model.set_bumper(0x0000)
+    model.set_bumper(0x0001, 0x41)
+    changed = _dio_reports(model.advance(1.12))  # mid-period: only the changed panels, at once
+    assert [(r.address, r.value) for r in changed] == [(0x40, 0), (0x41, 0x0001)]
+    assert _dio_reports(model.advance(1.15)) == []
+    assert len(_dio_reports(model.advance(1.21))) == 2  # the periodic report of both panels
+    _send(model, [dio(False, ATRV_MINI)], 1.25)
+    model.set_bumper(0x0004)
+    assert _dio_reports(model.advance(2.0)) == []
+
+
+@pytest.mark.parametrize("value", [1.5, True, -1, 0x10000, "1"])
+def test_set_bumper_refuses_values_a_dio_report_cannot_carry(value) -> None:
+    with pytest.raises(ValueError, match="16 bits"):
+        SimRflexModel(ATRV_MINI).set_bumper(value)
