@@ -4,7 +4,9 @@ Every length in a scene file is in metres and every angle in radians (the keys s
 world frame (x right, y up). The paper's "grid location (8, 3)" on 30 cm cells is ``[2.4, 0.9]``.
 
 Any problem with a file raises ``SceneError`` with one line of the form ``PATH: FIELD: what is wrong``. Unknown keys
-are errors too, so a typo never silently falls back to a default.
+are errors too, so a typo never silently falls back to a default. Every number is bounded by ``core.limits``, and the
+sizes of lists and of the work they imply are checked before anything is allocated; absent fields take the
+dataclasses' defaults.
 """
 
 from __future__ import annotations
@@ -125,7 +127,8 @@ class PlannerSpec:
     ``c``: the gain of v = c sqrt(phi) e (m/s). ``precision_goals``: N, the number of most precise cells mapped as
     goals. ``clearance``: radius (m) of the disc around the target mapped as an obstacle for precision.
     ``visibility_margin``: visibility goals lie at least this far (m) from any invisible cell. ``singular_band``:
-    half-width (m) of the band along the singular line mapped as an obstacle.
+    half-width (m) of the band along the singular line mapped as an obstacle. Each field's bounds are in
+    ``core.limits.PLANNER_LIMITS``, which the loader, ``apply_settings`` and the console's sliders share.
     """
 
     ordering: Ordering = Ordering.PRECISION_SUBJECT_TO_VISIBILITY
