@@ -19,8 +19,9 @@ torque) are named so (``*_ticks``, ``*_torque``). Schema (every key below is req
 
 Any problem raises ``RigError`` with one line ``PATH: FIELD: what is wrong`` (a broken scene file raises the
 scene's own ``SceneError``, which names that file). That includes constants that cannot fit the rFLEX frame fields
-they are sent in (:func:`wire_misfit`), so a rig that loads never crashes the driver. The loader is pure: it opens no port and no camera; the
-conversion of :class:`BaseConstants` to the driver's ``RflexConfig`` happens in ``app.robots``.
+they are sent in (:func:`wire_misfit`), so a rig that loads never crashes the driver. The loader is pure: it opens
+no port and no camera; the conversion of :class:`BaseConstants` to the driver's ``RflexConfig`` happens in
+``app.robots``.
 """
 
 from __future__ import annotations
@@ -252,6 +253,11 @@ def _scene_path(top: _Table, folder: Path) -> Path:
     return resolve_scene_path(str(value))
 
 
+#: The [robot] keys whose names differ from the BaseConstants attributes they set.
+_ROBOT_KEYS = {"stop_rot_acc_rps2": "stop_rot_acc_radps2", "max_v_mps": "max_speed_mps",
+               "max_omega_rps": "max_turn_rate_radps"}
+
+
 def _parse_robot(t: _Table) -> BaseConstants:
     length, width = t.numbers("footprint_m", 2)
     if min(length, width) <= 0:
@@ -287,11 +293,6 @@ def _parse_robot(t: _Table) -> BaseConstants:
         t.fail(_ROBOT_KEYS.get(name, name), reason)
     t.finish()
     return constants
-
-
-#: The [robot] keys whose names differ from the BaseConstants attributes they set.
-_ROBOT_KEYS = {"stop_rot_acc_rps2": "stop_rot_acc_radps2", "max_v_mps": "max_speed_mps",
-               "max_omega_rps": "max_turn_rate_radps"}
 
 
 def _positive_int(t: _Table, key: str) -> int:
