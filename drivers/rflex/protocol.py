@@ -73,7 +73,7 @@ class PacketError(ValueError):
     """A frame with the right port and opcode but a layout that does not fit the packet (wrong LEN)."""
 
 
-def _pack(layout: struct.Struct, packet: str, *values: int) -> bytes:
+def _pack(layout: struct.Struct, packet: str, *values: object) -> bytes:
     """``layout.pack(*values)``, raising ValueError (naming ``packet``) for a value its field cannot hold.
 
     The last line of defence before the wire: a NaN, a float or a value beyond the field's size never becomes
