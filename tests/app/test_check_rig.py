@@ -138,3 +138,16 @@ def test_rig_constants_that_cannot_fit_their_wire_fields_are_one_fail_line(tmp_p
     assert main(["check-rig", str(path)]) == 2
     out = capsys.readouterr().out.splitlines()
     assert len(out) == 1 and out[0].startswith(f"FAIL rig {path}: {path}: {field}: "), out
+
+
+def test_a_port_held_by_a_running_driver_fails_the_serial_check(tmp_path, base, video) -> None:
+    """One robot, one port: probing a rig whose base a console is driving is refused, not a second link."""
+    import os
+
+    from drivers.rflex.driver import RflexRobot
+
+    rig = write_rig(tmp_path, base.path, str(video), str(video))
+    with RflexRobot(base.path):
+        results = check_rig(rig, timeout_s=1.0)
+    assert results[1].line == (f"FAIL serial {base.path}: cannot open: rFLEX port {base.path} is in use by another "
+                               f"driver in this process (pid {os.getpid()})")
