@@ -14,17 +14,20 @@ Thread safety: ``engage`` and ``reset`` take a lock; ``engaged`` reads one attri
 from __future__ import annotations
 
 import threading
+import time
 from dataclasses import dataclass
 
 
 @dataclass(frozen=True, slots=True)
 class LatchState:
     """Why the latch holds: ``reason`` (one line), ``source`` (who engaged it: "operator", "bumper", ...), and the
-    engagement's ``serial`` (1 for the first engagement of this latch, 2 for the next...)."""
+    engagement's ``serial`` (1 for the first engagement of this latch, 2 for the next...), and ``at``, when it
+    engaged (s, ``time.monotonic``)."""
 
     reason: str
     source: str
     serial: int
+    at: float
 
 
 class EStopLatch:
@@ -49,7 +52,7 @@ class EStopLatch:
             if self._state is not None:
                 return False
             self._engagements += 1
-            self._state = LatchState(reason, source, self._engagements)
+            self._state = LatchState(reason, source, self._engagements, time.monotonic())
             return True
 
     def reset(self, serial: int | None = None) -> LatchState | None:

@@ -72,7 +72,7 @@ def estop_latches(console, wc: WireClient, within_s: float = 0.5) -> float:
     t0 = time.monotonic()
     wc.send(press(console.estop))
     assert wait_for(lambda: console.session.latch.engaged, within_s), "E-STOP did not latch"
-    latched = time.monotonic() - t0
+    latched = console.session.latch.state.at - t0
     assert wait_for(lambda: console.session.snapshot.estopped and console.session.snapshot.command.v == 0.0, 1.0), (
         console.session.snapshot, console.session.stats()["control"])
     return latched
@@ -275,9 +275,11 @@ def test_a_flood_from_twenty_clients_neither_silences_estop_nor_stalls_control(c
         grew = console.session.stats()["control"].cycles - cycles
         assert grew >= 24, f"control ran {grew} cycles in 3 s under the flood"  # 10 Hz, with slack for 2 cores
         assert all(t.alive for t in console.session.runtime.threads)
-        for wc in watchers:
-            latency = estop_latches(console, wc)
-            assert latency < 0.5
+        latencies = [estop_latches(console, wc) for wc in watchers]
+        print(f"E-STOP latch latency under a {FLOOD_CLIENTS}-client flood: "
+              f"{', '.join(f'{x * 1e3:.0f} ms' for x in latencies)}")
+        period = 1.0 / console.scene.planner.control_rate_hz
+        assert max(latencies) <= period, "E-STOP latches within one control period for every tab"
         assert not console.estop._impl.removed and console.estop._impl.update_cb
         # A new tab still builds its whole panel during the flood.
         late = connect(console)
