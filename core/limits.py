@@ -127,10 +127,10 @@ CAMERA_LIMITS: dict[str, Limit] = {
     "height": Limit(0.01, 10.0, "m"),
 }
 
-#: SubjectSpec fields; ``waypoints`` is the number of waypoints and ``walk_cells`` the walk's length in cells (the
+#: SubjectSpec fields; ``waypoint_count`` is the number of waypoints and ``walk_cells`` the walk's length in cells (the
 #: loader samples it 8 times per cell to check that it crosses no wall: 200 000 cells is 0.2 s).
 SUBJECT_LIMITS: dict[str, Limit] = {
-    "waypoints": Limit(1, 1000, "", integer=True),
+    "waypoint_count": Limit(1, 1000, "", integer=True),
     "walk_cells": Limit(0, 200_000, "cells"),
     "speed": Limit(0.01, 5.0, "m/s"),
     "radius": Limit(0.01, 5.0, "m"),

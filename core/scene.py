@@ -409,7 +409,7 @@ def _parse_robot(r: Table, grid: GridSpec) -> RobotSpec:
 
 def _parse_subject(s: Table, grid: GridSpec) -> SubjectSpec:
     d = _defaults(SubjectSpec)
-    points = s.points("waypoints_m", maximum=int(SUBJECT_LIMITS["waypoints"].maximum))
+    points = s.points("waypoints_m", maximum=int(SUBJECT_LIMITS["waypoint_count"].maximum))
     waypoints = tuple((x, y) for x, y in points)
     for i, p in enumerate(waypoints):
         _check_inside(s, f"waypoints_m[{i}]", p, grid)

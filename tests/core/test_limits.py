@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import fields
+from dataclasses import MISSING, fields
 
 import numpy as np
 import pytest
@@ -11,8 +11,26 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from core.errors import SettingsError, ViewpointError
-from core.limits import PLANNER_LIMITS, Limit, apply_settings
-from core.scene import Ordering, PlannerSpec
+from core.grid import GridSpec
+from core.limits import (
+    CAMERA_LIMITS,
+    GRID_LIMITS,
+    PLANNER_LIMITS,
+    ROBOT_LIMITS,
+    SIMULATION_LIMITS,
+    SUBJECT_LIMITS,
+    Limit,
+    apply_settings,
+    velocity_problem,
+)
+from core.scene import (
+    CameraSpec,
+    Ordering,
+    PlannerSpec,
+    RobotSpec,
+    SimulationSpec,
+    SubjectSpec,
+)
 
 HOSTILE_VALUES = [math.nan, math.inf, -math.inf, 1e308, -1e308, 10**400, -1.0, True, False, "0.5", None, [0.5], {}]
 
@@ -114,3 +132,36 @@ def test_check_returns_a_float_or_raises_value_error() -> None:
     assert limit.check(1) == 1.0
     with pytest.raises(ValueError, match=r"must be a finite number in \[0, 1\] m, got 2"):
         limit.check(2)
+
+
+@pytest.mark.parametrize(
+    "spec, limits",
+    [
+        (RobotSpec(start=(0.0, 0.0)), ROBOT_LIMITS),
+        (CameraSpec(position=(0.0, 0.0)), CAMERA_LIMITS),
+        (SubjectSpec(waypoints=((0.0, 0.0),)), SUBJECT_LIMITS),
+        (SimulationSpec(), SIMULATION_LIMITS),
+        (GridSpec((8, 10), 0.5), GRID_LIMITS),
+    ],
+    ids=["robot", "camera", "subject", "simulation", "grid"],
+)
+def test_every_dataclass_default_lies_inside_its_limit(spec: object, limits: dict[str, Limit]) -> None:
+    """Loaders return an absent field's default unchecked, so each default must itself be valid. Entries that are
+    not fields (counts, derived sizes) are skipped; a tuple field (footprint, origin) is bounded item by item."""
+    defaults = {f.name: f.default for f in fields(spec) if f.default is not MISSING}  # type: ignore[arg-type]
+    bounded = [(name, limit) for name, limit in limits.items() if name in defaults]
+    assert bounded
+    for name, limit in bounded:
+        value = defaults[name]
+        for item in value if isinstance(value, tuple) else (value,):
+            assert limit.problem(item) is None, (name, item)
+
+
+def test_velocity_problem_refuses_non_finite_and_out_of_limit_commands() -> None:
+    assert velocity_problem(0.6, -1.2, 0.6, 1.2) is None
+    assert velocity_problem(0.6 * (1 + 1e-12), 0.0, 0.6, 1.2) is None  # rounding at the limit is not a fault
+    assert velocity_problem(math.nan, 0.0, 0.6, 1.2) == "v must be a finite number, got nan"
+    assert velocity_problem(0.0, True, 0.6, 1.2) == "omega must be a finite number, got bool True"
+    assert velocity_problem(-0.7, 0.0, 0.6, 1.2) == "|v| must be at most 0.6 m/s, got -0.7"
+    assert velocity_problem(0.0, 10**400, 0.6, 1.2) == "omega must be a finite number, got inf"
+    assert velocity_problem(0.0, 0.0, math.nan, 1.2) is not None  # broken limits refuse everything
