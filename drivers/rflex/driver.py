@@ -224,11 +224,14 @@ class RflexRobot:
                                  xonxoff=False, rtscts=False, dsrdtr=False, exclusive=True)
         except (serial.SerialException, OSError, ValueError) as exc:
             cause = exc.__context__ if isinstance(exc.__context__, OSError) else exc
-            if isinstance(cause, BlockingIOError):  # exclusive=True found the device flocked
-                reason = "in use by another program (the device is locked)"
-                raise LinkError(f"rFLEX port {self.port} is {reason}") from exc
-            reason = getattr(cause, "strerror", None) or str(cause)
-            raise LinkError(f"cannot open rFLEX port {self.port}: {reason}") from exc
+            if not isinstance(cause, BlockingIOError):
+                reason = getattr(cause, "strerror", None) or str(cause)
+                raise LinkError(f"cannot open rFLEX port {self.port}: {reason}") from exc
+            port = None  # exclusive=True found the device flocked
+        if port is None:
+            # Raised outside the handler, with no OS error behind it: check-rig reports the OS error behind a
+            # LinkError, and EAGAIN would hide who has the port.
+            raise LinkError(f"rFLEX port {self.port} is in use by another program (the device is locked)")
         port.reset_input_buffer()  # §1: the input buffer is flushed on open
         return port
 

@@ -38,23 +38,32 @@ class PortLock:
     def __init__(self, port: str, folder: str | os.PathLike | None = None) -> None:
         self.port = port
         self.path = lock_path(port, folder)
+        fd, problem = self._take()
+        if problem is not None:
+            # Raised here, outside any handler, so no OS error hangs behind it: callers that report the OS error
+            # behind a LinkError (check-rig) would show EAGAIN instead of the holder.
+            raise LinkError(problem)
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self._fd: int | None = fd
+
+    def _take(self) -> tuple[int, str | None]:
+        """Open the lock file and flock it: (fd, None), or (-1, why not) with nothing left open."""
         try:
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
         except (OSError, ValueError) as exc:  # ValueError: a NUL in the folder
             reason = getattr(exc, "strerror", None) or exc
-            raise LinkError(f"cannot lock rFLEX port {port}: lock file {self.path}: {reason}") from None
+            return -1, f"cannot lock rFLEX port {self.port}: lock file {self.path}: {reason}"
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             holder = _read_pid(fd)
             os.close(fd)
-            raise LinkError(f"rFLEX port {port} is in use by {_describe(holder)}") from None
+            return -1, f"rFLEX port {self.port} is in use by {_describe(holder)}"
         except OSError as exc:
             os.close(fd)
-            raise LinkError(f"cannot lock rFLEX port {port}: lock file {self.path}: {exc.strerror or exc}") from None
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()}\n".encode())
-        self._fd: int | None = fd
+            return -1, f"cannot lock rFLEX port {self.port}: lock file {self.path}: {exc.strerror or exc}"
+        return fd, None
 
     def release(self) -> None:
         """Give the port up (idempotent). The file stays: unlinking it could let two holders lock different files."""
