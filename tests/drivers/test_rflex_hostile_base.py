@@ -10,11 +10,15 @@ import tty
 from collections.abc import Iterator
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from core.messages import Command
 from drivers.rflex.config import ATRV_MINI
 from drivers.rflex.driver import RflexRobot
 from drivers.rflex.framing import MAX_FRAME_WIRE, START, Frame, FrameDecoder, encode
-from drivers.rflex.protocol import DioReport, MotionReport, MotOp, Port, SystemStatus
+from drivers.rflex.protocol import AxisVelocity, DioReport, MotionReport, MotOp, Port, SystemStatus
+from drivers.robot import command_fault
 
 FRONT = ATRV_MINI.bumper_panels[0][0]
 
@@ -123,3 +127,31 @@ def test_a_flood_of_fillers_from_the_base_costs_nothing_and_the_link_carries_on(
     assert robot.status().fault == "" and robot.status().link_ok
     assert elapsed < 15.0, elapsed
     print(f"\nflood: 2 MB of 1B 01 fillers through the pty and decoded in {elapsed:.2f} s")
+
+
+def test_no_command_sequence_puts_a_velocity_beyond_the_limits_on_the_wire(line: Line, robot: RflexRobot) -> None:
+    """Any floats into send(): the driver keeps running, latches exactly when a command is refused, and every
+    velocity frame it writes stays within the configured limits."""
+    any_float = st.floats(allow_nan=True, allow_infinity=True) | st.sampled_from([1.3, -1.5, 1.3000001, 1e-300])
+
+    @settings(max_examples=25, deadline=None)
+    @given(commands=st.lists(st.tuples(any_float, any_float), min_size=1, max_size=3))
+    def run(commands: list[tuple[float, float]]) -> None:
+        robot.clear_fault()
+        for v, w in commands:
+            robot.send(Command(v, w, time.monotonic()))
+            time.sleep(0.045)  # past the driver's send pacing, so each command is on the wire before the next
+        refused = any(command_fault(Command(v, w, 0.0), ATRV_MINI.max_v_mps, ATRV_MINI.max_omega_rps)
+                      for v, w in commands)
+        assert bool(robot.status().fault) == refused
+        line.drain()  # keep the pty's buffer from filling up and blocking the driver's writes
+
+    run()
+    line.drain()
+    assert robot.status().link_ok and robot.stats().link_losses == 0
+    motion = [AxisVelocity.decode(f) for f in line.frames if (f.port, f.opcode) == (Port.MOT, MotOp.AXIS_SET_DIR)]
+    assert any(cmd.magnitude > 0 for cmd in motion), "some commands must have driven"
+    limits = (round(ATRV_MINI.max_v_mps * ATRV_MINI.ticks_per_m),
+              round(ATRV_MINI.max_omega_rps * ATRV_MINI.ticks_per_rad) + 256)  # + the 0x1B nudge (§2.4.2)
+    assert all(cmd.magnitude <= limits[cmd.axis] for cmd in motion)
+    assert robot._watchdog.is_alive() and robot._reader.is_alive()  # noqa: SLF001 (the driver survived)
