@@ -3,7 +3,9 @@
 The lock is ``fcntl.flock`` on a lock file named after the port (in the system's temporary folder), which records
 the holder's pid so a refusal can say who holds it. flock locks belong to an open file description, so a second
 driver in the same process is refused like another process, and the kernel drops the lock when its holder dies:
-a stale file is harmless. The driver also opens the device itself with pyserial's ``exclusive=True``, which
+the file of a killed holder is harmless. A holder that releases removes the file while it still holds the lock,
+and a taker checks that the file it locked is still the one at the path, so two can never hold it at once. The
+driver also opens the device itself with pyserial's ``exclusive=True``, which
 catches a second path to the same device and other programs that lock the device.
 """
 
@@ -17,6 +19,9 @@ import tempfile
 from pathlib import Path
 
 from core.errors import LinkError
+
+#: How often a taker retries when the file it locked was removed or replaced in between (a holder releasing).
+_ATTEMPTS = 5
 
 
 def lock_path(port: str, folder: str | os.PathLike | None = None) -> Path:
@@ -49,6 +54,14 @@ class PortLock:
 
     def _take(self) -> tuple[int, str | None]:
         """Open the lock file and flock it: (fd, None), or (-1, why not) with nothing left open."""
+        for _ in range(_ATTEMPTS):
+            fd, problem = self._take_once()
+            if problem is not None or self._is_current(fd):
+                return fd, problem
+            os.close(fd)  # we locked a file its holder removed on release: lock the one at the path now
+        return -1, f"cannot lock rFLEX port {self.port}: lock file {self.path} keeps being replaced"
+
+    def _take_once(self) -> tuple[int, str | None]:
         try:
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
         except (OSError, ValueError) as exc:  # ValueError: a NUL in the folder
@@ -65,9 +78,22 @@ class PortLock:
             return -1, f"cannot lock rFLEX port {self.port}: lock file {self.path}: {exc.strerror or exc}"
         return fd, None
 
+    def _is_current(self, fd: int) -> bool:
+        """Whether ``fd`` is still the file at :attr:`path` (not one a releasing holder has removed)."""
+        try:
+            at_path = os.stat(self.path)
+        except FileNotFoundError:
+            return False
+        mine = os.fstat(fd)
+        return (at_path.st_dev, at_path.st_ino) == (mine.st_dev, mine.st_ino)
+
     def release(self) -> None:
-        """Give the port up (idempotent). The file stays: unlinking it could let two holders lock different files."""
+        """Give the port up and remove the lock file (idempotent); removed while still locked, see the module."""
         if self._fd is not None:
+            try:
+                os.unlink(self.path)
+            except FileNotFoundError:
+                pass  # removed by hand; the lock is ours until the close below either way
             os.close(self._fd)
             self._fd = None
 

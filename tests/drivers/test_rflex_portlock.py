@@ -51,6 +51,7 @@ def test_a_second_driver_in_this_process_is_refused_until_the_first_closes(base)
     second = RflexRobot(base.path)
     second.close()
     assert open_fds() == fds, "the lock file and the port are closed with the driver"
+    assert not lock_path(base.path).exists(), "a released lock leaves no file behind"
 
 
 def test_another_path_to_the_same_device_is_refused_by_the_device_lock(base) -> None:
@@ -122,3 +123,30 @@ def test_an_unwritable_lock_folder_is_a_one_line_link_error(tmp_path: Path) -> N
     with pytest.raises(LinkError) as info:
         PortLock("/dev/ttyS1", tmp_path / "no" / "such" / "folder")
     assert str(info.value).startswith("cannot lock rFLEX port /dev/ttyS1: lock file ") and "\n" not in str(info.value)
+
+
+def test_a_lock_taken_on_a_file_its_holder_just_removed_is_retaken_on_the_current_file(tmp_path: Path,
+                                                                                      monkeypatch) -> None:
+    """The release race: a taker opens the file, the holder releases (unlinks, unlocks), the taker's flock succeeds
+    on the removed file. It must notice and lock the file now at the path, so the next taker is refused."""
+    import fcntl
+
+    path = lock_path("/dev/ttyS1", tmp_path)
+    real_flock = fcntl.flock
+    locked: list[int] = []
+
+    def flock_after_a_release(fd: int, operation: int) -> None:
+        if not locked:
+            os.unlink(path)  # the holder releases between this taker's open and its flock
+        locked.append(os.fstat(fd).st_ino)
+        real_flock(fd, operation)
+
+    monkeypatch.setattr(fcntl, "flock", flock_after_a_release)
+    lock = PortLock("/dev/ttyS1", tmp_path)
+    monkeypatch.setattr(fcntl, "flock", real_flock)
+    try:
+        assert len(locked) == 2 and locked[1] == path.stat().st_ino  # retried, and holds the file at the path
+        with pytest.raises(LinkError, match="in use by another driver in this process"):
+            PortLock("/dev/ttyS1", tmp_path)
+    finally:
+        lock.release()
