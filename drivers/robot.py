@@ -66,7 +66,8 @@ def command_fault(command: Command, max_v: float, max_omega: float) -> str | Non
     """None if ``command`` may be sent to a base with these limits, else the one-line reason it is refused.
 
     ``command.v`` (m/s) and ``command.omega`` (rad/s) must be real numbers, finite, and within ``max_v`` and
-    ``max_omega`` in magnitude (up to :data:`LIMIT_TOLERANCE`). Drivers refuse rather than clamp: NaN slips through
+    ``max_omega`` in magnitude (up to :data:`LIMIT_TOLERANCE`); limits that are not positive finite numbers refuse
+    every command. Drivers refuse rather than clamp: NaN slips through
     any ``min``/``max`` clamp (``min(1.3, nan)`` is 1.3), and a value out of range means the stage that computed it
     is broken, which the operator must see.
     """
@@ -79,6 +80,9 @@ def command_fault(command: Command, max_v: float, max_omega: float) -> str | Non
     text = f"refused command v={v:.6g} omega={omega:.6g}"
     if not (math.isfinite(v) and math.isfinite(omega)):
         return text
+    # A broken limit must not wave everything through (every comparison with NaN is False).
+    if not all(isinstance(m, numbers.Real) and 0.0 < m < math.inf for m in (max_v, max_omega)):
+        return f"{text}: the limits ({max_v!r} m/s, {max_omega!r} rad/s) are not positive finite numbers"
     if abs(v) > max_v * (1.0 + LIMIT_TOLERANCE):
         return f"{text}: |v| above {max_v:g} m/s"
     if abs(omega) > max_omega * (1.0 + LIMIT_TOLERANCE):

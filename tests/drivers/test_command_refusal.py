@@ -36,6 +36,13 @@ def test_values_that_are_not_real_numbers_are_refused(value) -> None:
         f"refused command: v is not a number ({type(value).__name__})")
 
 
+@pytest.mark.parametrize("max_v, max_omega", [(math.nan, 1.5), (1.3, math.inf), (0.0, 1.5), (1.3, -1.0),
+                                               (None, 1.5)], ids=repr)
+def test_broken_limits_refuse_every_command(max_v, max_omega) -> None:
+    reason = command_fault(Command(0.0, 0.0, 0.0), max_v, max_omega)
+    assert reason is not None and "limits" in reason
+
+
 def test_the_reason_names_the_values() -> None:
     assert command_fault(Command(math.nan, 0.0, 0.0), MAX_V, MAX_OMEGA) == "refused command v=nan omega=0"
     assert command_fault(Command(0.0, -2.0, 0.0), MAX_V, MAX_OMEGA) == (
