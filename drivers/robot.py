@@ -67,9 +67,8 @@ def command_fault(command: Command, max_v: float, max_omega: float) -> str | Non
 
     ``command.v`` (m/s) and ``command.omega`` (rad/s) must be real numbers, finite, and within ``max_v`` and
     ``max_omega`` in magnitude (up to :data:`LIMIT_TOLERANCE`); limits that are not positive finite numbers refuse
-    every command. Drivers refuse rather than clamp: NaN slips through
-    any ``min``/``max`` clamp (``min(1.3, nan)`` is 1.3), and a value out of range means the stage that computed it
-    is broken, which the operator must see.
+    every command. Drivers refuse rather than clamp: NaN slips through any ``min``/``max`` clamp (``min(1.3, nan)``
+    is 1.3), and a value out of range means the stage that computed it is broken, which the operator must see.
     """
     values = []
     for name, value in (("v", getattr(command, "v", None)), ("omega", getattr(command, "omega", None))):
