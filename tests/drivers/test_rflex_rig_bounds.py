@@ -4,16 +4,22 @@ be exactly what drivers/rflex/protocol.py's encoders fit, and a rig at the limit
 from __future__ import annotations
 
 import dataclasses
+import math
+import re
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from app.robots import rflex_config
+from core.errors import RigError
 from core.rig import (
     AXIS_FIELD_MAX,
     ODOMETRY_PERIOD_MAX,
     SONAR_BANKS_MAX,
     SONAR_RANGE_MAX,
     load_rig,
+    parse_rig,
     wire_misfit,
 )
 from core.scene import SCENES_DIR
@@ -91,3 +97,38 @@ def test_one_step_past_any_limit_is_refused_by_the_driver_config_too(change: dic
 
 def test_the_shipped_rig_becomes_a_driver_config() -> None:
     assert wire_misfit(rflex_config(load_rig(SHIPPED_RIG).robot)) is None
+
+
+ROBOT_NUMBERS = ["ticks_per_m", "ticks_per_rad", "trans_acc_mps2", "rot_acc_ticks", "trans_torque", "rot_torque",
+                 "stop_trans_acc_mps2", "stop_rot_acc_radps2", "max_speed_mps", "max_turn_rate_radps",
+                 "sonar_raw_per_m", "sonar_max_raw", "power_offset_v", "odometry_period_us"]
+
+
+def _toml_number(value: float | int) -> str:
+    if isinstance(value, float) and not math.isfinite(value):
+        return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")
+    return repr(value)
+
+
+@settings(max_examples=300, deadline=None)
+@given(edits=st.dictionaries(st.sampled_from(ROBOT_NUMBERS),
+                             st.floats(allow_nan=True, allow_infinity=True) | st.integers(-2**63, 2**63 - 1)
+                             | st.sampled_from([0, 1, 2**16, 2**32 - 1, 2**32, 1e9, 4.3e9]),
+                             min_size=1, max_size=4))
+def test_a_rig_that_loads_never_crashes_the_driver(edits: dict) -> None:
+    """Any numbers in [robot]: either one RigError line naming a robot field, or a config whose every frame
+    encodes (start-up, full speed both ways, stops, shutdown)."""
+    text = SHIPPED_RIG.read_text()
+    for key, value in edits.items():
+        text = re.sub(rf"^{key} = .*$", f"{key} = {_toml_number(value)}", text, count=1, flags=re.MULTILINE)
+    try:
+        rig = parse_rig(text, source=SHIPPED_RIG)
+    except RigError as exc:
+        message = str(exc)
+        assert "\n" not in message and message.startswith(f"{SHIPPED_RIG}: robot."), message
+        return
+    config = rflex_config(rig.robot)
+    frames = [*startup_sequence(config), *velocity_commands(config.max_v_mps, config.max_omega_rps, config),
+              *velocity_commands(-config.max_v_mps, -config.max_omega_rps, config), *stop_commands(config),
+              *shutdown_sequence(config)]
+    assert len(FrameDecoder().feed(b"".join(frames))) == len(frames)
