@@ -288,12 +288,15 @@ def _correct(u: np.ndarray, c: np.ndarray, y: np.ndarray) -> None:
 
 @numba.njit(cache=True, nogil=True)
 def _accelerate(y: np.ndarray, y1: np.ndarray, c: np.ndarray) -> None:
-    """Replace a level's second cycle iterate ``y`` by the best combination ``1 + a (y1 - 1) + b (y - y1)``.
+    """Replace a level's second cycle iterate ``y`` by ``1 + a (y1 - 1) + b (y - y1)``, a K-cycle step.
 
     ``y1`` is the iterate after the first of the level's two cycles (both started from 1). ``a, b`` minimise the
     2-norm of the residual ``g + W y - D y`` weighted by ``1 / D`` (per-row relative, so the far field counts as
-    much as the goal's neighbourhood): a Krylov step on the pair of cycles, as in a K-cycle. Each cell stays within
-    a factor 2 of ``y``, so positivity never depends on the fit; an ill-conditioned or non-finite fit keeps ``y``.
+    much as the goal's neighbourhood), then are clipped to ``[1, 2]``: the unclipped fit serves the many rows near
+    a change and can all but stop the few slow far-field rows (a warm 1024**2 office solve stalled at 0.055 decades
+    after 420 cycles), while ``a, b >= 1`` reduces every slowly converging component at least as much as the plain
+    pair of cycles does. Each cell stays within a factor 2 of ``y``, so positivity never depends on the fit; an
+    ill-conditioned or non-finite fit keeps ``y``.
     """
     ny = y.shape[0] - 2
     nx = y.shape[1] - 2
@@ -328,6 +331,8 @@ def _accelerate(y: np.ndarray, y1: np.ndarray, c: np.ndarray) -> None:
     b = (a11 * b2 - a12 * b1) / det
     if not (np.isfinite(a) and np.isfinite(b)):
         return
+    a = min(max(a, 1.0), 2.0)
+    b = min(max(b, 1.0), 2.0)
     for iy in range(1, ny + 1):
         for ix in range(1, nx + 1):
             if c[INV, iy, ix] > 0.0:

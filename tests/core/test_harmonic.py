@@ -233,6 +233,17 @@ def test_warm_start_after_goal_moves_matches_cold(method, rooms256, rooms256_sor
     check_descent(moved, warm.v)
 
 
+def test_multigrid_warm_start_converges_in_the_far_field_of_a_large_office():
+    # Regression: an unclipped K-cycle fit, dominated by the rows near the moved goal, all but froze the far rooms'
+    # corrections; this warm solve then took 374 cycles against 23 cold.
+    labels = rooms_map(512)
+    moved = move_goal(labels, 0, 1)
+    cold = harmonic.solve(moved)
+    warm = harmonic.solve(moved, init=harmonic.solve(labels))
+    assert warm.converged and warm.cycles <= cold.cycles
+    assert decades_error(warm.v, cold.v) < 1e-6
+
+
 @pytest.mark.parametrize("method", METHODS)
 def test_warm_start_from_the_solution_is_nearly_free(method, rooms256, rooms256_sor):
     labels, cold, _ = rooms256 if method == "multigrid" else rooms256_sor
