@@ -23,34 +23,49 @@ Why v, and why relative accuracy
 
 Method "multigrid" (the default): multiplicative aggregation multigrid
 -----------------------------------------------------------------------
-The aggregation/disaggregation method for Markov chains, on the 2x2 blocks of the grid (``core.harmonic_mg``):
+The aggregation/disaggregation method for Markov chains, on the 2x2 blocks of the grid (``core.harmonic_mg``).
+Figures below: 2-core machine shared with other jobs, office ("rooms") maps of ``app.benchmarks.harmonic``.
 
 * *Coarse operators from positive terms only.* With the current iterate ``x`` as weights, ``v_k = x_k y_B`` for the
   cells ``k`` of block ``B``; summing the block's equations gives a coarse equation for ``y`` whose diagonal is the
   block's leak to walls and goals plus its couplings out of the block, all ``x``-weighted sums of positive terms.
   Nothing is subtracted, so the coarse equations keep full relative precision however many decades ``x`` spans
   (the usual residual-correction multigrid subtracts ``A x`` from ``b`` and loses everything below ``1e-16 * b``).
+  Levels halve down to at most 2x2 cells; the coarsest is smoothed to a relative change of 1e-12.
 * *Multiplicative correction.* Each fine cell is multiplied by its block's coarse factor ``y`` (near 1 once
   converged), so a correction is relative, never pushes a positive value to 0 or below, and a fixed point of the
   cycle is a fixed point of its Gauss-Seidel smoother, i.e. the exact solution.
-* *Smoother: red-black Gauss-Seidel* (omega = 1), one sweep before and one after the coarse correction, in W-cycles
-  (two coarse cycles per level; the coarsest level, at most 2x2, is smoothed to 1e-12). Gauss-Seidel has a
-  nonnegative error propagator, so rounding noise is damped like the solution itself and needs no special guard;
-  over-relaxed (SOR) smoothing measured worse.
+* *Smoother: red-black Gauss-Seidel* (omega = 1), one sweep before and one after the coarse correction; red and
+  black half-sweeps are fused into one pass over memory (row ``iy``'s red cells, then row ``iy - 1``'s black ones).
+  Gauss-Seidel has a nonnegative error propagator, so rounding noise is damped like the solution itself and needs
+  no special guard. Over-relaxed smoothing paid nothing: omega 1.15 / 1.3 / 1.5 needed 18 / 22 / 31 cycles on
+  the 256**2 office map and 20 / 26 / 38 on the open one, against 20 and 18 for Gauss-Seidel.
+* *W-cycles with a K-cycle step.* Every coarse level runs two cycles of the next one; their two iterates are then
+  combined as ``1 + a (y1 - 1) + b (y2 - y1)``, ``a, b`` fitted to the level's relative residual and clipped to
+  ``[1, 2]`` (see ``harmonic_mg._accelerate`` for why the clip). On the 1024**2 office map this cut the cycles
+  from 40 to 24 (256**2: 22 to 20). The same step across pairs of fine cycles saved 1-2 cycles and was dropped;
+  Anderson acceleration of the outer iteration (depth 1-5) saved at most 4 of 21 cycles on a warm start.
 * *Over-correction.* A block-constant correction under-corrects smooth errors; raising the fine-level factor to the
-  power 1.8 (``y ** 1.8``) cut the cycles on the 256**2 office map from 46 to 22 (power 2 needs 29 there). Raising
-  it on the coarse levels as well diverged on office maps (the prototype's finding).
+  power 1.8 (``y ** 1.8``) cut the cycles on the 256**2 office map from 46 to 22 (power 2 needs 29 there, 1.8 at
+  every level diverges). Factors beyond ``[1/2, 2]`` are not raised further (a cold start's first factors are
+  1e5 and more; over-correcting them pushed a one-cell corridor below the 1e-300 floor, where a multiplicative
+  correction cannot lift it again), and within 1 % of 1 a second-order expansion replaces ``pow`` (the correction
+  pass went from 4.8 to 1.4 ms at 1024**2). A linear over-correction ``1 + 1.8 (y - 1)`` was as cheap but needed
+  53 cycles instead of 21 on a warm start after a 3-cell goal move.
 * *Start.* A cold start is ``v = 1`` on every goal-connected cell (the maximum principle's upper bound): positive,
-  which the multiplicative correction needs, and the first cycle skips its pre-smoothing sweep, so the coarse
-  levels see the map before any fine work is done. Starting from a full-multigrid pass down the hierarchy (coarse
-  solves with geometric weights first) was measured and saved nothing: the geometric coarse problems leak through
-  walls and leave errors of ~50 decades on the 1024**2 office map, the same as the plain start after one cycle.
+  which the multiplicative correction needs; the first cycle skips its pre-smoothing sweep, so its coarse levels
+  act before any fine work is done. A full-multigrid start (coarse solves with geometric weights first, then up the
+  levels) was measured and saved nothing: geometric coarse problems leak through walls and left ~50 decades of
+  error on the 1024**2 office map, no better than one plain cycle. Bilinear instead of block-constant correction
+  was slower (26-33 cycles instead of 22, at 3x the cost per correction).
 * *Stopping test.* A cycle's relative change is bounded by the sum of its pre-smoothing change, its largest
-  correction ``|y ** 1.8 - 1|`` and its post-smoothing change, each a per-cell maximum computed inside the kernels
+  correction ``|factor - 1|`` and its post-smoothing change, each a per-cell maximum computed inside the kernels
   (no copy of the iterate, no separate convergence pass). The solve stops once that bound is ``<= tol``. The cycle
-  contracts the error by ~0.35 (256**2) to ~0.5 (1024**2) per cycle, so the remaining relative error is about
-  ``tol``: at ``tol = 1e-8`` the measured error against a direct solve is below ``5e-9`` decades on every map.
-* *Threads.* Kernels are serial ``njit(nogil=True)``: on the shared 2-core machine a second thread did not pay.
+  contracts the error by ~0.4 per cycle, and the bound runs ~10x above the true error: at ``tol = 1e-8`` the error
+  against a direct solve is below 2e-9 decades on every benchmark and test map (20 cycles at 256**2, 24 at
+  1024**2; ~90 on the one-cell snake corridor of the tests, where every 2x2 block straddles a wall).
+* *Threads.* Kernels are serial ``njit(nogil=True)``. A ``prange``-over-rows red-black sweep took 1.55 ms at best
+  against 2.7 ms serial at 1024**2, but 17 ms at the median on the shared 2-core machine, and cannot be fused.
 
 Method "sor": red-black SOR (``core.harmonic_sor``), the user's original design, kept selectable
 -------------------------------------------------------------------------------------------------
@@ -72,7 +87,7 @@ Method "sor": red-black SOR (``core.harmonic_sor``), the user's original design,
     map this left ~10 decades of error at omega = 1.8. Updates smaller than a few ulps are therefore not written:
     converged regions become exactly stationary and the far field converges to ~1e-13 relative error.
 
-* It needs 474-1734 sweeps where the multigrid needs 20-40 cycles, because the relative error injected near the
+* It needs 534-1956 sweeps where the multigrid needs 16-25 cycles, because the relative error injected near the
   goal crosses the map as a signed SOR transient before it decays; warm starts barely shorten that transient.
 
 Guarantees of a converged field (``converged=True``), both methods: ``0 <= v <= 1``; ``v > 0`` on every
@@ -90,6 +105,14 @@ newly connected regions) start at 1 like a cold start, since a multiplicative co
 stopping test is the same relative per-cell test as for a cold start, so a stale or even wildly wrong seed can
 only cost iterations, never change the answer beyond ``tol``. A seed with NaN or inf on a free cell is rejected:
 it would mean the caller's state is corrupt, and silently discarding it would hide that.
+
+What a warm start saves is bounded by how far the answer moved. A one-cell goal move changes ``v`` everywhere by a
+finite factor (0.15 decades at most on the 256**2 office map), and the error of a cold start falls to that size
+within its first few cycles; the rest of either solve is the same ~0.4-per-cycle contraction down to ``tol``. So a
+warm multigrid solve after a goal move takes ~21 cycles against ~20-25 cold (0.85-0.9x the time), and after an
+added 3x3 obstacle 13-14 against 19-24 (0.5-0.75x). A local solve around the change before the global cycles was
+measured and saved nothing: the remaining far-field error still needed ~18 global cycles. Re-solving unchanged
+labels from their own field takes 1-2 cycles.
 """
 
 from __future__ import annotations
@@ -147,7 +170,8 @@ def _setup(labels: np.ndarray, v: np.ndarray, active: np.ndarray) -> int:
     """Write Dirichlet values into the padded ``v`` and mark goal-connected free cells in ``active``.
 
     ``labels`` is ``(ny, nx)``; ``v`` and ``active`` are at least ``(ny + 2, nx + 2)`` with a zero (obstacle)
-    border, and ``v`` already holds the seed on free cells. Free cells with no goal in their 4-connected component are set to 0.
+    border, and ``v`` already holds the seed on free cells. Free cells with no goal in their 4-connected component
+    are set to 0.
     Returns the number of active cells.
     """
     ny, nx = labels.shape
@@ -216,7 +240,7 @@ def _check_count(name: str, value: object) -> int:
 
 
 def _seed(init: HarmonicField | np.ndarray, labels: np.ndarray) -> np.ndarray:
-    """The seed ``v`` ``(ny, nx)`` from ``init``, clipped to ``[0, 1]``; rejects a wrong shape, type or non-finite value."""
+    """The seed ``v`` ``(ny, nx)`` from ``init``, clipped to ``[0, 1]``; rejects bad shapes, types, NaN and inf."""
     raw = init.v if isinstance(init, HarmonicField) else init
     try:
         seed = np.asarray(raw, dtype=np.float64)

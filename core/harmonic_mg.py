@@ -445,7 +445,8 @@ def solve(v: np.ndarray, active: np.ndarray, tol: float, max_cycles: int, cold: 
     """W(1,1) cycles on the padded ``v`` (storage ``padded_shape``) until a cycle changes no cell by more than ``tol``.
 
     ``v`` holds the Dirichlet values on inactive cells (1 on goals, 0 on walls and cut-off cells) and a positive seed
-    on every ``active`` cell. ``cold``: the seed carries no information, so the first cycle skips its pre-smoothing sweep.
+    on every ``active`` cell. ``cold``: the seed carries no information, so the first cycle skips its pre-smoothing
+    sweep.
     Returns ``(cycles, fine sweeps, converged, the last cycle's change bound)``.
     """
     us, cs, saved, g1 = hierarchy(v, active)

@@ -161,7 +161,7 @@ def pyamg_v(labels: np.ndarray) -> np.ndarray:
     try:
         import pyamg
     except ImportError:
-        raise ViewpointError("bench harmonic: pyamg (the solver's anchor) is not installed: pip install pyamg") from None
+        raise ViewpointError("bench harmonic: pyamg (the anchor) is not installed; pip install pyamg") from None
     a, b, free = masked_laplacian(labels)
     v = np.zeros(labels.shape)
     v[labels == GOAL] = 1.0
