@@ -171,11 +171,14 @@ def pyamg_v(labels: np.ndarray) -> np.ndarray:
 
 
 def add_obstacle(labels: np.ndarray, size: int = 3) -> np.ndarray:
-    """A copy of ``labels`` with a ``size x size`` obstacle (a chair, a person) at the map's centre, on free cells."""
+    """A copy of ``labels`` with a ``size x size`` obstacle (a chair, a person) on the all-free block nearest the
+    map's centre (unchanged if there is none)."""
     changed = labels.copy()
-    iy, ix = labels.shape[0] // 2, labels.shape[1] // 2
-    block = changed[iy : iy + size, ix : ix + size]
-    block[block == FREE] = OBSTACLE
+    fits = np.lib.stride_tricks.sliding_window_view(labels == FREE, (size, size)).all(axis=(2, 3))
+    if fits.any():
+        iy, ix = np.nonzero(fits)
+        k = np.argmin(np.hypot(iy - labels.shape[0] / 2, ix - labels.shape[1] / 2))
+        changed[iy[k] : iy[k] + size, ix[k] : ix[k] + size] = OBSTACLE
     return changed
 
 
