@@ -117,6 +117,7 @@ labels from their own field takes 1-2 cycles.
 
 from __future__ import annotations
 
+import numbers
 import time
 from dataclasses import dataclass
 from typing import Literal
@@ -282,13 +283,13 @@ def solve(
     labels = _check_labels(labels)
     if method not in METHODS:
         raise HarmonicInputError(f"harmonic.solve: method must be one of {', '.join(METHODS)}, got {method!r}")
-    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not (1e-14 <= tol < 1.0):
+    if isinstance(tol, bool) or not isinstance(tol, numbers.Real) or not (1e-14 <= tol < 1.0):
         raise HarmonicInputError(f"harmonic.solve: tol must be a number in [1e-14, 1), got {tol!r}")
     if method == "multigrid" and (omega is not None or max_sweeps is not None):
         raise HarmonicInputError("harmonic.solve: omega and max_sweeps apply to method 'sor' only")
     if method == "sor" and max_cycles is not None:
         raise HarmonicInputError("harmonic.solve: max_cycles applies to method 'multigrid' only")
-    if omega is not None and (isinstance(omega, bool) or not isinstance(omega, (int, float)) or not 0.0 < omega < 2.0):
+    if omega is not None and (isinstance(omega, bool) or not isinstance(omega, numbers.Real) or not 0.0 < omega < 2.0):
         raise HarmonicInputError(f"harmonic.solve: omega must be a number in (0, 2), got {omega!r}")
     ny, nx = labels.shape
 
@@ -309,7 +310,7 @@ def solve(
         if n_active == 0:
             cycles, sweeps, converged, max_update = 0, 0, True, 0.0
         else:
-            cycles, sweeps, converged, max_update = harmonic_mg.solve(v, active, tol, budget, not seeded)
+            cycles, sweeps, converged, max_update = harmonic_mg.solve(v, active, float(tol), budget, not seeded)
     else:
         budget = _default_max_sweeps(labels.shape) if max_sweeps is None else _check_count("max_sweeps", max_sweeps)
         if omega is None:
@@ -317,7 +318,7 @@ def solve(
         if n_active == 0:
             sweeps, converged, max_update = 0, True, 0.0
         else:
-            sweeps, converged, max_update = harmonic_sor.sor(v, active, omega, tol, budget)
+            sweeps, converged, max_update = harmonic_sor.sor(v, active, float(omega), float(tol), budget)
 
     v = np.ascontiguousarray(v[1 : ny + 1, 1 : nx + 1])
     v.setflags(write=False)

@@ -2,9 +2,10 @@
 
 Every level holds the equation ``d_i u_i = wu_i u_up + wd_i u_down + wl_i u_left + wr_i u_right + g_i`` on a padded
 ``(my + 2, mx + 2)`` grid (border and inactive cells have zero coefficients and ``u = 0``), with ``d_i = leak_i +``
-the couplings *out of* ``i`` into its neighbours' equations, so every coefficient is a sum of positive terms. Level 0
-is the fine grid itself and is never stored in that form: its couplings are the ``active`` mask (1 between active
-4-neighbours), ``d = 4`` and goals are Dirichlet cells holding ``v = 1``. Level ``l + 1`` aggregates the 2x2 blocks
+the couplings *out of* ``i`` into its neighbours' equations, so every coefficient is a sum of positive terms (coarse
+levels store ``1 / d``). Level 0 is the fine grid itself and is never stored in that form: its couplings are the
+``active`` mask (1 between active 4-neighbours), ``d = 4``, and inactive cells hold their Dirichlet values in ``v``
+(1 on goals, 0 on walls and cut-off cells). Level ``l + 1`` aggregates the 2x2 blocks
 of level ``l``: with ``u_k = x_k y_B`` for the cells ``k`` of block ``B`` and ``x`` the current level-``l`` iterate,
 summing the block's equations gives the coarse equation for ``y``, whose coefficients are sums of ``x``-weighted
 fine coefficients (no differences, so no cancellation however many decades ``x`` spans).
@@ -26,7 +27,7 @@ INV, LEAK, WU, WD, WL, WR, G = range(7)
 
 # The fine-level correction is raised to this power (see core.harmonic: block corrections under-correct).
 FINE_POWER = 1.8
-# Recursive calls per coarse level: 2 is a W-cycle.
+# Cycles of the next coarser level per cycle of a level: 2 is a W-cycle (and what the K-cycle step combines).
 GAMMA = 2
 # The coarsest level (at most 2x2) is smoothed to this relative change, in at most this many sweeps.
 COARSEST_TOL = 1e-12

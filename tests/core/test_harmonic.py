@@ -449,6 +449,17 @@ def test_result_is_frozen_and_read_only():
         field.v[0, 0] = 1.0
 
 
+def test_numpy_scalar_options_are_accepted():
+    labels = rooms_map(40)
+    ref = reference_v(labels)
+    for method, options in (
+        ("multigrid", {"tol": np.float32(1e-9)}),
+        ("sor", {"tol": np.float64(1e-9), "omega": np.float32(1.7)}),
+    ):
+        field = harmonic.solve(labels, method=method, **options)
+        assert field.converged and decades_error(field.v, ref) < 1e-6
+
+
 def test_deterministic():
     labels = rects_map(64)
     assert np.array_equal(harmonic.solve(labels).v, harmonic.solve(labels).v)
