@@ -9,7 +9,8 @@ What does not change is not computed again, and what the objectives share is com
 * per plan: the distances to the target (both discs), and each objective's constraints (the shadow's distance
   transform, the kappa ranking), which serve the objective on its own and within the dominant one;
 * per objective: a label map equal to the previous one's reuses its field (no solve, 0 sweeps); any other is solved
-  warm-started from that field.
+  warm-started from that field, and only on the box that its goals' components span (outside it ``v`` is exactly 0,
+  see ``_goal_connected_box``).
 
 Every cache holds the last value only, so the planner's memory does not grow, and the Plan is the same as a fresh
 planner's would be (up to the solver's tolerance, through warm starts).
@@ -20,13 +21,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from core import harmonic
 from core.compose import SolvedObjective
 from core.errors import ViewpointError
 from core.geometry import kappa_field
-from core.grid import GridSpec
+from core.grid import GOAL, OBSTACLE, GridSpec
 from core.objectives import (
     Objective,
     PrecisionConstraints,
@@ -96,10 +98,31 @@ def _names(ordering: Ordering) -> tuple[str, str | None]:
 
 @dataclass(frozen=True, slots=True)
 class _Solved:
-    """One objective's last label map (int8 (ny, nx)) and its solution, for reuse and warm starts."""
+    """One objective's last label map (int8 (ny, nx)) and its solution ``v`` (float64 (ny, nx)), for reuse and seeds."""
 
     labels: np.ndarray
-    field: harmonic.HarmonicField
+    v: np.ndarray
+    converged: bool
+
+
+def _goal_connected_box(labels: np.ndarray) -> tuple[slice, slice] | None:
+    """The smallest box (rows, columns) holding every goal and every free cell 4-connected to one, or None if none.
+
+    Outside it every cell is an obstacle or a free cell with no goal in its component, where ``v`` is exactly 0, and
+    none of them neighbours a cell inside that is solved for. Solving the box alone, with its outside as obstacle
+    (the solver's border), is therefore the same problem as solving the whole map, on fewer cells.
+    """
+    passable = (labels != OBSTACLE).view(np.uint8)
+    n, component, stats, _ = cv2.connectedComponentsWithStats(passable, connectivity=4)
+    with_goal = np.zeros(n, dtype=bool)
+    with_goal[component[labels == GOAL]] = True
+    if not with_goal.any():
+        return None
+    box = stats[with_goal]
+    x0, y0 = box[:, cv2.CC_STAT_LEFT].min(), box[:, cv2.CC_STAT_TOP].min()
+    x1 = (box[:, cv2.CC_STAT_LEFT] + box[:, cv2.CC_STAT_WIDTH]).max()
+    y1 = (box[:, cv2.CC_STAT_TOP] + box[:, cv2.CC_STAT_HEIGHT]).max()
+    return slice(int(y0), int(y1)), slice(int(x0), int(x1))
 
 
 class Planner:
@@ -131,16 +154,26 @@ class Planner:
         return self._cspace, self._visible
 
     def _solve(self, key: str, objective: Objective, sweeps: dict[str, int]) -> tuple[SolvedObjective, bool]:
+        """Solve ``objective`` as ``key``: reuse the last field if its labels are unchanged, else solve only the box
+        the goals reach, seeded with the last field there."""
+        labels = objective.labels
         prev = self._solved.get(key)
-        if prev is not None and np.array_equal(prev.labels, objective.labels):
-            sol = prev.field
+        if prev is not None and np.array_equal(prev.labels, labels):
             sweeps[key] = 0
-        else:
-            init = prev.field if prev is not None and prev.labels.shape == objective.labels.shape else None
-            sol = harmonic.solve(objective.labels, init=init, **self.solver_options)
-            self._solved[key] = _Solved(objective.labels, sol)
+            return SolvedObjective(key, labels, prev.v), prev.converged
+        v = np.zeros(labels.shape)
+        converged = True
+        sweeps[key] = 0
+        box = _goal_connected_box(labels)
+        if box is not None:
+            seed = prev.v[box] if prev is not None and prev.v.shape == labels.shape else None
+            sol = harmonic.solve(np.ascontiguousarray(labels[box]), init=seed, **self.solver_options)
+            v[box] = sol.v
+            converged = bool(sol.converged)
             sweeps[key] = int(sol.sweeps)
-        return SolvedObjective(key, objective.labels, sol.v), bool(sol.converged)
+        v.setflags(write=False)
+        self._solved[key] = _Solved(labels, v, converged)
+        return SolvedObjective(key, labels, v), converged
 
     def step(
         self,

@@ -11,10 +11,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from core import harmonic
 from core.geometry import kappa_field
-from core.grid import GOAL
+from core.grid import FREE, GOAL, LABEL_DTYPE, OBSTACLE
 from core.objectives import disc_mask, line_band_mask, precision_objective, visibility_objective
-from core.planner import Plan, Planner, PlannerInputError
+from core.planner import Plan, Planner, PlannerInputError, _goal_connected_box
 from core.scene import Ordering, load_scene
 from core.visibility import visible_from
 
@@ -173,3 +174,38 @@ def test_bad_positions_are_one_line_errors(field, value):
 def test_a_map_that_does_not_fit_is_a_one_line_error(occupied):
     with pytest.raises(PlannerInputError, match="occupied must be bool"):
         Planner(SCENE).step((2.0, 2.0), SCENE.robot.start, occupied, SCENE.planner, 0.0)
+
+
+@given(st.integers(0, 2**32 - 1), st.integers(1, 16), st.integers(1, 16), st.floats(0.0, 0.7), st.floats(0.0, 0.1))
+@settings(max_examples=150, deadline=None)
+def test_solving_the_goal_connected_box_is_solving_the_map(seed, nx, ny, walls, goals):
+    rng = np.random.default_rng(seed)
+    labels = np.where(rng.random((ny, nx)) < walls, OBSTACLE, FREE).astype(LABEL_DTYPE)
+    labels[rng.random((ny, nx)) < goals] = GOAL
+    whole = harmonic.solve(labels)
+    box = _goal_connected_box(labels)
+    if box is None:
+        assert not (labels == GOAL).any() and not whole.v.any()
+        return
+    outside = np.ones(labels.shape, bool)
+    outside[box] = False
+    assert not whole.v[outside].any()  # nothing outside the box is reached from a goal
+    assert (labels[box] == GOAL).sum() == (labels == GOAL).sum()
+    inner = harmonic.solve(np.ascontiguousarray(labels[box]))
+    np.testing.assert_allclose(inner.v, whole.v[box], rtol=FIELD_RTOL, atol=0.0)
+
+
+def test_a_box_is_tight_around_the_goals_component():
+    labels = np.full((9, 12), OBSTACLE, dtype=LABEL_DTYPE)
+    labels[2:5, 3:8] = FREE
+    labels[3, 4] = GOAL
+    labels[7, 1:11] = FREE  # a free corridor no goal reaches
+    assert _goal_connected_box(labels) == (slice(2, 5), slice(3, 8))
+
+
+@pytest.mark.parametrize("name", ["paper_room", "l_room", "two_rooms", "office"])
+def test_planned_fields_equal_solving_the_whole_map(name):
+    scene = load_scene(name)
+    plan = Planner(scene).step(scene.subject.waypoints[-1], scene.robot.start, scene.obstacle_mask(), scene.planner, 0.0)
+    for o in plan.objectives:
+        np.testing.assert_allclose(o.v, harmonic.solve(o.labels).v, rtol=FIELD_RTOL, atol=0.0, err_msg=o.name)
