@@ -19,7 +19,11 @@ Why v, and why relative accuracy
   negative ``v`` on most of a 1024**2 office map.
 * Free cells in a component that contains no goal get ``v = 0`` (``phi = 1``) exactly and are not iterated (a
   flood fill from the goals finds them), so they can neither stall the stopping test nor count as a failure.
-* Values below ``1e-300`` are flushed to 0: subnormal arithmetic is ~10x slower. That is the documented floor.
+* Values below ``1e-300`` are flushed to 0: subnormal arithmetic is ~10x slower. That is the documented floor. The
+  last cells above it see their flushed neighbours as 0 and so lose relative accuracy (0.03 decades at worst on a
+  one-cell corridor, whose v falls 0.57 decades per cell); from 1e-290 up the field is as accurate as anywhere.
+  The multigrid leaves cells that stay below 1e-280 to its smoother: near the floor the smoother's flushes make
+  coarse factors disagree with it, and a corrected cell flipped between two values forever.
 
 Method "multigrid" (the default): multiplicative aggregation multigrid
 -----------------------------------------------------------------------

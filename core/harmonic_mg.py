@@ -21,6 +21,9 @@ from numba.typed import List
 # Values below this are flushed to 0 (subnormal arithmetic is ~10x slower); it is the documented floor of v.
 TINY = 1e-300
 
+# A coarse correction between two values below this is not applied (see _correct_fine): 20 decades above the floor.
+CORRECTED_FLOOR = 1e-280
+
 # Rows of a coarse level's coefficient array.
 # INV is the reciprocal of the diagonal (0 on inactive cells): the smoother multiplies instead of dividing.
 INV, LEAK, WU, WD, WL, WR, G = range(7)
@@ -244,7 +247,8 @@ def _over_correct(y: float, power: float) -> float:
 
 @numba.njit(cache=True, nogil=True)
 def _correct_fine(v: np.ndarray, active: np.ndarray, y: np.ndarray, power: float) -> float:
-    """``v *= _over_correct(y_B)`` on active fine cells, clipped to ``[0, 1]``; returns the largest ``|factor - 1|``."""
+    """``v *= _over_correct(y_B)`` on active fine cells, clipped to 1, unless the cell stays below
+    ``CORRECTED_FLOOR``; returns the largest ``|factor - 1|`` of the factors applied."""
     my, mx = _blocks(v)
     worst = 0.0
     for by in range(1, my + 1):
@@ -257,18 +261,19 @@ def _correct_fine(v: np.ndarray, active: np.ndarray, y: np.ndarray, power: float
                 worst = np.inf
                 continue
             f = _over_correct(yb, power)
-            change = abs(f - 1.0)
-            if not (change <= worst):
-                worst = change if f == f else np.inf
+            applied = False
             for r in (2 * by - 1, 2 * by):
                 for col in (2 * bx - 1, 2 * bx):
-                    if active[r, col]:
-                        x = v[r, col] * f
-                        if x > 1.0:
-                            x = 1.0
-                        elif x < TINY:
-                            x = 0.0
-                        v[r, col] = x
+                    # Near the floor the smoother alone decides: there the smoother flushes cells to 0 that the
+                    # linear equations keep positive, the coarse factors disagree with it, and cells would flip
+                    # between two values forever. A correction that starts or ends above the guard is applied.
+                    x = v[r, col]
+                    if active[r, col] and max(x, x * f) >= CORRECTED_FLOOR:
+                        v[r, col] = min(x * f, 1.0)
+                        applied = True
+            change = abs(f - 1.0)
+            if applied and not (change <= worst):
+                worst = change if f == f else np.inf
     return worst
 
 

@@ -153,6 +153,20 @@ def test_more_than_250_decades_match_direct_solve(method):
     check_descent(labels, field.v)
 
 
+@pytest.mark.parametrize("method", METHODS)
+def test_a_field_that_reaches_the_1e300_floor_converges(method):
+    # A straight one-cell corridor of 600 cells falls below 1e-300 after 525: beyond that v is flushed to 0. Cells
+    # near the floor must neither stall the stopping test nor flip between 0 and ~1e-300.
+    labels = np.zeros((1, 600), dtype=np.int8)
+    labels[0, 0] = GOAL
+    ref = reference_v(labels)
+    field = harmonic.solve(labels, method=method)
+    assert field.converged
+    assert np.array_equal(field.v > 0, ref > 1e-300)
+    # Only the last cells above the floor feel their flushed neighbours.
+    assert decades_error(field.v, ref, floor=1e-290) < 1e-6
+
+
 # ---------------------------------------------------------------------------------------------------------------
 # Random small maps against the direct solve; maximum principle.
 
