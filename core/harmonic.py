@@ -104,8 +104,8 @@ Warm starts
 -----------
 ``init`` (a previous :class:`HarmonicField`, or its ``v`` array) only seeds the iteration. Its values are used on the
 cells that are free and goal-connected *now*, clipped to ``[0, 1]``; cells that are now obstacles, goals or cut off
-from every goal are reset to their exact values (0, 1, 0). For the multigrid, seeded cells at 0 (former obstacles,
-newly connected regions) start at 1 like a cold start, since a multiplicative correction cannot lift a zero. The
+from every goal are reset to their exact values (0, 1, 0). For the multigrid, seeded cells below 1e-300 (former
+obstacles, newly connected regions) start at 1 like a cold start: a multiplicative correction cannot lift them. The
 stopping test is the same relative per-cell test as for a cold start, so a stale or even wildly wrong seed can
 only cost iterations, never change the answer beyond ``tol``. A seed with NaN or inf on a free cell is rejected:
 it would mean the caller's state is corrupt, and silently discarding it would hide that.
@@ -309,7 +309,7 @@ def solve(
     if method == "multigrid":
         budget = _default_max_cycles(labels.shape) if max_cycles is None else _check_count("max_cycles", max_cycles)
         inner = v[1 : ny + 1, 1 : nx + 1]
-        inner[(active[1 : ny + 1, 1 : nx + 1] == 1) & (inner <= 0.0)] = 1.0
+        inner[(active[1 : ny + 1, 1 : nx + 1] == 1) & (inner < harmonic_mg.TINY)] = 1.0
         omega = 1.0
         if n_active == 0:
             cycles, sweeps, converged, max_update = 0, 0, True, 0.0
