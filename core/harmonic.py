@@ -222,8 +222,8 @@ def _default_max_sweeps(shape: tuple[int, int]) -> int:
 
 
 def _default_max_cycles(shape: tuple[int, int]) -> int:
-    # Cycles needed grow slowly with the grid (22 at 256**2, 38 at 1024**2 on office maps); twenty levels' worth of
-    # margin keeps a pathological map from looping for minutes.
+    # Office maps need 20 cycles at 256**2 and 24 at 1024**2, a folded one-cell corridor ~120 (every 2x2 block
+    # straddles a wall); the margin grows with the levels, and still stops a pathological map within seconds.
     return 200 + 20 * max(shape).bit_length()
 
 
