@@ -157,14 +157,13 @@ def visibility_objective(
 class PrecisionConstraints:
     """What phi_p's boundary conditions are made of before a dominant objective or the robot's release is applied.
 
-    ``hard``, ``soft`` (the singular band, the clearance disc and cells without a fix): bool (ny, nx). ``ranked``:
-    int64 (k,), the flat indices of the cells outside both, by increasing kappa with ties in index order; the goals
-    are its first ``n_goals`` eligible cells. Built once per plan (one sort), it serves both phi_p and phi_p|v.
+    ``hard``, ``soft`` (the singular band, the clearance disc and cells without a fix): bool (ny, nx). ``kappa``:
+    float64 (ny, nx). Built once per plan, it serves both phi_p and phi_p|v.
     """
 
     hard: np.ndarray
     soft: np.ndarray
-    ranked: np.ndarray
+    kappa: np.ndarray
     n_goals: int
 
 
@@ -180,10 +179,24 @@ def precision_constraints(
     """The parts of phi_p's boundary conditions (Section 6.1) shared by every use; arguments as in ``precision_objective``."""
     hard = cspace | keepout
     soft = (band | clearance_disc | ~kappa_valid) & ~hard
-    open_cells = np.flatnonzero(~(hard | soft))
-    # A stable sort, so equal kappa keeps index order: the goal choice is deterministic.
-    ranked = open_cells[np.argsort(kappa.ravel()[open_cells], kind="stable")]
-    return PrecisionConstraints(hard, soft, ranked, n_goals)
+    return PrecisionConstraints(hard, soft, kappa, n_goals)
+
+
+def lowest(values: np.ndarray, eligible: np.ndarray, n: int) -> np.ndarray:
+    """Flat indices of the ``n`` eligible cells of lowest value, ties broken by lower index (as a stable sort would).
+
+    ``values``: float (ny, nx), no NaN; ``eligible``: bool (ny, nx). Fewer if fewer are eligible. Linear time: the
+    n-th lowest value is found by partition, and only cells equal to it need the index order.
+    """
+    cells = np.flatnonzero(eligible)
+    if n <= 0:
+        return cells[:0]
+    if cells.size <= n:
+        return cells
+    vals = values.ravel()[cells]
+    nth = np.partition(vals, n - 1)[n - 1]
+    below = cells[vals < nth]
+    return np.concatenate([below, cells[vals == nth][: n - below.size]])
 
 
 def precision_labels(
@@ -197,11 +210,10 @@ def precision_labels(
     blocked = _obstacles_around_robot(hard, soft, fixed, robot_cell)
     labels = np.where(blocked, OBSTACLE, FREE).astype(LABEL_DTYPE)
     # Released cells stay out of the goal set: they are where the task says the robot should not be.
-    candidates = ~fixed
+    candidates = ~(hard | soft | fixed)
     if robot_cell is not None and _inside(blocked, robot_cell) and not blocked[robot_cell[1], robot_cell[0]]:
         candidates &= component_of(~blocked, robot_cell)
-    ranked = constraints.ranked
-    labels.ravel()[ranked[candidates.ravel()[ranked]][: constraints.n_goals]] = GOAL
+    labels.ravel()[lowest(constraints.kappa, candidates, constraints.n_goals)] = GOAL
     return Objective("precision", labels)
 
 

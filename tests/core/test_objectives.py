@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from core.geometry import kappa_field
 from core.grid import FREE, GOAL, OBSTACLE, GridSpec
@@ -13,6 +15,7 @@ from core.objectives import (
     distance_to,
     distances_from,
     line_band_mask,
+    lowest,
     precision_objective,
     visibility_objective,
 )
@@ -155,3 +158,14 @@ def test_distances_from_and_disc_mask_agree():
     d = distances_from(G, (1.3, 2.1))
     assert d.shape == G.shape and d.min() >= 0
     np.testing.assert_array_equal(disc_mask(G, (1.3, 2.1), 0.7), d < 0.7)
+
+
+@given(st.integers(0, 2**32 - 1), st.integers(1, 12), st.integers(1, 12), st.integers(-2, 40), st.integers(1, 6))
+@settings(max_examples=200, deadline=None)
+def test_lowest_is_the_stable_sorts_first_n(seed, nx, ny, n, distinct):
+    rng = np.random.default_rng(seed)
+    values = rng.integers(0, distinct, (ny, nx)).astype(float) * 0.37  # few distinct values: ties everywhere
+    eligible = rng.random((ny, nx)) < 0.7
+    cells = np.flatnonzero(eligible)
+    expected = cells[np.argsort(values.ravel()[cells], kind="stable")][: max(n, 0)]
+    assert sorted(lowest(values, eligible, n)) == sorted(expected)
