@@ -6,8 +6,8 @@ solver and returns a frozen ``Plan``. It holds no thread and reads no clock; ``n
 What does not change is not computed again, and what the objectives share is computed once:
 
 * per map: the configuration-space obstacles; per map and target: the visibility mask;
-* per plan: the distances to the target (both discs), and each objective's constraints (the shadow's distance
-  transform, the kappa ranking), which serve the objective on its own and within the dominant one;
+* per plan: the distances to the target (both discs), and each objective's constraints (its hard and soft
+  obstacles, the shadow's distance transform), which serve the objective on its own and within the dominant one;
 * per objective: a label map equal to the previous one's reuses its field (no solve, 0 sweeps); any other is solved
   warm-started from that field, and only on the box that its goals' components span (outside it ``v`` is exactly 0,
   see ``_goal_connected_box``).
