@@ -9,20 +9,13 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from app.benchmarks.harmonic import decades_error, move_goal, rects_map, reference_v, rooms_map
+from app.benchmarks.harmonic import decades_error, goal_connected, move_goal, rects_map, reference_v, rooms_map
 from core import harmonic, harmonic_mg, harmonic_sor
 from core.errors import ViewpointError
 from core.grid import FREE, GOAL, OBSTACLE
 
 # 8-neighbour offsets for greedy descent.
 _OFFSETS = [(dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1) if (dy, dx) != (0, 0)]
-
-
-def goal_connected(labels: np.ndarray) -> np.ndarray:
-    """Bool ``(ny, nx)``: free cells whose 4-connected free component touches a goal."""
-    comp, _ = ndi.label(labels != OBSTACLE)
-    with_goal = np.unique(comp[labels == GOAL])
-    return (labels == FREE) & np.isin(comp, with_goal[with_goal > 0])
 
 
 def best_neighbour(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
