@@ -14,8 +14,8 @@ stall a stage. The simulated set-up is built by ``build_setup``, the one place r
 
 from __future__ import annotations
 
+import logging
 import math
-import sys
 import threading
 import time
 from collections import deque
@@ -24,6 +24,7 @@ from typing import Callable
 
 import numpy as np
 
+from app.clock import wall_wait
 from app.estop import EStopLatch
 from app.events import EventLog
 from app.pipeline import BearingSource, OperatorCommand, Pipeline, Snapshot, Teleop
@@ -40,6 +41,8 @@ from drivers.sim.world import SimWorld
 
 #: A hand-drive command that has not been refreshed for this long (s) is replaced by a stop (lost release, lost tab).
 TELEOP_DEADMAN_S = 0.5
+
+log = logging.getLogger("viewpoint")
 
 
 @dataclass(frozen=True, slots=True)
@@ -88,6 +91,9 @@ class LoopMeter:
 class StageThread:
     """Calls ``step(now, dt)`` every ``1 / rate_hz`` seconds of ``clock`` on a daemon thread until stopped.
 
+    ``clock`` reads the time (s) and ``wait(stop, seconds)`` sleeps on it: the wall clock by default, or an
+    ``app.clock.ManualClock`` in tests, which runs the same schedule on simulated time.
+
     The schedule is drift-free (deadlines advance by the period); a cycle that overruns skips the missed deadlines
     instead of bursting to catch up. An exception in ``step`` is counted and reported, the loop keeps running
     (``on_error`` runs first, e.g. to stop the base).
@@ -101,6 +107,7 @@ class StageThread:
         clock: Callable[[], float],
         phase: float = 0.0,
         on_error: Callable[[float], None] | None = None,
+        wait: Callable[[threading.Event, float], None] = wall_wait,
     ):
         self.name = name
         self.rate_hz = rate_hz
@@ -109,6 +116,7 @@ class StageThread:
         self.clock = clock
         self.phase = phase
         self.on_error = on_error
+        self._wait = wait
         self.meter = LoopMeter(window=max(20, int(rate_hz * 5)))
         self.errors = 0
         self.last_error = ""
@@ -131,7 +139,7 @@ class StageThread:
 
     def _run(self) -> None:
         deadline = self.clock() + self.phase * self.period
-        self._stop.wait(max(0.0, deadline - self.clock()))
+        self._wait(self._stop, deadline - self.clock())
         while not self._stop.is_set():
             start = self.clock()
             try:
@@ -139,7 +147,7 @@ class StageThread:
             except Exception as exc:  # a stage must not die silently: count, report, keep the loop alive
                 self.errors += 1
                 self.last_error = f"{type(exc).__name__}: {exc}"
-                print(f"viewpoint: {self.name} loop: {self.last_error}", file=sys.stderr)
+                log.error("%s loop: %s", self.name, self.last_error)
                 if self.on_error is not None:
                     self.on_error(start)
             end = self.clock()
@@ -148,7 +156,7 @@ class StageThread:
             if overran:
                 deadline = end + (-(end - deadline)) % self.period
             self.meter.record(start, end - start, overran)
-            self._stop.wait(max(0.0, deadline - self.clock()))
+            self._wait(self._stop, deadline - self.clock())
 
     def stats(self) -> LoopStats:
         hz, mean_ms, p95_ms, max_ms = self.meter.summary()
@@ -274,10 +282,12 @@ class Runtime:
         clock: Callable[[], float] = time.monotonic,
         latch: EStopLatch | None = None,
         events: EventLog | None = None,
+        wait: Callable[[threading.Event, float], None] = wall_wait,
     ):
         self.setup = setup
         self.scene = setup.scene
         self._clock = clock
+        self._wait = wait
         self._t0 = clock()
         self.pipeline = Pipeline(
             setup.scene, setup.robot, setup.bearings, truth=setup.truth, on_map_changed=setup.map_changed,
@@ -335,7 +345,7 @@ class Runtime:
         try:
             self.setup.robot.send(Command.stop(now))
         except Exception as exc:  # already failing; the base's own watchdog is the last line of defence
-            print(f"viewpoint: could not stop the robot after a control error: {exc}", file=sys.stderr)
+            log.error("could not stop the robot after a control error: %s", exc)
 
     # ---- lifecycle
 
@@ -345,15 +355,17 @@ class Runtime:
         spec = self.scene.planner
         self._t0 = self._clock()
         clock = self.now
+        wait = self._wait
         threads = []
         if self.setup.world is not None:
-            threads.append(StageThread("physics", self.scene.simulation.physics_rate_hz, self._physics, clock))
+            threads.append(StageThread("physics", self.scene.simulation.physics_rate_hz, self._physics, clock,
+                                       wait=wait))
         threads += [
-            StageThread("sense", spec.control_rate_hz, self._sense, clock),
-            StageThread("plan", spec.plan_rate_hz, self._plan, clock, phase=0.25),
+            StageThread("sense", spec.control_rate_hz, self._sense, clock, wait=wait),
+            StageThread("plan", spec.plan_rate_hz, self._plan, clock, phase=0.25, wait=wait),
             # Half a period after sensing, so control acts on a pose at most half a period old.
             StageThread("control", spec.control_rate_hz, self._control, clock, phase=0.5,
-                        on_error=self._control_failed),
+                        on_error=self._control_failed, wait=wait),
         ]
         self.threads = threads
         for t in threads:

@@ -1,7 +1,9 @@
-"""The wall-clock runtime: stage threads at their rates, measured; the simulated set-up factory; E-STOP and deadman.
+"""The runtime: stage threads at their rates; the simulated set-up factory; E-STOP and the teleop deadman.
 
-These run real threads on the wall clock for a few seconds each, with ideal observations (the vision stage is the
-vision tests' business), on the default scene.
+The threads are real, but they run on a manual clock (``app.clock.ManualClock``): the test advances simulated time
+and every stage runs each cycle it is due, deterministically, with no sleeps. Two end-to-end tests, marked
+``wallclock``, run on the wall clock: the rates measured on real time, and the sim-rflex link (which is paced to
+real time by its pty and watchdog).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import time
 import pytest
 from support import wait_for
 
+from app.clock import ManualClock
 from app.pipeline import EStop, Pipeline, ResetEStop, SetTracking
 from app.runtime import TELEOP_DEADMAN_S, LoopMeter, Runtime, Setup, StageThread, build_setup
 from core.errors import ViewpointError
@@ -20,7 +23,24 @@ from drivers.sim.observations import SimulatedBearings
 
 
 @pytest.fixture
-def runtime(scene):
+def clock():
+    return ManualClock()
+
+
+@pytest.fixture
+def runtime(scene, clock):
+    """A runtime on the manual clock, started, its four stages asleep between cycles."""
+    rt = Runtime(build_setup(scene, observations="ideal"), clock=clock, wait=clock.wait)
+    rt.start()
+    clock.settle(threads=4)
+    clock.advance(0.2)
+    assert rt.snapshot is not None
+    yield rt
+    rt.stop()
+
+
+@pytest.fixture
+def wall_runtime(scene):
     rt = Runtime(build_setup(scene, observations="ideal"))
     rt.start()
     assert wait_for(lambda: rt.snapshot is not None, 2.0)
@@ -41,53 +61,59 @@ def test_loop_meter_reports_rate_mean_and_p95():
     assert 1.0 <= p95_ms <= 10.0 and max_ms == pytest.approx(10.0)
 
 
-def test_stage_thread_runs_at_its_rate_is_daemonic_and_stops():
+def test_stage_thread_runs_at_its_rate_is_daemonic_and_stops(clock):
     calls: list[float] = []
-    t = StageThread("probe", 50.0, lambda now, dt: calls.append(now), time.monotonic)
+    t = StageThread("probe", 50.0, lambda now, dt: calls.append(now), clock, wait=clock.wait)
     assert t._thread.daemon
     t.start()
-    time.sleep(1.0)
+    clock.settle(threads=1)
+    clock.advance(1.01)
+    assert calls == pytest.approx([k / 50.0 for k in range(51)]), "one call per period, on the deadline"
     stats = t.stats()
+    assert stats.hz == pytest.approx(50.0) and stats.errors == 0 and stats.overruns == 0
     t.stop()
     t.join()
     assert not t.alive
-    assert stats.hz == pytest.approx(50.0, rel=0.1)
-    assert stats.p95_ms < 5.0 and stats.errors == 0
     n = len(calls)
-    time.sleep(0.1)
+    clock.advance(0.5)
     assert len(calls) == n, "a stopped stage must not run again"
 
 
-def test_stage_thread_survives_a_failing_step_and_reports_it():
+def test_stage_thread_survives_a_failing_step_and_reports_it(clock):
     failures: list[float] = []
 
     def step(now: float, dt: float) -> None:
         raise RuntimeError("boom")
 
-    t = StageThread("bad", 100.0, step, time.monotonic, on_error=failures.append)
+    t = StageThread("bad", 100.0, step, clock, on_error=failures.append, wait=clock.wait)
     t.start()
-    assert wait_for(lambda: t.stats().errors >= 5, 2.0)
+    clock.settle(threads=1)
+    clock.advance(0.095)
+    assert t.stats().errors == 10 and len(failures) == 10
+    assert t.alive and "RuntimeError: boom" in t.stats().last_error
     t.stop()
     t.join()
-    assert failures and "RuntimeError: boom" in t.stats().last_error
 
 
-def test_stage_thread_skips_missed_deadlines_instead_of_bursting():
+def test_stage_thread_skips_missed_deadlines_instead_of_bursting(clock):
     starts: list[float] = []
 
     def slow(now: float, dt: float) -> None:
         starts.append(now)
         if len(starts) == 3:
-            time.sleep(0.35)  # 3.5 periods: those deadlines are skipped, not replayed back to back
+            clock.spend(0.35)  # 3.5 periods: those deadlines are skipped, not replayed back to back
 
-    t = StageThread("slow", 10.0, slow, time.monotonic)
+    t = StageThread("slow", 10.0, slow, clock, wait=clock.wait)
     t.start()
-    time.sleep(1.0)
+    clock.settle(threads=1)
+    clock.advance(1.0)
     t.stop()
     t.join()
+    assert starts[:3] == pytest.approx([0.0, 0.1, 0.2])
+    assert starts[3] == pytest.approx(0.6), "the next cycle is the first deadline after the overrun"
     gaps = [b - a for a, b in zip(starts, starts[1:])]
-    assert min(gaps[3:]) > 0.05
-    assert t.stats().overruns >= 1
+    assert min(gaps) == pytest.approx(0.1)
+    assert t.stats().overruns == 1
 
 
 def test_build_setup_sim_with_ideal_bearings(scene):
@@ -117,6 +143,7 @@ def test_build_setup_vision_uses_the_vision_source(scene):
     assert isinstance(setup.bearings, VisionBearings) and setup.vision is setup.bearings
 
 
+@pytest.mark.wallclock
 def test_build_setup_sim_rflex_drives_the_world_through_the_serial_link(scene):
     from app.robots import SimRflexRobot
 
@@ -134,7 +161,25 @@ def test_build_setup_sim_rflex_drives_the_world_through_the_serial_link(scene):
         rt.stop()
 
 
-def test_runtime_uses_the_one_pipeline_and_runs_every_stage_at_its_rate(runtime, scene):
+def test_runtime_runs_every_stage_at_its_rate_on_simulated_time(runtime, scene, clock):
+    assert type(runtime.pipeline) is Pipeline
+    before = {name: s.cycles for name, s in runtime.stats().items()}
+    clock.advance(2.0)
+    ran = {name: s.cycles - before[name] for name, s in runtime.stats().items()}
+    spec = scene.planner
+    expected = {"physics": 2.0 * scene.simulation.physics_rate_hz, "sense": 2.0 * spec.control_rate_hz,
+                "plan": 2.0 * spec.plan_rate_hz, "control": 2.0 * spec.control_rate_hz}
+    # Exactly one cycle per period; +-1 only for where the window's edges fall between deadlines.
+    assert all(abs(ran[name] - n) <= 1 for name, n in expected.items()), ran
+    assert all(s.errors == 0 and s.overruns == 0 for s in runtime.stats().values())
+    lag = runtime.now() - runtime.setup.world.t
+    assert -1e-9 <= lag <= 1.0 / scene.simulation.physics_rate_hz + 1e-9, "the world keeps the runtime's clock"
+    assert runtime.snapshot.plan is not None
+
+
+@pytest.mark.wallclock
+def test_runtime_uses_the_one_pipeline_and_runs_every_stage_at_its_rate(wall_runtime, scene):
+    runtime = wall_runtime
     assert type(runtime.pipeline) is Pipeline
     time.sleep(5.5)
     stats = runtime.stats()
@@ -150,54 +195,57 @@ def test_runtime_uses_the_one_pipeline_and_runs_every_stage_at_its_rate(runtime,
     assert runtime.snapshot is not None and runtime.snapshot.plan is not None
 
 
-def test_tracking_moves_the_robot_and_estop_stops_it_within_one_cycle(runtime):
+def test_tracking_moves_the_robot_and_estop_stops_it_within_one_cycle(runtime, clock):
     world = runtime.setup.world
     start = (world.pose.x, world.pose.y)
     runtime.submit(SetTracking(True))
-    assert wait_for(lambda: abs(world.v) > 0.05, 8.0), "tracking should drive the simulated base"
-    assert wait_for(lambda: ((world.pose.x - start[0]) ** 2 + (world.pose.y - start[1]) ** 2) ** 0.5 > 0.05, 5.0)
+    assert clock.run_until(lambda: abs(world.v) > 0.05, 8.0), "tracking should drive the simulated base"
+    assert clock.run_until(lambda: math.dist(start, (world.pose.x, world.pose.y)) > 0.05, 5.0)
     t0 = runtime.now()
     runtime.submit(EStop())
     period = 1.0 / runtime.scene.planner.control_rate_hz
-    assert wait_for(lambda: runtime.snapshot.estopped, 2 * period + 0.05)
+    clock.advance(period)
     snap = runtime.snapshot
-    assert (snap.command.v, snap.command.omega) == (0.0, 0.0)
-    assert snap.stamp - t0 <= period + 0.05, "the stop command goes out in the next control cycle"
-    assert wait_for(lambda: abs(world.v) < 1e-6, 3.0), "the base decelerates to rest"
+    assert snap.estopped and (snap.command.v, snap.command.omega) == (0.0, 0.0)
+    assert t0 < snap.stamp <= t0 + period, "the stop command goes out in the next control cycle"
+    assert clock.run_until(lambda: abs(world.v) < 1e-6, 3.0), "the base decelerates to rest"
     # E-STOP latches: Start does nothing until Reset.
     runtime.submit(SetTracking(True))
-    time.sleep(3 * period)
+    clock.advance(3 * period)
     assert not runtime.snapshot.tracking and runtime.snapshot.estopped
     runtime.submit(ResetEStop())
     runtime.submit(SetTracking(True))
-    assert wait_for(lambda: runtime.snapshot.tracking and not runtime.snapshot.estopped, 1.0)
+    clock.advance(period)
+    assert runtime.snapshot.tracking and not runtime.snapshot.estopped
 
 
-def test_teleop_drives_while_refreshed_and_the_deadman_stops_it(runtime):
+def test_teleop_drives_while_refreshed_and_the_deadman_stops_it(runtime, clock):
     world = runtime.setup.world
+    period = 1.0 / runtime.scene.planner.control_rate_hz
     runtime.teleop(0.3, 0.0)
-    assert wait_for(lambda: runtime.snapshot.command.v == pytest.approx(0.3), 1.0)
-    # Refreshing keeps it driving past the deadman time...
-    t_end = time.monotonic() + 2 * TELEOP_DEADMAN_S
-    while time.monotonic() < t_end:
+    clock.advance(period)
+    assert runtime.snapshot.command.v == pytest.approx(0.3)
+    # Refreshing every cycle keeps it driving past the deadman time...
+    for _ in range(round(2 * TELEOP_DEADMAN_S / period)):
         runtime.teleop(0.3, 0.0)
-        time.sleep(0.1)
+        clock.advance(period)
     assert runtime.snapshot.command.v == pytest.approx(0.3) and world.v > 0.1
     # ...and a lost release (no refresh, no Teleop(0, 0)) ends hand drive within the deadman time plus a cycle,
     # after which the command ramps down within the base's deceleration limit.
-    lost = time.monotonic()
-    assert wait_for(lambda: runtime.pipeline.teleop is None, TELEOP_DEADMAN_S + 0.5)
-    assert time.monotonic() - lost < TELEOP_DEADMAN_S + 0.25
-    assert wait_for(lambda: runtime.snapshot.command.v == 0.0, 1.0)
+    lost = runtime.now()
+    assert clock.run_until(lambda: runtime.pipeline.teleop is None, TELEOP_DEADMAN_S + 0.5)
+    assert runtime.now() - lost <= TELEOP_DEADMAN_S + period + 0.01
+    assert clock.run_until(lambda: runtime.snapshot.command.v == 0.0, 1.0)
 
 
-def test_stop_ends_every_thread_and_stops_the_base(scene):
-    rt = Runtime(build_setup(scene, observations="ideal"))
+def test_stop_ends_every_thread_and_stops_the_base(scene, clock):
+    rt = Runtime(build_setup(scene, observations="ideal"), clock=clock, wait=clock.wait)
     before = threading.active_count()
     rt.start()
     assert threading.active_count() == before + 4
+    clock.settle(threads=4)
     rt.teleop(0.3, 0.0)
-    time.sleep(0.3)
+    clock.advance(0.3)
     rt.stop()
     assert all(not t.alive for t in rt.threads)
     assert (rt.setup.world.command.v, rt.setup.world.command.omega) == (0.0, 0.0)
