@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import viser
 from support import wait_for as _wait_for
 
 sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")
@@ -184,8 +185,7 @@ def test_the_ordering_dropdown_changes_the_decision_tree_mode(page, console):
 def test_camera_views_show_images(browser, tmp_path):
     console = _serve("vision", tmp_path)
     try:
-        if console.runtime.setup.observations != "vision":
-            pytest.skip(f"the vision stage did not start: {console.runtime.setup.notes}")
+        assert console.session.vision is not None, "the console runs the vision stage"
         page, _ = _open(browser, console)
         images = page.locator("img")
         page.wait_for_function(
@@ -229,4 +229,32 @@ def test_control_loop_keeps_its_rate_with_four_browsers(browser, tmp_path):
     finally:
         for p in pages:
             p.close()
+        console.stop()
+
+
+def test_a_page_of_another_origin_cannot_connect(browser, tmp_path):
+    """A real browser page served from another origin (another local port) opens a websocket to the console, as a
+    cross-site hijacking page would: the handshake is refused and no tab appears."""
+    import http.server
+    import threading
+
+    console = _serve("ideal", tmp_path)
+    (tmp_path / "evil.html").write_text(
+        "<script>const ws = new WebSocket('ws://127.0.0.1:%d', 'viser-v%s');"
+        "ws.onopen = () => document.title = 'opened'; ws.onerror = () => document.title = 'refused';</script>"
+        % (console.port, viser.__version__)
+    )
+    handler = lambda *a, **k: http.server.SimpleHTTPRequestHandler(*a, directory=str(tmp_path), **k)  # noqa: E731
+    evil = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    threading.Thread(target=evil.serve_forever, daemon=True).start()
+    try:
+        refused = console.gate.refused_handshakes
+        page = browser.new_page()
+        page.goto(f"http://127.0.0.1:{evil.server_address[1]}/evil.html")
+        page.wait_for_function("() => document.title === 'refused' || document.title === 'opened'", timeout=30_000)
+        assert page.title() == "refused"
+        assert console.gate.refused_handshakes == refused + 1 and not console.panels
+        page.close()
+    finally:
+        evil.shutdown()
         console.stop()
