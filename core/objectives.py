@@ -113,7 +113,8 @@ class VisibilityConstraints:
 def visibility_constraints(
     cspace: np.ndarray, visible: np.ndarray, keepout: np.ndarray, margin: float, resolution: float
 ) -> VisibilityConstraints:
-    """The parts of phi_v's boundary conditions (Section 5) shared by every use; arguments as in ``visibility_objective``."""
+    """The parts of phi_v's boundary conditions (Section 5) that every use shares; arguments as in
+    ``visibility_objective``."""
     hard = cspace | keepout
     invisible = ~visible & ~hard
     clear_of_shadow = distance_to(invisible, resolution) >= max(margin, 1e-9)
@@ -176,7 +177,8 @@ def precision_constraints(
     clearance_disc: np.ndarray,
     n_goals: int,
 ) -> PrecisionConstraints:
-    """The parts of phi_p's boundary conditions (Section 6.1) shared by every use; arguments as in ``precision_objective``."""
+    """The parts of phi_p's boundary conditions (Section 6.1) that every use shares; arguments as in
+    ``precision_objective``."""
     hard = cspace | keepout
     soft = (band | clearance_disc | ~kappa_valid) & ~hard
     return PrecisionConstraints(hard, soft, kappa, n_goals)
@@ -233,8 +235,8 @@ def precision_objective(
     Obstacles: configuration space, the person's keep-out disc, the singular ``band``, the ``clearance_disc`` around
     the target, and cells outside ``allowed``. Goals: the ``n_goals`` cells of lowest kappa among the remaining
     cells connected to the robot (without that the goals could sit beyond the singular band, where no path leads;
-    a robot outside ``allowed``, in a blocked cell or outside the map picks among all allowed cells). Ties break by cell index, so the choice is
-    deterministic.
+    a robot outside ``allowed``, in a blocked cell or outside the map picks among all allowed cells). Ties break by
+    cell index, so the choice is deterministic.
     """
     constraints = precision_constraints(kappa, kappa_valid, cspace, keepout, band, clearance_disc, n_goals)
     return precision_labels(constraints, allowed, robot_cell)

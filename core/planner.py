@@ -126,7 +126,7 @@ def _goal_connected_box(labels: np.ndarray) -> tuple[slice, slice] | None:
 
 
 class Planner:
-    """Builds and solves the objectives for the scene's camera and robot. Holds the caches (see the module docstring)."""
+    """Builds and solves the objectives for the scene's camera and robot; holds the caches (see the module doc)."""
 
     def __init__(self, scene: Scene, solver_options: dict | None = None):
         self.scene = scene

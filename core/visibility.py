@@ -83,7 +83,8 @@ def _occluder_bounds(occupied: np.ndarray, px: float, py: float, bins: int) -> t
     distance from ``p`` to an occupied cell whose angular extent (widened by the margin) overlaps bin ``b``, so a
     segment in bin ``b`` shorter than that meets no obstacle. ``far[b]``: the least squared distance to the far
     corner of an occupied cell whose extent (narrowed by the margin) covers all of bin ``b``, so a segment in bin
-    ``b`` longer than that passes through that cell's interior. Bins use :func:`_pseudo_angle`, ``bins / 4`` per unit; ``bins`` is a power of two.
+    ``b`` longer than that passes through that cell's interior. Bins use :func:`_pseudo_angle`, ``bins / 4`` per
+    unit; ``bins`` is a power of two.
     """
     ny, nx = occupied.shape
     near = np.full(bins, np.inf)

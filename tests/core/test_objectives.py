@@ -151,7 +151,8 @@ def test_a_robot_outside_the_grid_releases_nothing_and_wraps_to_no_cell(robot):
     np.testing.assert_array_equal(outside.labels, unplaced.labels)
     visible = visible_from(occupied, G, target)
     outside_v = visibility_objective(occupied, visible, none, 0.2, G.resolution, robot_cell=robot)
-    np.testing.assert_array_equal(outside_v.labels, visibility_objective(occupied, visible, none, 0.2, G.resolution).labels)
+    unplaced_v = visibility_objective(occupied, visible, none, 0.2, G.resolution)
+    np.testing.assert_array_equal(outside_v.labels, unplaced_v.labels)
 
 
 def test_distances_from_and_disc_mask_agree():

@@ -206,6 +206,7 @@ def test_a_box_is_tight_around_the_goals_component():
 @pytest.mark.parametrize("name", ["paper_room", "l_room", "two_rooms", "office"])
 def test_planned_fields_equal_solving_the_whole_map(name):
     scene = load_scene(name)
-    plan = Planner(scene).step(scene.subject.waypoints[-1], scene.robot.start, scene.obstacle_mask(), scene.planner, 0.0)
+    target = scene.subject.waypoints[-1]
+    plan = Planner(scene).step(target, scene.robot.start, scene.obstacle_mask(), scene.planner, 0.0)
     for o in plan.objectives:
         np.testing.assert_allclose(o.v, harmonic.solve(o.labels).v, rtol=FIELD_RTOL, atol=0.0, err_msg=o.name)
