@@ -18,7 +18,8 @@ rate. A console that drives a robot cannot, so every connection to a console pas
   (everything else, the default, so a new control is gated unless it is declared otherwise). Malformed or oversized (> 1 MiB) messages close that one
   connection with one log line.
 * **Load.** Each connection has token buckets (GUI and pointer messages; camera messages separately). Messages over
-  the rate are dropped; a connection that keeps flooding is closed. E-STOP presses are never rate-limited.
+  the rate are dropped; a connection that keeps sending what is dropped or refused is closed. E-STOP presses are
+  never rate-limited (anything else sent to E-STOP is).
 
 How it hooks into viser: :func:`gated_server` builds the ``ViserServer`` while the gate is *pending*; viser's
 background thread calls ``websockets.asyncio.server.serve`` through ``viser.infra._infra``'s module global
@@ -38,6 +39,7 @@ import socket
 import threading
 import time
 import weakref
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Callable
 from urllib.parse import urlsplit
@@ -59,8 +61,8 @@ MESSAGE_BURST = 80.0
 #: Camera messages per second per connection (a browser sends one per rendered frame while the view moves).
 CAMERA_RATE_HZ = 60.0
 CAMERA_BURST = 120.0
-#: A connection that has had this many messages dropped within ``FLOOD_WINDOW_S`` is closed.
-FLOOD_DROPS = 400
+#: A connection that has had this many messages dropped or refused within ``FLOOD_WINDOW_S`` is closed.
+FLOOD_STRIKES = 400
 FLOOD_WINDOW_S = 5.0
 #: Longest text a client may put in a text field (characters).
 MAX_TEXT = 512
@@ -113,7 +115,7 @@ class Peer:
     remote: str
     messages: TokenBucket = field(default_factory=lambda: TokenBucket(MESSAGE_RATE_HZ, MESSAGE_BURST))
     cameras: TokenBucket = field(default_factory=lambda: TokenBucket(CAMERA_RATE_HZ, CAMERA_BURST))
-    drops: list[float] = field(default_factory=list)
+    strikes: deque[float] = field(default_factory=deque)
     notified_at: float = -math.inf
     client_id: int | None = None
 
@@ -341,9 +343,10 @@ class Gate:
 
     def _gui_update(self, peer: Peer, message: Any) -> bool:
         role = self._role(message.uuid)
-        if role is not Role.ESTOP and not peer.messages.take():
-            return self._drop(peer)  # E-STOP is never rate-limited
         updates = message.updates
+        press = role is Role.ESTOP and updates == {"value": True}
+        if not press and not peer.messages.take():
+            return self._drop(peer)  # an E-STOP press is never rate-limited; anything else sent to it is
         if not isinstance(updates, dict) or set(updates) != {"value"}:
             keys = sorted(map(str, updates)) if isinstance(updates, dict) else type(updates).__name__
             return self._refuse(peer, f"GUI update with props {keys}: clients may change only 'value'")
@@ -392,6 +395,7 @@ class Gate:
 
     def _refuse(self, peer: Peer, why: str, notify: bool = False) -> bool:
         now = time.monotonic()
+        self._strike(peer, now)
         if now - peer.notified_at >= NOTIFY_EVERY_S:
             peer.notified_at = now
             self.on_refused(peer.client_id, why)
@@ -402,15 +406,18 @@ class Gate:
         return False
 
     def _drop(self, peer: Peer) -> bool:
-        now = time.monotonic()
         self.dropped += 1
-        peer.drops.append(now)
-        while peer.drops and now - peer.drops[0] > FLOOD_WINDOW_S:
-            peer.drops.pop(0)
         return self._refuse(peer, "message rate limit: messages dropped")
 
+    @staticmethod
+    def _strike(peer: Peer, now: float) -> None:
+        """Count a dropped or refused message; a legitimate tab makes a handful, a hostile one hundreds."""
+        peer.strikes.append(now)
+        while peer.strikes and now - peer.strikes[0] > FLOOD_WINDOW_S:
+            peer.strikes.popleft()
+
     def flooding(self, peer: Peer) -> bool:
-        return len(peer.drops) >= FLOOD_DROPS
+        return len(peer.strikes) >= FLOOD_STRIKES
 
 
 def _label(handle: Any) -> str:

@@ -86,6 +86,7 @@ def unlimited(monkeypatch):
     """No rate limit for this test's connections, so every hostile message is judged by validation, not dropped."""
     monkeypatch.setattr(gate_module, "MESSAGE_RATE_HZ", 1e6)
     monkeypatch.setattr(gate_module, "MESSAGE_BURST", 1e6)
+    monkeypatch.setattr(gate_module, "FLOOD_STRIKES", 10**9)
 
 
 @pytest.mark.parametrize("token", [False, True], ids=["no-token", "token"])
@@ -289,6 +290,9 @@ def test_a_flood_from_twenty_clients_neither_silences_estop_nor_stalls_control(c
         finally:
             late.close()
         assert console.gate.dropped > 0
+        # A connection that keeps sending what is refused or dropped is closed (hostile props sent to E-STOP too).
+        assert wait_for(lambda: all(f.closed_by_server.is_set() for f in flooders), 15.0)
+        estop_latches(console, watchers[0])
     finally:
         for f in flooders:
             f.close()
