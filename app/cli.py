@@ -9,16 +9,25 @@ from __future__ import annotations
 import argparse
 import ipaddress
 import json
+import logging
 import re
 import sys
 from collections.abc import Callable, Sequence
+from importlib import metadata
 from typing import NoReturn
 from urllib.parse import urlsplit
 
+from app.log import configure as configure_logging
+from app.robots import ROBOT_KINDS
 from core.errors import ViewpointError
 from core.limits import CLI_LIMITS, Limit
 from core.scene import DEFAULT_SCENE, Ordering, load_scene
 from core.toml_fields import one_line
+
+#: The distribution whose version ``--version`` prints (pyproject's ``[project] name``).
+DISTRIBUTION = "viewpoint-control"
+
+log = logging.getLogger("viewpoint")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -29,14 +38,42 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, one_line(f"{self.prog}: error: {message} (see {self.prog} --help)") + "\n")
 
 
+#: The short forms of the orderings (quote them in a shell: ``--ordering 'p<|v'``, or bash reads a pipe).
+_ORDERING_SHORT = {
+    "p<|v": Ordering.PRECISION_SUBJECT_TO_VISIBILITY,
+    "v<|p": Ordering.VISIBILITY_SUBJECT_TO_PRECISION,
+    "v": Ordering.VISIBILITY_ONLY,
+    "p": Ordering.PRECISION_ONLY,
+}
+
+
+def _ordering_choices() -> str:
+    """Every ordering with its short form, for help and errors: ``precision_subject_to_visibility ('p<|v'), ...``."""
+    short = {ordering: text for text, ordering in _ORDERING_SHORT.items()}
+    return ", ".join(f"{o.value} ('{short[o]}')" for o in Ordering)
+
+
 def _ordering(text: str) -> Ordering:
-    aliases = {"p<|v": "precision_subject_to_visibility", "v<|p": "visibility_subject_to_precision",
-               "v": "visibility_only", "p": "precision_only"}
+    """An argparse type: an ordering by its name or its short form."""
+    if text in _ORDERING_SHORT:
+        return _ORDERING_SHORT[text]
     try:
-        return Ordering(aliases.get(text, text))
+        return Ordering(text)
     except ValueError:
-        choices = ", ".join(o.value for o in Ordering)
-        raise argparse.ArgumentTypeError(f"unknown ordering {text!r} (one of: {choices}; or p<|v, v<|p, v, p)")
+        raise argparse.ArgumentTypeError(f"unknown ordering {_quoted(text)} (one of: {_ordering_choices()})") from None
+
+
+#: ``--observations`` names to the bearing source the runtime builds. "simulated" is the true bearing from each
+#: camera plus Gaussian noise (``[simulation] bearing_noise_deg``); it was called "ideal", which stays as a
+#: deprecated alias. app/runtime.py and app/headless.py still spell the source "ideal".
+_OBSERVATIONS = {"vision": "vision", "simulated": "ideal", "ideal": "ideal"}
+
+
+def _observations(text: str) -> str:
+    """An argparse type: an ``--observations`` name, as the runtime's name for that bearing source."""
+    if text not in _OBSERVATIONS:
+        raise argparse.ArgumentTypeError(f"unknown observations {_quoted(text)} (one of: vision, simulated)")
+    return _OBSERVATIONS[text]
 
 
 def _bounded(limit: Limit) -> Callable[[str], float]:
@@ -154,69 +191,97 @@ def _cmd_console(args: argparse.Namespace) -> int:
     return serve(args)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="viewpoint", description="Viewpoint control: planning, console, simulation.")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+def _subcommand(sub: argparse._SubParsersAction[_Parser], name: str, summary: str, description: str) -> _Parser:
+    """A subcommand with its one-line ``summary`` (in ``viewpoint --help``) and a longer ``description`` (in its own
+    ``--help``), laid out as written."""
+    parser: _Parser = sub.add_parser(name, help=summary, description=f"{summary}.\n\n{description}",
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    return parser
 
-    h = sub.add_parser("headless", help="run a scene on a simulated clock and print a summary")
-    h.add_argument("--scene", default=DEFAULT_SCENE, help="scene name in static_scenes/ or a path (default: %(default)s)")
+
+def _add_observations(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--observations", type=_observations, default="vision", metavar="{vision,simulated}",
+        help="where bearings come from: 'vision' renders both cameras' images and finds the person in them; "
+             "'simulated' takes the true bearings plus Gaussian noise (the scene's [simulation] bearing_noise_deg; "
+             "'ideal' is a deprecated alias) (default: %(default)s)",
+    )
+
+
+def _add_robot(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--robot", choices=ROBOT_KINDS, default="sim",
+        help="'sim' commands the simulated base directly; 'sim-rflex' drives it through the rFLEX protocol on a "
+             "pseudo-terminal, paced to real time (default: %(default)s)",
+    )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from app.bench import available
+
+    parser = _Parser(prog="viewpoint", description="Viewpoint control: planning, console, simulation.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    parser.add_argument("-v", "--verbose", action="count", default=0,
+                        help="log more on stderr: -v progress, -vv debug (default: warnings and errors)")
+    parser.add_argument("-q", "--quiet", action="count", default=0, help="log less: -q errors only")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
+
+    h = _subcommand(sub, "headless", "run a scene on a simulated clock and print a summary",
+                    "The same stages as the console, in one loop on a simulated clock: deterministic for a seed\n"
+                    "(with --robot sim) and faster than real time. The summary (time visible, mean kappa, bumps...)\n"
+                    "goes to stdout, as a table or with --json as one JSON object; progress goes to stderr.")
+    h.add_argument("--scene", default=DEFAULT_SCENE,
+                   help="scene name in static_scenes/ or a path to a scene file (default: %(default)s)")
     h.add_argument("--duration", type=_bounded(CLI_LIMITS["duration"]), default=120.0,
                    help=f"simulated seconds, {CLI_LIMITS['duration'].describe()} (default: %(default)s)")
     h.add_argument("--seed", type=_bounded(CLI_LIMITS["seed"]), default=0,
                    help=f"random seed, {CLI_LIMITS['seed'].describe()} (default: %(default)s)")
-    h.add_argument("--ordering", type=_ordering, default=None, help="override the scene's subject-to ordering")
-    h.add_argument(
-        "--observations",
-        choices=("vision", "ideal"),
-        default="vision",
-        help="bearings from rendered camera images and correspondence, or ideal noisy bearings (default: %(default)s)",
-    )
-    h.add_argument(
-        "--robot",
-        choices=("sim", "sim-rflex"),
-        default="sim",
-        help="the simulated base directly, or through the rFLEX protocol on a pseudo-terminal (default: %(default)s)",
-    )
+    h.add_argument("--ordering", type=_ordering, default=None, metavar="ORDERING",
+                   help=f"override the scene's subject-to ordering, one of: {_ordering_choices()}")
+    _add_observations(h)
+    _add_robot(h)
     h.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     h.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     h.set_defaults(func=_cmd_headless)
 
-    c = sub.add_parser("check-scene", help="validate scene files")
-    c.add_argument("paths", nargs="+", metavar="PATH")
+    c = _subcommand(sub, "check-scene", "validate scene files",
+                    "Reads every file given (a path, or a scene name in static_scenes/) and reports each: one\n"
+                    "'PATH: ok: ...' line on stdout, or one 'viewpoint: error: PATH: FIELD: ...' line on stderr.\n"
+                    "Exits with 2 if any file failed.")
+    c.add_argument("paths", nargs="+", metavar="PATH", help="scene files or scene names, e.g. paper_room")
     c.set_defaults(func=_cmd_check_scene)
 
-    r = sub.add_parser("check-rig", help="validate a rig file and probe its serial port and cameras")
+    r = _subcommand(sub, "check-rig", "validate a rig file and probe its serial port and cameras",
+                    "Loads the rig (its robot constants, cameras and scene), then opens the rFLEX port and waits for\n"
+                    "a status report and odometry, and grabs one frame from each camera. One 'OK' or 'FAIL' line per\n"
+                    "check; the robot is never moved (the brake stays as it is). Exits with 2 if any check failed.")
     r.add_argument("path", metavar="PATH", help="the rig file (TOML), e.g. static_scenes/rigs/atrv_mini.rig.toml")
     r.add_argument("--timeout", type=_bounded(CLI_LIMITS["timeout"]), default=3.0, metavar="S",
                    help="seconds to wait for the base's status and for each camera's first frame, "
                         f"{CLI_LIMITS['timeout'].describe()} (default: %(default)s)")
     r.set_defaults(func=_cmd_check_rig)
 
-    b = sub.add_parser("bench", help="run the benchmarks and print their figures")
-    b.add_argument("only", nargs="*", help="benchmark modules to run (default: all)")
+    names = available()
+    b = _subcommand(sub, "bench", "run the benchmarks and print their figures",
+                    f"Benchmarks: {', '.join(names)}.\n"
+                    "A table of figures goes to stderr as they arrive; --json prints them as one list on stdout.")
+    b.add_argument("only", nargs="*", metavar="NAME", help=f"benchmarks to run, of: {', '.join(names)} (default: all)")
     b.add_argument("--quick", action="store_true", help="small sizes only (seconds, for smoke tests)")
     b.add_argument("--json", action="store_true", help="print the results as one JSON list on stdout")
     b.set_defaults(func=_cmd_bench)
 
-    k = sub.add_parser("console", help="serve the browser operator console")
+    k = _subcommand(sub, "console", "serve the browser operator console",
+                    "Serves the operator console (viser) on HOST:PORT: the map and its edits, the plan, the robot,\n"
+                    "the camera views, settings and the E-STOP. In simulation by default; with --rig, on the real\n"
+                    "robot and cameras the rig file names.")
     k.add_argument("--scene", default=DEFAULT_SCENE, help="scene name or path (default: %(default)s)")
     k.add_argument("--host", type=_host, default="127.0.0.1",
                    help="interface to bind: an IP address or a host name (default: %(default)s)")
     k.add_argument("--port", type=_bounded(CLI_LIMITS["port"]), default=8080,
                    help=f"TCP port, {CLI_LIMITS['port'].describe()}; 0 picks any free port (default: %(default)s)")
-    k.add_argument(
-        "--robot",
-        choices=("sim", "sim-rflex"),
-        default="sim",
-        help="simulated base, or the simulated base behind the rFLEX protocol on a pty (default: %(default)s)",
-    )
+    _add_robot(k)
     k.add_argument("--rig", default=None, help="a rig file (TOML): run on the real robot and cameras it names")
-    k.add_argument(
-        "--observations",
-        choices=("vision", "ideal"),
-        default="vision",
-        help="in simulation: bearings from rendered images, or ideal bearings (default: %(default)s)",
-    )
+    _add_observations(k)
     k.add_argument("--allow-host", type=_host, action="append", default=[], metavar="NAME",
                    help="also accept this name in the Host header (e.g. a TLS reverse proxy's); repeatable")
     k.add_argument("--allow-origin", type=_origin, action="append", default=[], metavar="URL",
@@ -225,9 +290,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _version() -> str:
+    """The installed distribution's version, or "unknown" when run from a checkout that was never installed."""
+    try:
+        return metadata.version(DISTRIBUTION)
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    configure_logging(args.verbose - args.quiet)
     try:
         return int(args.func(args))
     except ViewpointError as exc:
@@ -238,8 +312,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _report(exc: ViewpointError) -> None:
-    """Print a user error as one line on stderr, whatever characters its message holds."""
-    print(one_line(f"viewpoint: error: {exc}"), file=sys.stderr)
+    """Log a user error: one line ``viewpoint: error: ...`` on stderr, whatever characters its message holds."""
+    log.error("%s", exc)
 
 
 if __name__ == "__main__":

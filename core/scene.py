@@ -15,6 +15,7 @@ import enum
 import itertools
 import math
 from dataclasses import MISSING, dataclass, field, fields, replace
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -36,8 +37,9 @@ from core.limits import (
 from core.toml_fields import Table, parse_toml, read_toml
 from core.toml_fields import describe as _describe
 
-#: Where ``load_scene("paper_room")`` looks for scenes given by name.
-SCENES_DIR = Path(__file__).resolve().parents[1] / "static_scenes"
+#: Where ``load_scene("paper_room")`` looks for scenes given by name: the ``static_scenes`` package's folder, in a
+#: checkout or an installed wheel (a regular package on disk, so ``files`` gives a real path).
+SCENES_DIR = Path(str(resources.files("static_scenes")))
 DEFAULT_SCENE = "paper_room"
 
 
@@ -478,7 +480,9 @@ def _check_overlaps_map(t: Table, key: str, box: tuple[float, float, float, floa
 
 
 #: Scene-file keys of the planner settings that differ from their PlannerSpec field names (the file says its unit).
-_PLANNER_KEYS = {"clearance": "clearance_m", "visibility_margin": "visibility_margin_m", "singular_band": "singular_band_m"}
+_PLANNER_KEYS = {
+    "clearance": "clearance_m", "visibility_margin": "visibility_margin_m", "singular_band": "singular_band_m",
+}
 
 
 def _parse_planner(t: Table | None) -> PlannerSpec:
