@@ -25,7 +25,7 @@ ROOM = 32
 WALL = 2
 DOOR = 4
 
-# A direct solve at 1024**2 takes seconds and ~2 GB; it is timed once there instead of best of 3.
+# At 1024**2 a direct solve takes seconds and ~2 GB and SOR ~10 s: best of 2 there (SOR once), best of 3 below.
 _BEST_OF = 3
 _BIG = 1024
 
@@ -207,10 +207,11 @@ def _cold_rows(kind: str, n: int, labels: np.ndarray, repeats: int, methods: tup
          "ratio_vs_spsolve": t_amg / t_ref, **accuracy(amg, ref, connected)},
     ]
     for method in methods:
-        t, field = _best(lambda: harmonic.solve(labels, method=method), repeats)
+        runs = 1 if method == "sor" and n >= _BIG else repeats
+        t, field = _best(lambda: harmonic.solve(labels, method=method), runs)
         rows.append(
             {**base, "name": f"harmonic cold {method} {kind} {n}", "value": t * 1e3, "unit": "ms",
-             "ratio_vs_pyamg": t / t_amg, "ratio_vs_spsolve": t / t_ref, "method": field.method,
+             "repeats": runs, "ratio_vs_pyamg": t / t_amg, "ratio_vs_spsolve": t / t_ref, "method": field.method,
              "cycles": field.cycles, "sweeps": field.sweeps, "converged": field.converged,
              **accuracy(field.v, ref, connected)}
         )
@@ -239,15 +240,15 @@ def run(quick: bool = False) -> list[dict]:
     """Cold solves against pyamg and spsolve, and warm re-solves against cold ones, on the issue-11 maps.
 
     Maps: rooms 256**2, open (rects) 256**2 and, unless ``quick``, rooms 1024**2. Every time is the best of
-    ``_BEST_OF`` runs (one at 1024**2, where a direct solve takes seconds and ~2 GB; two when ``quick``). SOR is
-    timed cold at every size and warm at 256**2 only (its warm starts are documented not to pay).
+    ``_BEST_OF`` runs (two at 1024**2 and when ``quick``; SOR runs once at 1024**2). SOR is timed cold at every
+    size and warm at 256**2 only (its warm starts are documented not to pay).
     """
     harmonic.warmup()
     cases = [("rooms", 256, rooms_map), ("rects", 256, rects_map)] + ([] if quick else [("rooms", _BIG, rooms_map)])
     results: list[dict] = []
     for kind, n, build in cases:
         labels = build(n)
-        repeats = 1 if n >= _BIG else (2 if quick else _BEST_OF)
+        repeats = 2 if quick or n >= _BIG else _BEST_OF
         results += _cold_rows(kind, n, labels, repeats, harmonic.METHODS)
         if kind == "rooms":
             results += _warm_rows(kind, n, labels, repeats, "multigrid")
