@@ -33,10 +33,11 @@ from app.events import EventKind, EventLog
 from core.compose import Decision, Leaf
 from core.controller import ControlOutput, Controller
 from core.errors import ViewpointError
-from core.estimator import TriangulationEstimator
+from core.estimator import TrackingEstimator
 from core.limits import apply_settings
 from core.messages import Bearing, Command, Pose2D, TargetEstimate
 from core.planner import Plan, Planner
+from core.recovery import Aim, PlanTarget, plan_target
 from core.scene import PlannerSpec, Scene
 from drivers.robot import Robot, RobotStatus, command_fault
 
@@ -56,7 +57,8 @@ class Snapshot:
     """Everything a viewer needs about one moment, swapped atomically by the control stage.
 
     ``truth_subject`` is the simulated ground truth and ``true_speed`` the base's true speed (m/s), both None on
-    hardware. ``occupied`` is the map the planner uses (bool (ny, nx), never written after it is published; an edit
+    hardware. ``aim`` is what the plan is for (the estimate, the stationary ray, or nothing while searching; None before
+    the first sensing). ``occupied`` is the map the planner uses (bool (ny, nx), never written after it is published; an edit
     publishes a new array and bumps ``map_version``). ``estop`` says why the latch holds (None when released).
     Times in seconds, durations in ms.
     """
@@ -77,6 +79,7 @@ class Snapshot:
     timings_ms: dict[str, float] = field(default_factory=dict)
     truth_subject: tuple[float, float] | None = None
     true_speed: float | None = None
+    aim: PlanTarget | None = None
 
     @property
     def estopped(self) -> bool:
@@ -153,7 +156,7 @@ class Pipeline:
         self.on_map_changed = on_map_changed
         self.planner = Planner(scene)
         self.controller = Controller(scene)
-        self.estimator = TriangulationEstimator()
+        self.estimator = TrackingEstimator(scene.grid)
         self.settings = scene.planner
         self.occupied = scene.obstacle_mask()
         self.map_version = 0
@@ -167,7 +170,8 @@ class Pipeline:
         # Latest values, one writer each: sense -> pose/estimate, plan -> plan, control -> output/snapshot.
         self.pose: Pose2D | None = robot.pose()
         self.estimate: TargetEstimate | None = None
-        self.holding = False  # sense -> control: hold still, the target is not seen
+        self.aim: PlanTarget | None = None  # sense -> plan: what to plan for (None before the first sensing)
+        self.holding = False  # sense -> control: hold still, nobody sees the target
         self.latest_plan: Plan | None = None
         self.output: ControlOutput | None = None
         self.snapshot: Snapshot | None = None
@@ -277,21 +281,23 @@ class Pipeline:
         estimate = self.estimate
         if self.pose is not None:
             stationary, mobile = self.bearings.step(self.pose, now)
-            estimate = self.estimator.step(stationary, mobile, now)
+            estimate = self.estimator.step(stationary, mobile, now, self.occupied)
             self.estimate = estimate
-            # No fix and no stationary bearing: nobody sees the target (or a camera is down), so hold still until it
-            # is found again. With only the mobile bearing missing (the target hidden from the robot) the robot goes
-            # on towards the vantage point planned from the last fix, which is how it regains sight.
-            self.holding = not estimate.ok and stationary is None
+            # Neither bearing (nobody sees the target, or a camera is down), or a fix past the filter's horizon: hold
+            # still until it is found again. With only the stationary bearing the plan is for the part of its ray
+            # the robot cannot see, which is how it regains sight (see core.recovery).
+            self.aim = plan_target(self.scene.grid, self.occupied, estimate, stationary, mobile,
+                                   (self.pose.x, self.pose.y), self.estimator.config.horizon)
+            self.holding = self.aim.aim is Aim.SEARCHING
         self.timings_ms["sense"] = (time.perf_counter() - t0) * 1e3
         return estimate
 
     def plan(self, now: float) -> Plan | None:
-        estimate, pose = self.estimate, self.pose
-        if estimate is None or estimate.position is None or pose is None:
+        aim, pose = self.aim, self.pose
+        if aim is None or aim.target is None or pose is None:
             return self.latest_plan
         t0 = time.perf_counter()
-        plan = self.planner.step(estimate.position, (pose.x, pose.y), self.occupied, self.settings, now)
+        plan = self.planner.step(aim.target, (pose.x, pose.y), self.occupied, self.settings, now)
         self.timings_ms["plan"] = (time.perf_counter() - t0) * 1e3
         self.latest_plan = plan
         return plan
@@ -330,9 +336,7 @@ class Pipeline:
             # Stopping from tracking decelerates within the base's limits.
             output = ControlOutput(self.controller.step(None, pose, self.settings.c, now, dt).command, _hold(Leaf.HOLD))
         else:
-            plan = self.latest_plan if (self.estimate is not None and self.estimate.position is not None) else None
-            if self.holding:
-                plan = None
+            plan = None if self.holding else self.latest_plan
             output = self.controller.step(plan, pose, self.settings.c, now, dt)
         fault = command_fault(output.command, self.controller.limits.max_speed, self.controller.limits.max_turn_rate)
         if fault is not None:
@@ -363,6 +367,7 @@ class Pipeline:
             timings_ms=dict(self.timings_ms),
             truth_subject=self.truth() if self.truth is not None else None,
             true_speed=self.true_speed() if self.true_speed is not None else None,
+            aim=self.aim,
         )
         return output
 

@@ -228,10 +228,10 @@ class VisionBearings:
         if mobile_heading is not None and result.state is not TrackState.LOST:
             bearing = world_bearing(robot_pose.yaw, mobile_heading)
             mobile = Bearing("mobile", (robot_pose.x, robot_pose.y), bearing, now, result.mobile.score)
-        if down and stationary is not None:
-            # A camera is down: report no target at all, so the pipeline holds the robot still (a missing mobile
-            # bearing alone means "hidden from the robot", and the robot would drive on to its last vantage point).
-            stationary = None
+        if down and (stationary is not None or mobile is not None):
+            # A camera is down: report no target at all, so the pipeline holds the robot still (one bearing alone
+            # means "hidden from the other camera", and the robot would go on looking for the target).
+            stationary = mobile = None
             problems.append("holding: no bearings while a camera is down")
 
         found = result.search

@@ -1,55 +1,232 @@
-"""Target estimation: two world bearings -> a triangulated position with its conditioning, with outlier gating."""
+"""Target estimation: a tracking filter over the person's position and velocity, fed by triangulated fixes.
+
+Each cycle the stationary and mobile world bearings are triangulated (``core.geometry.triangulate``). A fix ``z``
+(world m) has the measurement covariance ``R = J Σθ Jᵀ`` (m²), where ``J`` is the viewpoint Jacobian at the fix
+(Eq. 4) and ``Σθ = σθ² I`` the heading noise of each camera (rad²): near the singular line ``J`` blows up, so a fix
+there is weak and moves the estimate little. This goes beyond the paper, which uses κ only to plan.
+
+The filter is a constant-velocity Kalman filter on ``x = (px, py, vx, vy)`` with white-acceleration process noise.
+A fix is gated twice before it may update the track:
+
+* by the map: a fix outside the room or inside an obstacle is never accepted (nobody stands in a wall);
+* by its Mahalanobis distance ``d² = yᵀ S⁻¹ y`` to the prediction, ``S = H P Hᵀ + R``, against ``gate`` (a χ² bound
+  with two degrees of freedom).
+
+A new track starts tentative (SUSPECT) and is confirmed after ``confirm`` consecutive gated fixes, so a single false
+match cannot start an OK track. After ``drop_after`` rejections in a row, or ``horizon`` seconds without an accepted
+fix, the track is LOST and the next map-valid fix starts a new tentative one. The states are those of
+:class:`core.messages.TargetState`.
+"""
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
-from core.geometry import NoFix, kappa, triangulate
-from core.messages import Bearing, TargetEstimate
+import numpy as np
+
+from core.geometry import NoFix, kappa, triangulate, viewpoint_jacobian
+from core.grid import GridSpec
+from core.messages import Bearing, TargetEstimate, TargetState
+
+#: Measurement matrix: a fix observes the position only.
+_H = np.hstack([np.eye(2), np.zeros((2, 2))])
 
 
-class TriangulationEstimator:
-    """Triangulates the stationary and mobile bearings and gates fixes that jump faster than a person can walk.
+@dataclass(frozen=True, slots=True)
+class TrackerConfig:
+    """The filter's parameters.
 
-    ``max_speed`` (m/s) bounds the target's speed; a fix farther than ``max_speed * dt + slack`` (m) from the last
-    accepted one is rejected as an outlier, unless ``max_rejections`` fixes in a row were rejected (then the new one
-    is taken: the old track was probably wrong).
+    ``heading_sigma`` (rad): each camera's heading noise σθ. ``accel_sigma`` (m/s²): the person's acceleration noise.
+    ``gate``: the Mahalanobis bound on d² (13.8 is χ²₂ at 99.9 %). ``ok_sigma`` (m): an updated track whose
+    position standard deviation (largest axis) exceeds this is PREDICTED, not OK. ``confirm``: gated fixes in a row
+    that confirm a new track. ``drop_after``: rejected fixes in a row that drop the track. ``horizon`` (s): the
+    longest coast without an accepted fix before the track is LOST. ``max_speed`` (m/s): the initial velocity's
+    standard deviation.
     """
 
-    def __init__(self, max_speed: float = 2.0, slack: float = 0.5, max_rejections: int = 5):
-        self.max_speed = max_speed
-        self.slack = slack
-        self.max_rejections = max_rejections
+    heading_sigma: float = math.radians(1.0)
+    accel_sigma: float = 1.0
+    gate: float = 13.8
+    ok_sigma: float = 0.25
+    confirm: int = 3
+    drop_after: int = 10
+    horizon: float = 3.0
+    max_speed: float = 1.5
+
+
+def fix_covariance(
+    c1: tuple[float, float], c2: tuple[float, float], fix: np.ndarray, heading_sigma: float
+) -> np.ndarray:
+    """The fix's covariance ``J Σθ Jᵀ`` (m², (2, 2)) for observers ``c1``, ``c2`` and fix (world m, (2,)).
+
+    ``heading_sigma`` is each bearing's standard deviation (rad). Raises ``NoFix`` on the singular line.
+    """
+    j = viewpoint_jacobian(c1, c2, fix)
+    return heading_sigma**2 * (j @ j.T)
+
+
+def map_problem(grid: GridSpec, occupied: np.ndarray, xy: np.ndarray) -> str | None:
+    """Why no person can stand at ``xy`` (world m) on map ``occupied`` (bool (ny, nx)), or None if one can."""
+    if not grid.contains_point(xy):
+        return f"fix ({xy[0]:.2f}, {xy[1]:.2f}) m is outside the room"
+    ix, iy = grid.world_to_cell(xy)
+    if occupied[iy, ix]:
+        return f"fix ({xy[0]:.2f}, {xy[1]:.2f}) m is inside an obstacle"
+    return None
+
+
+class TrackingEstimator:
+    """The estimation stage: triangulate, gate, filter. Holds the track; everything else comes in through ``step``."""
+
+    def __init__(self, grid: GridSpec, config: TrackerConfig = TrackerConfig()):
+        self.grid = grid
+        self.config = config
+        self._x: np.ndarray | None = None  # (4,) state mean: m, m, m/s, m/s
+        self._P: np.ndarray | None = None  # (4, 4) state covariance
+        self._stamp = 0.0  # time (s) of the state
+        self._last_fix: float | None = None  # time (s) of the last accepted fix
+        self._confirmed = 0  # accepted fixes on this track (confirm or more: confirmed)
+        self._rejected = 0  # rejected fixes in a row
         self.last: TargetEstimate | None = None
-        self._rejected = 0
 
-    def _hold(self, now: float, reason: str) -> TargetEstimate:
-        position = self.last.position if self.last is not None else None
-        return TargetEstimate(position=position, stamp=now, ok=False, reason=reason)
-
-    def step(self, stationary: Bearing | None, mobile: Bearing | None, now: float) -> TargetEstimate:
-        """Estimate the target at time ``now`` (s) from this cycle's bearings (None where a camera has none)."""
+    def step(
+        self, stationary: Bearing | None, mobile: Bearing | None, now: float, occupied: np.ndarray
+    ) -> TargetEstimate:
+        """Estimate the target at ``now`` (s) from this cycle's bearings (None where a camera has none) on the map
+        ``occupied`` (bool (ny, nx), the scene's grid)."""
+        self._predict(now)
+        if self._x is not None and self._last_fix is not None and now - self._last_fix > self.config.horizon:
+            self._drop()
         if stationary is None or mobile is None:
             missing = " and ".join(n for n, b in (("stationary", stationary), ("mobile", mobile)) if b is None)
-            return self._hold(now, f"no bearing from the {missing} camera")
+            return self._coast(now, f"no bearing from the {missing} camera")
         try:
-            p = triangulate(stationary.origin, stationary.bearing, mobile.origin, mobile.bearing)
-            k = kappa(stationary.origin, mobile.origin, p)
+            z = triangulate(stationary.origin, stationary.bearing, mobile.origin, mobile.bearing)
+            R = fix_covariance(stationary.origin, mobile.origin, z, self.config.heading_sigma)
+            k = kappa(stationary.origin, mobile.origin, z)
         except NoFix as exc:
-            return self._hold(now, str(exc))
-        if self.last is not None and self.last.ok and self.last.position is not None:
-            dt = max(now - self.last.stamp, 0.0)
-            jump = math.dist(p, self.last.position)
-            if jump > self.max_speed * dt + self.slack and self._rejected < self.max_rejections:
-                self._rejected += 1
-                return self._hold(now, f"outlier rejected: fix jumped {jump:.2f} m")
+            return self._coast(now, str(exc))
+        score = min(stationary.score, mobile.score)
+        problem = map_problem(self.grid, occupied, z)
+        if problem is None and self._x is not None:
+            problem = self._gate_problem(z, R)
+        if problem is not None:
+            return self._reject(now, f"rejected: {problem}", k, score)
+        return self._accept(now, z, R, k, score)
+
+    # ---- filter
+
+    def _predict(self, now: float) -> None:
+        """Propagate the state to ``now`` (s) under the constant-velocity model; the covariance grows."""
+        if self._x is None or self._P is None:
+            self._stamp = now
+            return
+        dt = max(now - self._stamp, 0.0)
+        self._stamp = now
+        if dt == 0.0:
+            return
+        F = np.eye(4)
+        F[0, 2] = F[1, 3] = dt
+        q = self.config.accel_sigma**2
+        # Discrete white-acceleration noise, per axis [[dt^3/3, dt^2/2], [dt^2/2, dt]] * q.
+        Q = np.zeros((4, 4))
+        for i in (0, 1):
+            Q[i, i] = q * dt**3 / 3.0
+            Q[i, i + 2] = Q[i + 2, i] = q * dt**2 / 2.0
+            Q[i + 2, i + 2] = q * dt
+        self._x = F @ self._x
+        self._P = F @ self._P @ F.T + Q
+
+    def _gate_problem(self, z: np.ndarray, R: np.ndarray) -> str | None:
+        """None when fix ``z`` (m, (2,)) with covariance ``R`` (m², (2, 2)) is within the gate of the prediction."""
+        assert self._x is not None and self._P is not None
+        y = z - _H @ self._x
+        S = _H @ self._P @ _H.T + R
+        d2 = float(y @ np.linalg.solve(S, y))
+        if d2 > self.config.gate:
+            return f"fix jumped {float(np.hypot(*y)):.2f} m (Mahalanobis {math.sqrt(d2):.1f} sigma)"
+        return None
+
+    def _accept(self, now: float, z: np.ndarray, R: np.ndarray, k: float, score: float) -> TargetEstimate:
+        if self._x is None or self._P is None:
+            self._start(z, R)
+            reason = "new track"
+        else:
+            S = _H @ self._P @ _H.T + R
+            K = self._P @ _H.T @ np.linalg.inv(S)
+            self._x = self._x + K @ (z - _H @ self._x)
+            # Joseph form: stays symmetric positive definite however weak or strong the fix.
+            IKH = np.eye(4) - K @ _H
+            self._P = IKH @ self._P @ IKH.T + K @ R @ K.T
+            reason = "fix accepted"
+        self._last_fix = now
+        self._confirmed += 1
         self._rejected = 0
-        estimate = TargetEstimate(
-            position=(float(p[0]), float(p[1])),
-            stamp=now,
-            ok=True,
-            kappa=k,
-            score=min(stationary.score, mobile.score),
-        )
+        if self._confirmed < self.config.confirm:
+            return self._emit(now, TargetState.SUSPECT, f"{reason}: {self._confirmed}/{self.config.confirm} to confirm",
+                              k, score)
+        sigma = self._position_sigma()
+        if sigma > self.config.ok_sigma:
+            return self._emit(now, TargetState.PREDICTED, f"weak fix: position sigma {sigma:.2f} m", k, score)
+        return self._emit(now, TargetState.OK, "", k, score)
+
+    def _reject(self, now: float, reason: str, k: float, score: float) -> TargetEstimate:
+        self._rejected += 1
+        if self._x is not None and self._confirmed < self.config.confirm:
+            # A tentative track that the next fix contradicts was probably a false match: start over.
+            self._drop()
+            reason += " (tentative track dropped)"
+        elif self._rejected >= self.config.drop_after:
+            self._drop()
+            reason += f" ({self.config.drop_after} in a row: track dropped)"
+        state = TargetState.LOST if self._x is None else TargetState.SUSPECT
+        return self._emit(now, state, reason, k, score)
+
+    def _coast(self, now: float, reason: str) -> TargetEstimate:
+        """No fix this cycle: the track coasts on its prediction (PREDICTED) until the horizon, then it is LOST."""
+        if self._x is None:
+            return self._emit(now, TargetState.LOST, reason)
+        if self._confirmed < self.config.confirm:
+            return self._emit(now, TargetState.SUSPECT, f"{reason} (track not confirmed)")
+        return self._emit(now, TargetState.PREDICTED, reason)
+
+    def _start(self, z: np.ndarray, R: np.ndarray) -> None:
+        self._x = np.array([z[0], z[1], 0.0, 0.0])
+        self._P = np.zeros((4, 4))
+        self._P[:2, :2] = R
+        self._P[2:, 2:] = np.eye(2) * self.config.max_speed**2
+        self._confirmed = 0
+
+    def _drop(self) -> None:
+        """Forget the track (the last estimate still shows where it was)."""
+        self._x = self._P = None
+        self._confirmed = 0
+        self._rejected = 0
+
+    def _position_sigma(self) -> float:
+        """The largest standard deviation (m) of the position covariance."""
+        assert self._P is not None
+        return math.sqrt(float(np.linalg.eigvalsh(self._P[:2, :2])[-1]))
+
+    def _emit(
+        self, now: float, state: TargetState, reason: str, k: float | None = None, score: float | None = None
+    ) -> TargetEstimate:
+        if self._x is None or self._P is None:
+            held = self.last.position if self.last is not None else None
+            estimate = TargetEstimate(held, now, state, k, score, reason, last_fix_stamp=self._last_fix)
+        else:
+            P = self._P[:2, :2]
+            estimate = TargetEstimate(
+                position=(float(self._x[0]), float(self._x[1])),
+                stamp=now,
+                state=state,
+                kappa=k,
+                score=score,
+                reason=reason,
+                velocity=(float(self._x[2]), float(self._x[3])),
+                covariance=((float(P[0, 0]), float(P[0, 1])), (float(P[1, 0]), float(P[1, 1]))),
+                last_fix_stamp=self._last_fix,
+            )
         self.last = estimate
         return estimate

@@ -5,6 +5,8 @@ There is one writer per message stream; readers take the latest value, which is 
 
 from __future__ import annotations
 
+import enum
+import math
 from dataclasses import dataclass
 
 
@@ -49,17 +51,39 @@ class Bearing:
     score: float = 1.0
 
 
+class TargetState(enum.Enum):
+    """How far the tracking filter trusts its estimate (see :mod:`core.tracking`)."""
+
+    OK = "OK"  # a gated, well-conditioned fix updated the track this cycle
+    PREDICTED = "PREDICTED"  # coasting through a short loss (or a weak fix): the covariance grows
+    SUSPECT = "SUSPECT"  # this cycle's fix was rejected, or the track is not yet confirmed
+    LOST = "LOST"  # no track, or no accepted fix within the filter's horizon
+
+
 @dataclass(frozen=True, slots=True)
 class TargetEstimate:
-    """The triangulated target position (world m) with its conditioning ``kappa`` (m^2/rad^2) and source scores.
+    """The tracked target: position (world m), its state and covariance, with the last fix's conditioning.
 
-    ``ok`` is False when there is no fix this cycle (a camera lost the target, degenerate geometry, a gated outlier);
-    ``position`` then holds the last good fix (or None if there never was one) and ``reason`` says why.
+    ``state`` says how far to trust it; ``ok`` is ``state is OK``. ``position`` is the filter's mean (None when there
+    has never been a track), ``velocity`` (m/s) likewise, ``covariance`` the 2x2 position covariance (m^2, world
+    frame) as nested tuples. ``last_fix_stamp`` (s) is when a fix last updated the track (None: never). ``kappa``
+    (m^2/rad^2) and ``score`` belong to this cycle's fix, if any; ``reason`` says what happened to it.
     """
 
     position: tuple[float, float] | None
     stamp: float
-    ok: bool
+    state: TargetState = TargetState.LOST
     kappa: float | None = None
     score: float | None = None
     reason: str = ""
+    velocity: tuple[float, float] | None = None
+    covariance: tuple[tuple[float, float], tuple[float, float]] | None = None
+    last_fix_stamp: float | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.state is TargetState.OK
+
+    def fix_age(self, now: float) -> float:
+        """Seconds since a fix last updated the track at ``now`` (s); inf when none ever did."""
+        return math.inf if self.last_fix_stamp is None else now - self.last_fix_stamp
