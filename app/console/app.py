@@ -63,6 +63,19 @@ STATUS_EVERY = 2
 FIELD_EVERY = 3
 #: Obstacles are drawn as boxes this tall (m); clicks first try their tops so editing from an angle hits the cell seen.
 OBSTACLE_HEIGHT = 0.3
+#: Esc anywhere, or Space outside a text field, presses E-STOP in every tab. viser has no keyboard API, so this is a
+#: script in the console's own HTML (run once per tab through an image's onerror): it clicks the E-STOP button, so
+#: the press takes the button's own path (the gate, the latch) and nothing new is exposed to other pages.
+KEYBOARD_ESTOP_HTML = (
+    '<span style="font-size:11px;color:#667">Esc or Space: E-STOP</span>'
+    '<img src="data:," alt="" style="display:none" onerror="if (!window.__viewpointEstopKeys) {'
+    "window.__viewpointEstopKeys = true; window.addEventListener('keydown', function (e) {"
+    "var t = e.target, typing = t && (t.tagName === 'INPUT' || t.tagName === 'TEXTAREA' || t.isContentEditable);"
+    "if (e.key !== 'Escape' && !(e.code === 'Space' && !typing)) return;"
+    "var b = Array.prototype.find.call(document.querySelectorAll('button'), function (x) {"
+    "return x.textContent.trim() === 'E-STOP'; });"
+    "if (b) { e.preventDefault(); b.click(); } }, true); }\">"
+)
 #: UI actions waiting for the updater at most (callbacks beyond it are dropped: a flood cannot grow memory).
 ACTION_QUEUE = 512
 #: Event-log entries shown in the console.
@@ -188,6 +201,7 @@ class Console:
             self.session.estop(f"tab {event.client_id}")
 
         self.estop.on_click(estop)
+        gui.add_html(KEYBOARD_ESTOP_HTML, order=0.5)
         self.status = gui.add_html(status_html(None, {}), order=1)
         self.camera_folder = gui.add_folder("Camera views", order=60)
         with self.camera_folder:

@@ -258,3 +258,19 @@ def test_a_page_of_another_origin_cannot_connect(browser, tmp_path):
     finally:
         evil.shutdown()
         console.stop()
+
+
+@pytest.mark.parametrize("key", ["Escape", "Space"])
+def test_keyboard_estop_from_any_tab(browser, tmp_path, key):
+    console = _serve("ideal", tmp_path)
+    try:
+        page, _ = _open(browser, console)
+        console.runtime.submit(SetTracking(True))
+        assert wait_for(lambda: console.runtime.snapshot.tracking, 5.0)
+        page.mouse.click(700, 500)  # focus on the 3-D view, as an operator watching it would be
+        page.keyboard.press(key)
+        assert wait_for(lambda: console.session.latch.engaged, 3.0), f"{key} presses E-STOP"
+        assert wait_for(lambda: console.runtime.snapshot.estopped and not console.runtime.snapshot.tracking, 3.0)
+        page.close()
+    finally:
+        console.stop()
