@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.geometry import wrap_angle
+from core.angles import wrap_angle
 from core.grid import GOAL, GridSpec
 from core.messages import Command
 

@@ -40,11 +40,6 @@ def _as_xy(p: np.ndarray | tuple[float, float]) -> tuple[float, float]:
     return float(p[0]), float(p[1])
 
 
-def wrap_angle(a: float | np.ndarray) -> float | np.ndarray:
-    """Wrap an angle (rad) to ``[-pi, pi)``."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
 def bearing(observer: np.ndarray | tuple[float, float], target: np.ndarray | tuple[float, float]) -> float:
     """World bearing (rad) from ``observer`` to ``target`` (both world metres)."""
     ox, oy = _as_xy(observer)

@@ -29,13 +29,9 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from core.angles import wrap_angle
+
 TWO_PI = 2.0 * math.pi
-
-
-def wrap_angle(angle: float | np.ndarray) -> float | np.ndarray:
-    """Wrap an angle (rad) or an array of angles to (−π, π]."""
-    wrapped = np.pi - np.mod(np.pi - np.asarray(angle, dtype=np.float64), TWO_PI)
-    return float(wrapped) if np.ndim(wrapped) == 0 else wrapped
 
 
 def world_bearing(camera_yaw: float, heading: float) -> float:

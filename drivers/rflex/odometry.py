@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from core.angles import wrap_angle
 from core.messages import Pose2D
 from drivers.rflex.config import RflexConfig
 
@@ -56,11 +57,11 @@ class OdometryIntegrator:
         return 0 in self._last and 1 in self._last
 
     def pose(self) -> Pose2D | None:
-        """The pose including any pending half-step (yaw wrapped to [-pi, pi]), or None before both baselines."""
+        """The pose including any pending half-step (yaw wrapped to (-pi, pi]), or None before both baselines."""
         if not self.ready:
             return None
         x, y, yaw = _arc(self._x, self._y, self._yaw, self._pending.get(0, 0.0), self._pending.get(1, 0.0))
-        return Pose2D(x, y, math.remainder(yaw, math.tau))
+        return Pose2D(x, y, wrap_angle(yaw))
 
     def stats(self) -> OdometryStats:
         return OdometryStats(self._accepted, self._rejected)

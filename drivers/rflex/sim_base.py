@@ -24,6 +24,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from core.angles import wrap_angle
 from core.errors import LinkError
 from core.messages import Pose2D
 from drivers.rflex.config import ATRV_MINI, RflexConfig
@@ -156,8 +157,8 @@ class SimRflexModel:
     # --- observation (ground truth) ---
 
     def true_pose(self) -> Pose2D:
-        """World-frame pose (m, rad wrapped to [-pi, pi])."""
-        return Pose2D(self._x, self._y, math.remainder(self._yaw, math.tau))
+        """World-frame pose (m, rad wrapped to (-pi, pi])."""
+        return Pose2D(self._x, self._y, wrap_angle(self._yaw))
 
     def velocity(self) -> tuple[float, float]:
         """Actual (v m/s, omega rad/s)."""

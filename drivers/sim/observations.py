@@ -6,10 +6,10 @@ vision pipeline replaces it with rendered images and correspondence.
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
+from core.angles import wrap_angle
 from core.geometry import bearing
 from core.messages import Bearing, Pose2D
 from core.visibility import line_of_sight
@@ -29,7 +29,7 @@ class SimulatedBearings:
         if not line_of_sight(self.world.occupied, self.world.scene.grid, origin, target):
             return None
         b = bearing(origin, target) + (self.rng.normal(0.0, self.noise) if self.noise > 0 else 0.0)
-        return Bearing(name, origin, math.atan2(math.sin(b), math.cos(b)), now, 1.0)
+        return Bearing(name, origin, wrap_angle(b), now, 1.0)
 
     def step(self, robot_pose: Pose2D, now: float) -> tuple[Bearing | None, Bearing | None]:
         """This cycle's (stationary, mobile) bearings; the mobile origin is the robot's reported position."""

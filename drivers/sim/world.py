@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.angles import wrap_angle
 from core.footprint import footprint_clearance
 from core.messages import Command, Pose2D
 from core.scene import Scene
@@ -89,7 +90,7 @@ class SimWorld:
         else:
             new_yaw = yaw
             dx, dy = self.v * dt * math.cos(yaw), self.v * dt * math.sin(yaw)
-        candidate = Pose2D(self.pose.x + dx, self.pose.y + dy, math.atan2(math.sin(new_yaw), math.cos(new_yaw)))
+        candidate = Pose2D(self.pose.x + dx, self.pose.y + dy, wrap_angle(new_yaw))
         self.t += dt
         after = self.clearance(candidate)
         # Only a move into contact needs the clearance before it (moving away from a contact is allowed).

@@ -10,7 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from core.panorama import DonutGeometry, PanoramaCalibration, Unwarper, world_bearing, wrap_angle
+from core.angles import wrap_angle
+from core.panorama import DonutGeometry, PanoramaCalibration, Unwarper, world_bearing
 
 
 @settings(max_examples=200, deadline=None)
