@@ -23,7 +23,7 @@ import numpy as np
 
 from core.grid import GridSpec
 from core.messages import Bearing, TargetEstimate, TargetState
-from core.visibility import visible_from
+from core.visibility import line_of_sight
 
 
 class Aim(enum.Enum):
@@ -71,19 +71,22 @@ def hidden_ray_target(
     robot_xy: tuple[float, float],
     prior: tuple[float, float] | None,
 ) -> tuple[float, float] | None:
-    """The point of the stationary ray's free segment hidden from ``robot_xy`` (world m) that is nearest ``prior``
-    (world m; without one, the middle of the hidden points), or None when the robot sees the whole segment."""
-    points = ray_segment(grid, occupied, stationary.origin, stationary.bearing)
-    cells = grid.world_to_cells(points)
-    # Line of sight is symmetric: the cells that see the robot are the cells the robot sees.
-    hidden = points[~visible_from(occupied, grid, robot_xy)[cells[:, 1], cells[:, 0]]]
-    if not len(hidden):
+    """The point of the stationary ray's free segment hidden from the robot that is nearest ``prior`` (world m;
+    without one, the middle of the hidden points), or None when the robot sees the whole segment.
+
+    A point is hidden when the segment from ``robot_xy`` (world m) to it is blocked, or the segment from it to the
+    centre of the robot's cell is: the planner judges visibility at cell centres, and a point that the robot's cell
+    "sees" while the robot itself does not would have it report converged without seeing anyone.
+    """
+    cell_centre = tuple(grid.cell_center(*grid.world_to_cell(robot_xy)))
+    points = [(float(x), float(y)) for x, y in ray_segment(grid, occupied, stationary.origin, stationary.bearing)]
+    hidden = [p for p in points
+              if not (line_of_sight(occupied, grid, robot_xy, p) and line_of_sight(occupied, grid, p, cell_centre))]
+    if not hidden:
         return None
     if prior is None:
-        best = hidden[len(hidden) // 2]
-    else:
-        best = hidden[np.argmin(np.hypot(hidden[:, 0] - prior[0], hidden[:, 1] - prior[1]))]
-    return float(best[0]), float(best[1])
+        return hidden[len(hidden) // 2]
+    return min(hidden, key=lambda p: math.dist(p, prior))
 
 
 def plan_target(

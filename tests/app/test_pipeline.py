@@ -178,3 +178,26 @@ def _leaf_decision():
     from core.compose import Decision
 
     return Decision(Leaf.RUNNING, (float("nan"), 0.0), None, float("nan"), "")
+
+
+# ---- recovery: the stationary ray instead of a stale fix
+
+
+def test_a_person_hidden_from_the_robot_is_looked_for_along_the_stationary_ray_not_at_the_stale_fix():
+    # Visibility only: the person walks behind the crate at about 9 s. Planning for the last fix, which the robot
+    # still sees, reports converged and the robot never looks again (visible 0 % from then on).
+    from core.visibility import line_of_sight
+
+    rig = Rig()
+    rig.pipeline.submit(ChangeSettings((("ordering", Ordering.VISIBILITY_ONLY),)))
+    seen, aims = [], []
+    for _ in range(300):
+        rig.cycle()
+        robot = (rig.world.pose.x, rig.world.pose.y)
+        seen.append(line_of_sight(rig.world.occupied, rig.scene.grid, robot, rig.world.subject_position()))
+        aims.append(rig.pipeline.aim.aim.value)
+    hidden_at = seen.index(False)
+    assert 7.0 < hidden_at / 10 < 11.0 and "stationary ray" in aims[hidden_at:]
+    back = seen.index(True, hidden_at)
+    assert (back - hidden_at) / 10 < 10.0  # in sight again within 10 s
+    assert sum(seen[150:]) / len(seen[150:]) > 0.9

@@ -1,0 +1,67 @@
+"""What to plan for: the estimate, the hidden part of the stationary ray, or nothing (SEARCHING)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from core.geometry import bearing
+from core.grid import GridSpec
+from core.messages import Bearing, TargetEstimate, TargetState
+from core.recovery import Aim, hidden_ray_target, plan_target, ray_segment
+from core.visibility import line_of_sight
+
+GRID = GridSpec((30, 30), 0.2)  # 6 x 6 m
+CAMERA = (0.5, 3.0)
+WALL = np.zeros(GRID.shape, dtype=bool)
+WALL[10:20, 18] = True  # a wall x in [3.6, 3.8), y in [2.0, 4.0): hides the room's far right from the camera
+BLOCK = np.zeros(GRID.shape, dtype=bool)
+BLOCK[12:15, 17:20] = True  # x in [3.4, 4.0), y in [2.4, 3.0): hides the upper middle from a robot low right
+
+
+def ray(target, origin=CAMERA):
+    return Bearing("stationary", origin, bearing(origin, target), 0.0)
+
+
+def estimate(position, state=TargetState.PREDICTED, last_fix=0.0, stamp=0.0):
+    return TargetEstimate(position, stamp, state, last_fix_stamp=last_fix)
+
+
+def test_the_ray_segment_ends_at_the_first_obstacle():
+    points = ray_segment(GRID, WALL, CAMERA, 0.0)
+    assert points[0][0] > CAMERA[0] and 3.5 < points[-1][0] < 3.6
+    assert np.allclose(points[:, 1], 3.0)
+    assert 5.85 < ray_segment(GRID, WALL, CAMERA, math.pi / 2)[-1][1] < 6.0  # the room's edge
+
+
+def test_the_target_is_the_hidden_ray_point_nearest_the_estimate():
+    person = (3.0, 4.2)
+    robot = (4.5, 1.1)  # a cell centre: the robot and its cell see the same
+    assert not line_of_sight(BLOCK, GRID, robot, person)
+    stale = (1.9, 3.6)  # the last fix, which the robot still sees
+    assert line_of_sight(BLOCK, GRID, robot, stale)
+    target = hidden_ray_target(GRID, BLOCK, ray(person), robot, stale)
+    assert target is not None and not line_of_sight(BLOCK, GRID, robot, target)
+    on_ray = abs(math.remainder(bearing(CAMERA, target) - bearing(CAMERA, person), 2 * math.pi))
+    assert on_ray < 1e-9
+    # A robot that sees the whole ray has no hidden point to go to.
+    assert hidden_ray_target(GRID, BLOCK, ray((1.5, 1.0)), (3.0, 1.0), None) is None
+
+
+def test_only_the_stationary_camera_plans_for_the_ray_and_neither_camera_searches():
+    robot = (4.5, 1.1)  # a cell centre: the robot and its cell see the same
+    person = (3.0, 4.2)
+    est = estimate((1.9, 3.6))
+    aim = plan_target(GRID, BLOCK, est, ray(person), None, robot, horizon=3.0)
+    assert aim.aim is Aim.RAY and aim.target != est.position
+    searching = plan_target(GRID, BLOCK, est, None, None, robot, horizon=3.0)
+    assert searching.aim is Aim.SEARCHING and searching.target is None and "neither camera" in searching.reason
+
+
+def test_an_estimate_older_than_the_horizon_is_never_planned_for():
+    mobile = Bearing("mobile", (4.5, 1.0), 2.0, 5.0)
+    fresh = plan_target(GRID, BLOCK, estimate((3.0, 2.0), last_fix=3.0, stamp=5.0), None, mobile, (4.5, 1.0), 3.0)
+    assert fresh.aim is Aim.ESTIMATE and fresh.target == (3.0, 2.0)
+    stale = plan_target(GRID, BLOCK, estimate((3.0, 2.0), last_fix=1.0, stamp=5.0), None, mobile, (4.5, 1.0), 3.0)
+    assert stale.aim is Aim.SEARCHING and "no fix within 3 s" in stale.reason
