@@ -28,13 +28,13 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, replace
+from dataclasses import replace
 
 from core.errors import LinkError
 from core.messages import Command, Pose2D
-from core.rig import BaseConstants, Rig
+from core.rflex_config import ATRV_MINI, RflexConfig
+from core.rig import Rig
 from core.scene import Scene
-from drivers.rflex.config import ATRV_MINI, RflexConfig
 from drivers.rflex.driver import RflexRobot
 from drivers.rflex.sim_base import FaultConfig, SimRflexBase
 from drivers.robot import Robot, RobotStatus
@@ -45,11 +45,6 @@ ROBOT_KINDS = ("sim", "sim-rflex")
 
 #: How long ``make_robot("sim-rflex")`` waits for the driver's link and first odometry (s).
 STARTUP_TIMEOUT_S = 3.0
-
-
-def rflex_config(constants: BaseConstants, base: RflexConfig = ATRV_MINI) -> RflexConfig:
-    """The driver's config from a rig's constants; fields a rig does not set keep ``base``'s values."""
-    return replace(base, **asdict(constants))
 
 
 def sim_config(scene: Scene, base: RflexConfig = ATRV_MINI) -> RflexConfig:
@@ -73,7 +68,7 @@ def robot_from_rig(rig: Rig, *, initial_pose: Pose2D | None = None, **options) -
     if initial_pose is None:
         r = rig.scene.robot
         initial_pose = Pose2D(r.start[0], r.start[1], r.yaw)
-    return RflexRobot(rig.port, rflex_config(rig.robot), initial_pose=initial_pose, **options)
+    return RflexRobot(rig.port, rig.robot, initial_pose=initial_pose, **options)
 
 
 class WorldContact:

@@ -19,130 +19,31 @@ torque) are named so (``*_ticks``, ``*_torque``). Schema (every key below is req
 
 Any problem raises ``RigError`` with one line ``PATH: FIELD: what is wrong`` (a broken scene file raises the
 scene's own ``SceneError``, which names that file). That includes constants that cannot fit the rFLEX frame fields
-they are sent in (:func:`wire_misfit`), so a rig that loads never crashes the driver. The loader is pure: it opens
-no port and no camera; the conversion of :class:`BaseConstants` to the driver's ``RflexConfig`` happens in
-``app.robots``.
+they are sent in (:func:`core.rflex_config.wire_misfit`), so a rig that loads never crashes the driver. The
+``[robot]`` table becomes the driver's :class:`~core.rflex_config.RflexConfig` itself; its fields a rig does not
+set (odometry plausibility bounds, DIO and sonar timing, bumper layout) keep the ATRV-Mini defaults. The loader is
+pure: it opens no port and no camera.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Protocol
 
 from core.errors import RigError
 from core.panorama import DonutGeometry, PanoramaCalibration
+from core.rflex_config import ConstantError, RflexConfig
 from core.scene import CameraSpec, Scene, load_scene, resolve_scene_path
 from core.toml_fields import Table, describe, parse_toml, read_toml
 
 #: The only rate the rFLEX speaks (fact sheet §1).
 RFLEX_BAUD = 115200
 
-# The sizes of the rFLEX frame fields the robot constants are sent in or bound. core may not import drivers, so they
-# are stated here; tests/drivers/test_rflex_rig_bounds.py checks that drivers/rflex/protocol.py's encoders fit
-# exactly these, so the two cannot drift apart.
-#: MOT_AXIS_SET_DIR's velocity magnitude, acceleration and torque: 4-byte unsigned (fact sheet §4.3).
-AXIS_FIELD_MAX = 2**32 - 1
-#: MOT_SYSTEM_REPORT_REQ's period: 4-byte unsigned (§4.4).
-ODOMETRY_PERIOD_MAX = 2**32 - 1
-#: SONAR_REPORT's range: 2-byte unsigned (§4.5); a clamp above it is never reached.
-SONAR_RANGE_MAX = 2**16 - 1
-#: SONAR_REPORT's id is one byte, 16 x bank + transducer (§4.5): at most 16 banks.
-SONAR_BANKS_MAX = 16
-#: Below one tick per metre (radian) the odometry cannot resolve a metre and slow commands round to zero.
-TICKS_MIN = 1.0
-
-
-class WireConstants(Protocol):
-    """The constants that reach the wire, by the names both :class:`BaseConstants` and the driver's
-    ``RflexConfig`` give them."""
-
-    ticks_per_m: float
-    ticks_per_rad: float
-    trans_acc_mps2: float
-    rot_acc_ticks: int
-    trans_torque: int
-    rot_torque: int
-    stop_trans_acc_mps2: float
-    stop_rot_acc_rps2: float
-    max_v_mps: float
-    max_omega_rps: float
-    sonar_max_raw: int
-    sonar_banks: tuple[int, ...]
-    odometry_period_us: int
-
-
-def wire_misfit(c: WireConstants) -> tuple[str, str] | None:
-    """The first constant that cannot fit its frame field, as (attribute name, one-line reason); None if all fit.
-
-    An SI rate goes out as round(rate x ticks) in a 32-bit AXIS_SET_DIR field (§4.3); the ticks are blamed when
-    even one unit per second would not fit, the rate otherwise. The driver's ``RflexConfig`` refuses the same.
-    """
-    for name in ("ticks_per_m", "ticks_per_rad"):
-        ticks = getattr(c, name)
-        if not (math.isfinite(ticks) and ticks >= TICKS_MIN):
-            return name, f"must be a finite number >= {TICKS_MIN:g} tick, got {ticks:g}"
-    scaled = (("max_v_mps", "ticks_per_m", "velocity", "ticks/s"),
-              ("trans_acc_mps2", "ticks_per_m", "acceleration", "ticks/s^2"),
-              ("stop_trans_acc_mps2", "ticks_per_m", "acceleration", "ticks/s^2"),
-              ("max_omega_rps", "ticks_per_rad", "velocity", "ticks/s"),
-              ("stop_rot_acc_rps2", "ticks_per_rad", "acceleration", "ticks/s^2"))
-    for name, ticks_name, field, unit in scaled:
-        rate, ticks = getattr(c, name), getattr(c, ticks_name)
-        # round() would give 2**32 from AXIS_FIELD_MAX + 0.5 on (half to even); compared as floats, inf included.
-        if not rate * ticks < AXIS_FIELD_MAX + 0.5:
-            blame = ticks_name if ticks > AXIS_FIELD_MAX else name
-            return blame, (f"{rate:g} x {ticks:g} ({ticks_name}) = {rate * ticks:.4g} {unit} does not "
-                           f"fit the 32-bit {field} field of MOT_AXIS_SET_DIR (at most {AXIS_FIELD_MAX}, §4.3)")
-    for name in ("rot_acc_ticks", "trans_torque", "rot_torque"):
-        if getattr(c, name) > AXIS_FIELD_MAX:
-            return name, (f"must fit the 32-bit field of MOT_AXIS_SET_DIR (at most {AXIS_FIELD_MAX}), "
-                          f"got {getattr(c, name)}")
-    if c.odometry_period_us > ODOMETRY_PERIOD_MAX:
-        return "odometry_period_us", (f"must fit the 32-bit period of MOT_SYSTEM_REPORT_REQ (at most "
-                                      f"{ODOMETRY_PERIOD_MAX} µs, §4.4), got {c.odometry_period_us}")
-    if c.sonar_max_raw > SONAR_RANGE_MAX:
-        return "sonar_max_raw", (f"must fit the 16-bit range of SONAR_REPORT (at most {SONAR_RANGE_MAX}, §4.5), "
-                                 f"got {c.sonar_max_raw}")
-    if len(c.sonar_banks) > SONAR_BANKS_MAX:
-        return "sonar_banks", (f"at most {SONAR_BANKS_MAX} banks: a sonar id is one byte, 16 x bank + transducer "
-                               f"(§4.5), got {len(c.sonar_banks)}")
-    return None
-
 
 class _Table(Table):
     """A rig table: problems are one-line RigErrors naming the file and the field."""
 
     error = RigError
-
-
-@dataclass(frozen=True, slots=True)
-class BaseConstants:
-    """An rFLEX robot's constants, named as the fields of ``drivers.rflex.config.RflexConfig`` they set.
-
-    Ticks per metre / radian; accelerations m/s^2 (``rot_acc_ticks`` in ticks/s^2, as the fact sheet gives it);
-    torques in controller units (unknown, §4.3); limits m/s and rad/s; footprint m; sonar raw units per metre and
-    transducers per bank; battery offset V; odometry period µs.
-    """
-
-    ticks_per_m: float
-    ticks_per_rad: float
-    trans_acc_mps2: float
-    rot_acc_ticks: int
-    trans_torque: int
-    rot_torque: int
-    stop_trans_acc_mps2: float
-    stop_rot_acc_rps2: float
-    max_v_mps: float
-    max_omega_rps: float
-    length_m: float
-    width_m: float
-    sonar_raw_per_m: float
-    sonar_max_raw: int
-    sonar_banks: tuple[int, ...]
-    power_offset_v: float
-    odometry_period_us: int
 
 
 @dataclass(frozen=True, slots=True)
@@ -168,7 +69,7 @@ class Rig:
     source: Path
     port: str
     baud: int
-    robot: BaseConstants
+    robot: RflexConfig
     stationary: CameraRig
     mobile: CameraRig
     scene_path: Path
@@ -253,12 +154,12 @@ def _scene_path(top: _Table, folder: Path) -> Path:
     return resolve_scene_path(str(value))
 
 
-#: The [robot] keys whose names differ from the BaseConstants attributes they set.
+#: The [robot] keys whose names differ from the RflexConfig fields they set (the file says the unit).
 _ROBOT_KEYS = {"stop_rot_acc_rps2": "stop_rot_acc_radps2", "max_v_mps": "max_speed_mps",
-               "max_omega_rps": "max_turn_rate_radps"}
+               "max_omega_rps": "max_turn_rate_radps", "length_m": "footprint_m", "width_m": "footprint_m"}
 
 
-def _parse_robot(t: _Table) -> BaseConstants:
+def _parse_robot(t: _Table) -> RflexConfig:
     length, width = t.numbers("footprint_m", 2)
     if min(length, width) <= 0:
         t.fail("footprint_m", f"both sides must be > 0, got {[length, width]}")
@@ -268,29 +169,28 @@ def _parse_robot(t: _Table) -> BaseConstants:
     counts = t.vector("sonar_banks", banks, len(banks), integer=True)
     if any(not 0 < n <= 16 for n in counts):
         t.fail("sonar_banks", f"each bank holds 1..16 transducers (ids 16 x bank + n), got {list(counts)}")
-    constants = BaseConstants(
-        ticks_per_m=t.number("ticks_per_m", positive=True),
-        ticks_per_rad=t.number("ticks_per_rad", positive=True),
-        trans_acc_mps2=t.number("trans_acc_mps2", positive=True),
-        rot_acc_ticks=_positive_int(t, "rot_acc_ticks"),
-        trans_torque=_positive_int(t, "trans_torque"),
-        rot_torque=_positive_int(t, "rot_torque"),
-        stop_trans_acc_mps2=t.number("stop_trans_acc_mps2", positive=True),
-        stop_rot_acc_rps2=t.number("stop_rot_acc_radps2", positive=True),
-        max_v_mps=t.number("max_speed_mps", positive=True),
-        max_omega_rps=t.number("max_turn_rate_radps", positive=True),
-        length_m=length,
-        width_m=width,
-        sonar_raw_per_m=t.number("sonar_raw_per_m", positive=True),
-        sonar_max_raw=_positive_int(t, "sonar_max_raw"),
-        sonar_banks=counts,
-        power_offset_v=t.number("power_offset_v", minimum=0.0),
-        odometry_period_us=_positive_int(t, "odometry_period_us"),
-    )
-    misfit = wire_misfit(constants)
-    if misfit is not None:
-        name, reason = misfit
-        t.fail(_ROBOT_KEYS.get(name, name), reason)
+    try:
+        constants = RflexConfig(
+            ticks_per_m=t.number("ticks_per_m", positive=True),
+            ticks_per_rad=t.number("ticks_per_rad", positive=True),
+            trans_acc_mps2=t.number("trans_acc_mps2", positive=True),
+            rot_acc_ticks=_positive_int(t, "rot_acc_ticks"),
+            trans_torque=_positive_int(t, "trans_torque"),
+            rot_torque=_positive_int(t, "rot_torque"),
+            stop_trans_acc_mps2=t.number("stop_trans_acc_mps2", positive=True),
+            stop_rot_acc_rps2=t.number("stop_rot_acc_radps2", positive=True),
+            max_v_mps=t.number("max_speed_mps", positive=True),
+            max_omega_rps=t.number("max_turn_rate_radps", positive=True),
+            length_m=length,
+            width_m=width,
+            sonar_raw_per_m=t.number("sonar_raw_per_m", positive=True),
+            sonar_max_raw=_positive_int(t, "sonar_max_raw"),
+            sonar_banks=counts,
+            power_offset_v=t.number("power_offset_v", minimum=0.0),
+            odometry_period_us=_positive_int(t, "odometry_period_us"),
+        )
+    except ConstantError as exc:  # a constant that does not fit its frame field (wire_misfit)
+        t.fail(_ROBOT_KEYS.get(exc.name, exc.name), exc.reason)
     t.finish()
     return constants
 

@@ -34,6 +34,7 @@ from core.limits import (
     SUBJECT_LIMITS,
     apply_settings,
 )
+from core.rflex_config import ATRV_MINI
 from core.toml_fields import Table, parse_toml, read_toml
 from core.toml_fields import describe as _describe
 
@@ -90,17 +91,20 @@ class CameraSpec:
 class RobotSpec:
     """The mobile base and its camera. Footprint is (length along heading, width) in metres.
 
+    The footprint and acceleration default to the ATRV-Mini's (``core.rflex_config.ATRV_MINI``); the speed limits are
+    the planner's, below the base's own clamps.
+
     The configuration space inflates obstacles by the footprint's circumscribed radius plus ``inflation``, so the
     robot may turn in place anywhere in free space.
     """
 
     start: tuple[float, float]
     yaw: float = 0.0
-    footprint: tuple[float, float] = (0.63, 0.54)
+    footprint: tuple[float, float] = (ATRV_MINI.length_m, ATRV_MINI.width_m)
     inflation: float = 0.05
     max_speed: float = 0.6
     max_turn_rate: float = 1.2
-    max_accel: float = 0.7
+    max_accel: float = ATRV_MINI.trans_acc_mps2
     max_turn_accel: float = 1.55
     camera_height: float = 1.0
 

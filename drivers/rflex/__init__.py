@@ -4,7 +4,8 @@
   linear time, at most one maximal frame buffered).
 - :mod:`~drivers.rflex.protocol`: ports, opcodes, packets and command builders.
 - :mod:`~drivers.rflex.odometry`: host-side integration of the cumulative counters.
-- :mod:`~drivers.rflex.config`: robot constants (ATRV-Mini by default).
+- :class:`~core.rflex_config.RflexConfig`: the robot's constants (ATRV-Mini by default), defined in core so a rig
+  file parses straight into it; re-exported here.
 - :mod:`~drivers.rflex.driver`: ``RflexRobot``, the :class:`drivers.robot.Robot` over pyserial: refuses bad
   commands, latches bumper contacts, one driver per port.
 - :mod:`~drivers.rflex.portlock`: the exclusive, holder-naming lock on a serial port.
@@ -12,7 +13,7 @@
   (line faults, silence, unplug, a bumper contact).
 """
 
-from drivers.rflex.config import ATRV_MINI, RflexConfig
+from core.rflex_config import ATRV_MINI, RflexConfig
 from drivers.rflex.driver import RflexRobot, RflexStats
 from drivers.rflex.sim_base import FaultConfig, SimRflexBase, SimRflexModel
 

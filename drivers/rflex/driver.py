@@ -24,7 +24,7 @@ import serial
 
 from core.errors import LinkError
 from core.messages import Command, Pose2D
-from drivers.rflex.config import ATRV_MINI, RflexConfig
+from core.rflex_config import ATRV_MINI, RflexConfig
 from drivers.rflex.framing import Family, Frame, FrameDecoder
 from drivers.rflex.odometry import OdometryIntegrator
 from drivers.rflex.portlock import PortLock

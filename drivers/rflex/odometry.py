@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 from core.angles import wrap_angle
 from core.messages import Pose2D
-from drivers.rflex.config import RflexConfig
+from core.rflex_config import RflexConfig
 
 _SLACK_S = 0.05  # a step may cover this much more time than it is credited with (report jitter)
 

@@ -11,7 +11,7 @@ import struct
 from dataclasses import dataclass
 from enum import IntEnum
 
-from drivers.rflex.config import RflexConfig
+from core.rflex_config import RflexConfig
 from drivers.rflex.framing import Frame, encode
 
 

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from core.angles import wrap_angle
 from core.errors import LinkError
 from core.messages import Pose2D
-from drivers.rflex.config import ATRV_MINI, RflexConfig
+from core.rflex_config import ATRV_MINI, RflexConfig
 from drivers.rflex.framing import Frame, FrameDecoder
 from drivers.rflex.protocol import (
     SONAR_ON,

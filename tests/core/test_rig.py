@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from core.errors import RigError, SceneError
+from core.rflex_config import ATRV_MINI
 from core.rig import load_rig, parse_rig
 from core.scene import SCENES_DIR
 
@@ -84,7 +85,8 @@ BAD = [
     ("source as list", r'^source = "/dev/video0"', 'source = ["/dev/video0"]', "cameras.stationary.source"),
     ("negative index", r'^source = "/dev/video0"', "source = -1", "cameras.stationary.source"),
     ("missing position", r"^position_m = .*$", "", "cameras.stationary.position_m"),
-    ("mobile has a pose", r'^source = "/dev/video1"', 'source = "/dev/video1"\nyaw_rad = 0.0', "cameras.mobile.yaw_rad"),
+    ("mobile has a pose", r'^source = "/dev/video1"', 'source = "/dev/video1"\nyaw_rad = 0.0',
+     "cameras.mobile.yaw_rad"),
     ("camera outside the map", r"^position_m = .*$", "position_m = [9.0, 0.9]", "cameras.stationary.position_m"),
     ("camera in an obstacle", r"^position_m = .*$", "position_m = [3.8, 1.95]", "cameras.stationary.position_m"),
     ("bad direction", r"^direction = 1", "direction = 0", "cameras.stationary.calibration.direction"),
@@ -167,3 +169,15 @@ def test_constants_at_the_field_limits_load(tmp_path: Path) -> None:
     rig = parse_rig(text, source=SHIPPED_RIG)
     assert (rig.robot.ticks_per_m, rig.robot.max_v_mps, rig.robot.odometry_period_us) == (4294967295.0, 1.0,
                                                                                           4294967295)
+
+
+def test_a_rig_parses_into_the_drivers_constants_and_the_shipped_one_is_the_atrv_mini() -> None:
+    """One shape of the robot's constants: the rig's [robot] table is an RflexConfig, and what a rig does not set
+    (DIO timing, bumper layout, odometry bounds) keeps the ATRV-Mini defaults the shipped rig states in full."""
+    assert load_rig(SHIPPED_RIG).robot == ATRV_MINI
+
+
+def test_a_constant_that_misses_its_frame_field_names_the_rig_key() -> None:
+    text = re.sub(r"^max_speed_mps = .*$", "max_speed_mps = 1e9", SHIPPED_RIG.read_text(), flags=re.MULTILINE)
+    with pytest.raises(RigError, match=rf"^{re.escape(str(SHIPPED_RIG))}: robot\.max_speed_mps: .*32-bit velocity"):
+        parse_rig(text, source=SHIPPED_RIG)

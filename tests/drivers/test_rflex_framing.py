@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from drivers.rflex.config import ATRV_MINI
+from core.rflex_config import ATRV_MINI
 from drivers.rflex.framing import MAX_FRAME_WIRE, START, VALID_PORTS, Family, Frame, FrameDecoder, checksum, encode
 from drivers.rflex.protocol import brake, odometry, set_defaults, sonar, status_request
 

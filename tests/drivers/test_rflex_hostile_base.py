@@ -14,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from core.messages import Command
-from drivers.rflex.config import ATRV_MINI
+from core.rflex_config import ATRV_MINI
 from drivers.rflex.driver import RflexRobot
 from drivers.rflex.framing import MAX_FRAME_WIRE, START, Frame, FrameDecoder, encode
 from drivers.rflex.protocol import AxisVelocity, DioReport, MotionReport, MotOp, Port, SystemStatus

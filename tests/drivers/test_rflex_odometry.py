@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from core.messages import Pose2D
-from drivers.rflex.config import ATRV_MINI
+from core.rflex_config import ATRV_MINI
 from drivers.rflex.odometry import OdometryIntegrator, counter_delta
 from drivers.rflex.protocol import to_int32
 

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from drivers.rflex.config import ATRV_MINI, RflexConfig
+from core.rflex_config import ATRV_MINI, RflexConfig
 from drivers.rflex.framing import Frame, FrameDecoder, encode
 from drivers.rflex.protocol import (
     Axis,

@@ -15,7 +15,7 @@ import serial
 
 from core.errors import LinkError
 from core.messages import Command, Pose2D
-from drivers.rflex.config import ATRV_MINI
+from core.rflex_config import ATRV_MINI
 from drivers.rflex.driver import RflexRobot
 from drivers.rflex.framing import Frame
 from drivers.rflex.protocol import DioOp, Port, brake, dio, odometry, velocity_commands

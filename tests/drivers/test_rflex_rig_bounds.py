@@ -1,5 +1,5 @@
-"""core/rig.py states the rFLEX field sizes it checks rig constants against (core may not import drivers): they must
-be exactly what drivers/rflex/protocol.py's encoders fit, and a rig at the limits must really encode."""
+"""core/rflex_config.py states the rFLEX field sizes it checks robot constants against (core may not import drivers):
+they must be exactly what drivers/rflex/protocol.py's encoders fit, and a rig at the limits must really encode."""
 
 from __future__ import annotations
 
@@ -11,19 +11,18 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from app.robots import rflex_config
 from core.errors import RigError
-from core.rig import (
+from core.rflex_config import (
+    ATRV_MINI,
     AXIS_FIELD_MAX,
     ODOMETRY_PERIOD_MAX,
     SONAR_BANKS_MAX,
     SONAR_RANGE_MAX,
-    load_rig,
-    parse_rig,
+    RflexConfig,
     wire_misfit,
 )
+from core.rig import load_rig, parse_rig
 from core.scene import SCENES_DIR
-from drivers.rflex.config import ATRV_MINI, RflexConfig
 from drivers.rflex.framing import FrameDecoder
 from drivers.rflex.protocol import (
     AxisVelocity,
@@ -96,7 +95,7 @@ def test_one_step_past_any_limit_is_refused_by_the_driver_config_too(change: dic
 
 
 def test_the_shipped_rig_becomes_a_driver_config() -> None:
-    assert wire_misfit(rflex_config(load_rig(SHIPPED_RIG).robot)) is None
+    assert wire_misfit(load_rig(SHIPPED_RIG).robot) is None
 
 
 ROBOT_NUMBERS = ["ticks_per_m", "ticks_per_rad", "trans_acc_mps2", "rot_acc_ticks", "trans_torque", "rot_torque",
@@ -127,7 +126,7 @@ def test_a_rig_that_loads_never_crashes_the_driver(edits: dict) -> None:
         message = str(exc)
         assert "\n" not in message and message.startswith(f"{SHIPPED_RIG}: robot."), message
         return
-    config = rflex_config(rig.robot)
+    config = rig.robot
     frames = [*startup_sequence(config), *velocity_commands(config.max_v_mps, config.max_omega_rps, config),
               *velocity_commands(-config.max_v_mps, -config.max_omega_rps, config), *stop_commands(config),
               *shutdown_sequence(config)]

@@ -8,7 +8,7 @@ import math
 import pytest
 
 from core.messages import Pose2D
-from drivers.rflex.config import ATRV_MINI
+from core.rflex_config import ATRV_MINI
 from drivers.rflex.framing import FrameDecoder
 from drivers.rflex.odometry import OdometryIntegrator
 from drivers.rflex.protocol import (
