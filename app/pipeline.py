@@ -20,6 +20,7 @@ change (old -> new), refused command, link loss and fault goes to ``events`` (an
 
 from __future__ import annotations
 
+import enum
 import math
 import queue
 import time
@@ -370,6 +371,44 @@ class Pipeline:
             aim=self.aim,
         )
         return output
+
+
+class Stillness(enum.Enum):
+    """Why the robot stands still, for the operator."""
+
+    ESTOPPED = "E-stopped"
+    NOT_TRACKING = "not tracking"
+    SEARCHING = "no target: searching"
+    NO_GOAL = "no reachable goal"
+    CONVERGED = "converged"
+    SAFETY = "blocked by the safety layer"
+
+
+_NO_GOAL = {Leaf.BLOCKED, Leaf.DOMINANT_BLOCKED, Leaf.SUBORDINATE_BLOCKED}
+_CONVERGED = {Leaf.CONVERGED, Leaf.BOTH_CONVERGED}
+
+
+def why_still(snap: Snapshot) -> Stillness | None:
+    """Why the robot of ``snap`` does not move, or None when it is commanded to.
+
+    A moving leaf (or teleop) whose command is zero was stopped by the limits or a refusal: the safety layer.
+    """
+    if snap.estopped:
+        return Stillness.ESTOPPED
+    if snap.command.v != 0.0 or snap.command.omega != 0.0:
+        return None
+    if snap.teleop:
+        return Stillness.SAFETY
+    if not snap.tracking:
+        return Stillness.NOT_TRACKING
+    leaf = snap.decision.leaf if snap.decision is not None else Leaf.NO_TARGET
+    if leaf is Leaf.NO_TARGET:
+        return Stillness.SEARCHING
+    if leaf in _NO_GOAL:
+        return Stillness.NO_GOAL
+    if leaf in _CONVERGED:
+        return Stillness.CONVERGED
+    return Stillness.SAFETY
 
 
 def _hold(leaf: Leaf) -> Decision:

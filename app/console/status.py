@@ -5,7 +5,7 @@ from __future__ import annotations
 import html
 import math
 
-from app.pipeline import Snapshot
+from app.pipeline import Snapshot, why_still
 from app.runtime import LoopStats
 
 
@@ -14,6 +14,9 @@ def _badge(text: str, background: str, colour: str = "#fff") -> str:
         f'<span style="background:{background};color:{colour};border-radius:4px;padding:1px 7px;'
         f'font-weight:600;margin-right:4px">{html.escape(text)}</span>'
     )
+
+
+_STATE_COLOURS = {"OK": "#2e7d32", "PREDICTED": "#f9a825", "SUSPECT": "#ef6c00", "LOST": "#c62828"}
 
 
 def _row(label: str, value: str) -> str:
@@ -52,11 +55,13 @@ def status_html(
     est = snap.estimate
     if est is None or est.position is None:
         target = _badge("NO FIX", "#9e9e9e") + html.escape(est.reason if est is not None else "no estimate yet")
-    elif est.ok:
-        k = f"κ {est.kappa:.3g}" if est.kappa is not None else ""
-        target = _badge("OK", "#2e7d32") + f"({est.position[0]:.2f}, {est.position[1]:.2f}) m {k}"
     else:
-        target = _badge("LOST", "#c62828") + html.escape(est.reason)
+        k = f" κ {est.kappa:.3g}" if est.kappa is not None else ""
+        target = (_badge(est.state.value, _STATE_COLOURS[est.state.value]) +
+                  f"({est.position[0]:.2f}, {est.position[1]:.2f}) m{k} · last fix {est.fix_age(snap.stamp):.1f} s ago")
+        target += "" if est.ok else " · " + html.escape(est.reason)
+    if snap.aim is not None and snap.aim.reason:
+        target += f'<br><span style="color:#667">{html.escape(snap.aim.reason)}</span>'
     if snap.truth_subject is not None and est is not None and est.ok and est.position is not None:
         err = math.dist(est.position, snap.truth_subject)
         target += f' <span style="color:#667">· error {err * 100:.1f} cm</span>'
@@ -81,7 +86,9 @@ def status_html(
         f"{s.name} {s.hz:.1f}/{s.target_hz:g} Hz p95 {s.p95_ms:.1f} ms" + (f" ⚠{s.errors}" if s.errors else "")
         for s in stats.values()
     )
+    still = why_still(snap)
     rows = [
+        _row("still", html.escape(still.value) if still is not None else "moving"),
         _row("decision", f"<code>{html.escape(leaf)}</code> under <b>{html.escape(snap.settings.ordering.symbol)}</b>"),
         _row("potential", planned),
         _row("target", target),

@@ -201,3 +201,19 @@ def test_a_person_hidden_from_the_robot_is_looked_for_along_the_stationary_ray_n
     back = seen.index(True, hidden_at)
     assert (back - hidden_at) / 10 < 10.0  # in sight again within 10 s
     assert sum(seen[150:]) / len(seen[150:]) > 0.9
+
+
+def test_the_snapshot_says_why_the_robot_is_still():
+    from app.pipeline import Stillness, why_still
+
+    rig = Rig()
+    rig.pipeline.control(0.0, 0.1)
+    assert why_still(rig.pipeline.snapshot) is Stillness.SEARCHING  # tracking, nothing sensed yet
+    rig.run(2.0)
+    assert why_still(rig.pipeline.snapshot) is None  # driving to its first vantage point
+    rig.pipeline.submit(SetTracking(False))
+    rig.run(1.0)
+    assert why_still(rig.pipeline.snapshot) is Stillness.NOT_TRACKING
+    rig.pipeline.submit(EStop())
+    rig.cycle()
+    assert why_still(rig.pipeline.snapshot) is Stillness.ESTOPPED
