@@ -29,6 +29,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import replace
+from typing import Literal, get_args
 
 from core.errors import LinkError
 from core.messages import Command, Pose2D
@@ -41,7 +42,9 @@ from drivers.robot import Robot, RobotStatus
 from drivers.sim.robot import SimRobot
 from drivers.sim.world import SimWorld
 
-ROBOT_KINDS = ("sim", "sim-rflex")
+#: The robot kinds, as ``--robot`` spells them.
+RobotKind = Literal["sim", "sim-rflex"]
+ROBOT_KINDS: tuple[RobotKind, ...] = get_args(RobotKind)
 
 #: How long ``make_robot("sim-rflex")`` waits for the driver's link and first odometry (s).
 STARTUP_TIMEOUT_S = 3.0
@@ -184,8 +187,7 @@ class SimRflexRobot:
 
 def make_world(kind: str, scene: Scene) -> SimWorld:
     """The simulated world for robot ``kind``: a :class:`SimRflexWorld` for ``"sim-rflex"``, else a SimWorld."""
-    _check_kind(kind)
-    return SimRflexWorld(scene) if kind == "sim-rflex" else SimWorld(scene)
+    return SimRflexWorld(scene) if _check_kind(kind) == "sim-rflex" else SimWorld(scene)
 
 
 def make_robot(kind: str, world: SimWorld, *, seed: int, faults: FaultConfig | None = None,
@@ -198,8 +200,7 @@ def make_robot(kind: str, world: SimWorld, *, seed: int, faults: FaultConfig | N
     odometry is in the world frame. Returns once the link is up and both axes have reported. ``driver_options`` go
     to :class:`RflexRobot`. Raises :class:`LinkError` if the link does not come up within ``STARTUP_TIMEOUT_S``.
     """
-    _check_kind(kind)
-    if kind == "sim":
+    if _check_kind(kind) == "sim":
         sim = SimRobot(world)
         return sim, sim.close
     if not isinstance(world, SimRflexWorld):
@@ -252,14 +253,16 @@ class RealTimePacer:
 
 def pacer(kind: str) -> Callable[[float], None]:
     """What the headless loop calls with its simulated time at each physics step: real time for ``"sim-rflex"``."""
-    _check_kind(kind)
-    return RealTimePacer() if kind == "sim-rflex" else _no_pacing
+    return RealTimePacer() if _check_kind(kind) == "sim-rflex" else _no_pacing
 
 
 def _no_pacing(now: float) -> None:
     """The simulated robot runs on the simulated clock alone: as fast as the loop goes."""
 
 
-def _check_kind(kind: str) -> None:
-    if kind not in ROBOT_KINDS:
-        raise ValueError(f"unknown robot {kind!r} (one of: {', '.join(ROBOT_KINDS)})")
+def _check_kind(kind: str) -> RobotKind:
+    """``kind`` as a :data:`RobotKind`, or a ValueError naming the kinds."""
+    for known in ROBOT_KINDS:
+        if kind == known:
+            return known
+    raise ValueError(f"unknown robot {kind!r} (one of: {', '.join(ROBOT_KINDS)})")

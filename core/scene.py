@@ -170,13 +170,27 @@ class Scene:
     description: str = ""
     cleared_cells: tuple[tuple[int, int], ...] = ()
     source: Path | None = None
+    # The rasterised map, made on first use. A frozen scene never changes, so one per instance is always current;
+    # ``replace`` makes a new instance, which starts without one. Not a constructor argument, not compared.
+    _ids: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
 
     def obstacle_ids(self) -> np.ndarray:
-        """int16 (ny, nx): index + 1 of the last obstacle covering each cell, 0 where free."""
-        return rasterize(self.grid, self.obstacles, self.cleared_cells)
+        """int16 (ny, nx), read-only: index + 1 of the last obstacle covering each cell, 0 where free.
+
+        Rasterised once per scene; two threads asking at once may both rasterise, and get equal arrays.
+        """
+        ids = self._ids
+        if ids is None:
+            ids = rasterize(self.grid, self.obstacles, self.cleared_cells)
+            ids.flags.writeable = False  # shared by every caller: nobody may edit it in place
+            object.__setattr__(self, "_ids", ids)  # the cache is the one field a frozen scene sets after __init__
+        return ids
 
     def obstacle_mask(self) -> np.ndarray:
-        """bool (ny, nx): cells occupied by an obstacle (a cell counts when any part of it is covered)."""
+        """bool (ny, nx): cells occupied by an obstacle (a cell counts when any part of it is covered).
+
+        A new array each call (callers edit their copy of the map), from the cached ``obstacle_ids``.
+        """
         return self.obstacle_ids() > 0
 
     def cspace_mask(self, obstacles: np.ndarray | None = None) -> np.ndarray:

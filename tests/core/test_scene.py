@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import subprocess
 import sys
@@ -11,6 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import core.scene as scene_module
 from core.errors import SceneError, SettingsError
 from core.grid import GridSpec, inflate, inflation_reach
 from core.limits import PLANNER_LIMITS
@@ -270,3 +272,25 @@ def test_a_radius_beyond_the_map_marks_everything_without_a_kernel():
 def test_inflation_reach_refuses_unusable_sizes(radius, resolution):
     with pytest.raises(ValueError, match="inflation needs a finite radius"):
         inflation_reach(radius, resolution)
+
+
+def test_the_map_is_rasterised_once_per_scene_and_shared_read_only(monkeypatch: pytest.MonkeyPatch) -> None:
+    scene = load_scene("office")
+    calls = []
+    monkeypatch.setattr(scene_module, "rasterize", lambda *args: calls.append(args) or rasterize(*args))
+    fresh = dataclasses.replace(scene)  # a new instance: no cache yet
+    masks = [fresh.obstacle_mask() for _ in range(3)]
+    assert len(calls) == 1 and fresh.obstacle_ids() is fresh.obstacle_ids()
+    assert not fresh.obstacle_ids().flags.writeable
+    with pytest.raises(ValueError, match="read-only"):
+        fresh.obstacle_ids()[0, 0] = 1
+    masks[0][0, 0] = not masks[0][0, 0]  # each caller's mask is its own to edit
+    assert np.array_equal(masks[1], masks[2]) and not np.array_equal(masks[0], masks[1])
+
+
+def test_a_changed_scene_rasterises_its_own_map() -> None:
+    scene = load_scene("paper_room")
+    scene.obstacle_mask()
+    emptied = dataclasses.replace(scene, obstacles=())
+    assert scene.obstacle_mask().any() and not emptied.obstacle_mask().any()
+    assert emptied == dataclasses.replace(scene, obstacles=())  # the cache takes no part in equality
