@@ -12,9 +12,13 @@ import sys
 
 import pytest
 
+from support import control_cycles
+
 from app.headless import run_headless
 from core.scene import load_scene
 
+#: Simulated seconds of each scene's run.
+DURATION_S = 120.0
 TIMING_KEYS = {"mean_cycle_ms", "p95_cycle_ms", "mean_plan_ms"}
 REQUIRED_KEYS = {
     "duration_s", "cycles", "collisions", "min_clearance_m", "visible_fraction", "mean_kappa",
@@ -28,7 +32,7 @@ def runs():
 
     def get(name: str) -> dict:
         if name not in cache:
-            cache[name] = run_headless(load_scene(name), duration=120.0, seed=0, progress=False, observations="ideal")
+            cache[name] = run_headless(load_scene(name), duration=DURATION_S, seed=0, progress=False, observations="ideal")
         return cache[name]
 
     return get
@@ -44,7 +48,7 @@ def test_scene_meets_the_criteria(runs, name):
     assert s["visible_fraction"] >= 0.95
     assert s["final_kappa_percentile"] <= 0.10
     assert s["distance_m"] > 1.0, "the scene must make the robot move"
-    assert s["cycles"] == 1201
+    assert s["cycles"] == control_cycles(DURATION_S, load_scene(name).planner.control_rate_hz)
     assert sum(s["leaves"].values()) == s["cycles"]
 
 

@@ -8,6 +8,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from support import control_cycles
+
 from app.headless import run_headless
 from app.vision import simulated_vision
 from app.vision import FrameSource, VisionBearings, refine_column
@@ -20,12 +22,14 @@ from core.scene import load_scene
 from drivers.sim.world import SimWorld
 
 PAPER = load_scene("paper_room")
+#: Simulated seconds of the closed-loop run.
+DURATION_S = 120.0
 
 
 @pytest.fixture(scope="module")
 def paper_run() -> dict:
     """The paper's scene for 120 s of simulated time with vision and drifting light (gain 0.6-1.2)."""
-    return run_headless(PAPER, duration=120.0, seed=0, progress=False, observations="vision")
+    return run_headless(PAPER, duration=DURATION_S, seed=0, progress=False, observations="vision")
 
 
 def test_paper_scene_headings_and_triangulation(paper_run: dict) -> None:
@@ -44,7 +48,7 @@ def test_paper_scene_closed_loop_with_vision(paper_run: dict) -> None:
     assert paper_run["collisions"] == 0
     assert paper_run["visible_fraction"] >= 0.95
     assert paper_run["final_kappa_percentile"] <= 0.10
-    assert paper_run["cycles"] == 1201
+    assert paper_run["cycles"] == control_cycles(DURATION_S, PAPER.planner.control_rate_hz)
     for key in ("duration_s", "min_clearance_m", "mean_kappa", "leaves", "mean_cycle_ms", "p95_cycle_ms"):
         assert key in paper_run
 
