@@ -134,7 +134,7 @@ from core.errors import ViewpointError
 from core.grid import FREE, GOAL, LABEL_DTYPE, OBSTACLE
 
 Method = Literal["multigrid", "sor"]
-METHODS: tuple[str, ...] = ("multigrid", "sor")
+METHODS: tuple[Method, ...] = ("multigrid", "sor")
 
 
 class HarmonicInputError(ViewpointError, ValueError):
@@ -211,8 +211,6 @@ def _setup(labels: np.ndarray, v: np.ndarray, active: np.ndarray) -> int:
             if labels[iy, ix] == FREE and active[iy + 1, ix + 1] == 0:
                 v[iy + 1, ix + 1] = 0.0
     return n_active
-
-
 
 
 def _default_max_sweeps(shape: tuple[int, int]) -> int:

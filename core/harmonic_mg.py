@@ -17,7 +17,6 @@ import numba
 import numpy as np
 from numba.typed import List
 
-
 # Values below this are flushed to 0 (subnormal arithmetic is ~10x slower); it is the documented floor of v.
 TINY = 1e-300
 
@@ -239,10 +238,10 @@ def _over_correct(y: float, power: float) -> float:
     if abs(t) <= 0.01:
         return 1.0 + power * t * (1.0 + 0.5 * (power - 1.0) * t)
     if y > 2.0:
-        return y * 2.0 ** (power - 1.0)
+        return y * float(2.0 ** (power - 1.0))
     if y < 0.5:
-        return y * 0.5 ** (power - 1.0)
-    return y**power
+        return y * float(0.5 ** (power - 1.0))
+    return float(y**power)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -348,7 +347,7 @@ def _accelerate(y: np.ndarray, y1: np.ndarray, c: np.ndarray) -> None:
 
 
 @numba.njit(cache=True, nogil=True)
-def _coarse_solve(us, cs, saved) -> None:
+def _coarse_solve(us: List, cs: List, saved: List) -> None:
     """``GAMMA`` accelerated W-cycles on level 1's problem (level ``l`` is ``us[l - 1]``, ``cs[l - 1]``).
 
     Each level ``l`` above the coarsest smooths once, restricts to ``l + 1``, runs ``GAMMA`` cycles there (their
@@ -410,7 +409,7 @@ def _level_one_rhs(v: np.ndarray, active: np.ndarray, g1: np.ndarray) -> None:
 
 
 @numba.njit(cache=True, nogil=True)
-def hierarchy(v: np.ndarray, active: np.ndarray):
+def hierarchy(v: np.ndarray, active: np.ndarray) -> tuple[List, List, List, np.ndarray]:
     """Coarse levels (typed lists, level 1 first, down to at most 2x2): iterates, coefficients, first-cycle iterates
     (for :func:`_accelerate`), and the constant level-1 right side ``g1``."""
     ny, nx = v.shape[0] - 2, v.shape[1] - 2
@@ -433,7 +432,7 @@ def hierarchy(v: np.ndarray, active: np.ndarray):
 
 
 @numba.njit(cache=True, nogil=True)
-def cycle(v: np.ndarray, active: np.ndarray, us, cs, saved, g1: np.ndarray, presmooth: bool) -> float:
+def cycle(v: np.ndarray, active: np.ndarray, us: List, cs: List, saved: List, g1: np.ndarray, presmooth: bool) -> float:
     """One fine W(1,1) cycle on ``v``; returns a bound on its largest relative change of a cell.
 
     The bound is the sum of the pre-smoothing change, the largest correction factor's distance from 1 and the

@@ -13,6 +13,7 @@ scipy and pyamg are test/benchmark dependencies only; they are imported lazily h
 
 from __future__ import annotations
 
+import functools
 import time
 
 import numpy as np
@@ -193,7 +194,7 @@ def _best(fn, repeats: int):
     return best, out
 
 
-def _cold_rows(kind: str, n: int, labels: np.ndarray, repeats: int, methods: tuple[str, ...]) -> list[dict]:
+def _cold_rows(kind: str, n: int, labels: np.ndarray, repeats: int, methods: tuple[harmonic.Method, ...]) -> list[dict]:
     """Anchors (spsolve, pyamg) and cold solves of ``labels``, each with accuracy columns and ratios to the anchors."""
     base = {"map": kind, "grid": f"{n}x{n}", "repeats": repeats}
     connected = goal_connected(labels)
@@ -201,37 +202,68 @@ def _cold_rows(kind: str, n: int, labels: np.ndarray, repeats: int, methods: tup
     t_amg, amg = _best(lambda: pyamg_v(labels), repeats)
     v_min = float(ref[connected & (ref > 0)].min())
     rows = [
-        {**base, "name": f"harmonic spsolve {kind} {n}", "value": t_ref * 1e3, "unit": "ms",
-         "decades_spanned": -float(np.log10(v_min))},
-        {**base, "name": f"harmonic pyamg {kind} {n}", "value": t_amg * 1e3, "unit": "ms",
-         "ratio_vs_spsolve": t_amg / t_ref, **accuracy(amg, ref, connected)},
+        {
+            **base,
+            "name": f"harmonic spsolve {kind} {n}",
+            "value": t_ref * 1e3,
+            "unit": "ms",
+            "decades_spanned": -float(np.log10(v_min)),
+        },
+        {
+            **base,
+            "name": f"harmonic pyamg {kind} {n}",
+            "value": t_amg * 1e3,
+            "unit": "ms",
+            "ratio_vs_spsolve": t_amg / t_ref,
+            **accuracy(amg, ref, connected),
+        },
     ]
     for method in methods:
         runs = 1 if method == "sor" and n >= _BIG else repeats
-        t, field = _best(lambda: harmonic.solve(labels, method=method), runs)
+        t, field = _best(functools.partial(harmonic.solve, labels, method=method), runs)
         rows.append(
-            {**base, "name": f"harmonic cold {method} {kind} {n}", "value": t * 1e3, "unit": "ms",
-             "repeats": runs, "ratio_vs_pyamg": t / t_amg, "ratio_vs_spsolve": t / t_ref, "method": field.method,
-             "cycles": field.cycles, "sweeps": field.sweeps, "converged": field.converged,
-             **accuracy(field.v, ref, connected)}
+            {
+                **base,
+                "name": f"harmonic cold {method} {kind} {n}",
+                "value": t * 1e3,
+                "unit": "ms",
+                "repeats": runs,
+                "ratio_vs_pyamg": t / t_amg,
+                "ratio_vs_spsolve": t / t_ref,
+                "method": field.method,
+                "cycles": field.cycles,
+                "sweeps": field.sweeps,
+                "converged": field.converged,
+                **accuracy(field.v, ref, connected),
+            }
         )
     return rows
 
 
-def _warm_rows(kind: str, n: int, labels: np.ndarray, repeats: int, method: str) -> list[dict]:
+def _warm_rows(kind: str, n: int, labels: np.ndarray, repeats: int, method: harmonic.Method) -> list[dict]:
     """Warm re-solves after a one-cell goal move and after an added obstacle, each against a cold solve of the same
     changed map in the same run (the anchor), with accuracy against a direct solve of the changed map."""
     base = {"map": kind, "grid": f"{n}x{n}", "repeats": repeats, "method": method}
     previous = harmonic.solve(labels, method=method)
     rows = []
     for change, changed in (("goal moved 1 cell", move_goal(labels, 0, 1)), ("obstacle added", add_obstacle(labels))):
-        t_cold, cold = _best(lambda: harmonic.solve(changed, method=method), repeats)
-        t_warm, warm = _best(lambda: harmonic.solve(changed, init=previous, method=method), repeats)
+        t_cold, cold = _best(functools.partial(harmonic.solve, changed, method=method), repeats)
+        t_warm, warm = _best(functools.partial(harmonic.solve, changed, init=previous, method=method), repeats)
         rows.append(
-            {**base, "name": f"harmonic warm {method} ({change}) {kind} {n}", "value": t_warm * 1e3, "unit": "ms",
-             "ratio_vs_cold": t_warm / t_cold, "cold_ms": t_cold * 1e3, "cycles": warm.cycles,
-             "cold_cycles": cold.cycles, "sweeps": warm.sweeps, "cold_sweeps": cold.sweeps,
-             "converged": warm.converged, **accuracy(warm.v, reference_v(changed), goal_connected(changed))}
+            {
+                **base,
+                "name": f"harmonic warm {method} ({change}) {kind} {n}",
+                "value": t_warm * 1e3,
+                "unit": "ms",
+                "ratio_vs_cold": t_warm / t_cold,
+                "cold_ms": t_cold * 1e3,
+                "cycles": warm.cycles,
+                "cold_cycles": cold.cycles,
+                "sweeps": warm.sweeps,
+                "cold_sweeps": cold.sweeps,
+                "converged": warm.converged,
+                **accuracy(warm.v, reference_v(changed), goal_connected(changed)),
+            }
         )
     return rows
 

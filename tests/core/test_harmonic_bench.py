@@ -18,13 +18,13 @@ def corridor() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def test_accuracy_of_the_direct_solve_is_perfect():
-    labels, ref, connected = corridor()
+    _, ref, connected = corridor()
     assert connected.tolist() == [[False, True, True, True, False, False]]
     assert accuracy(ref, ref, connected) == {"error_decades": 0.0, "nonpositive_cells": 0, "stuck_cells": 0}
 
 
 def test_accuracy_counts_errors_nonpositive_and_stuck_cells():
-    labels, ref, connected = corridor()
+    _, ref, connected = corridor()
     v = ref.copy()
     v[0, 1] *= 2.0  # 0.3 decades off, still below the goal and above its other neighbour
     assert accuracy(v, ref, connected)["error_decades"] == pytest.approx(np.log10(2.0))
