@@ -150,7 +150,7 @@ def decide(
     e_d = d.descent
     assert e_d is not None
     k = speed(c, d.phi)
-    if single:
+    if subordinate is None:
         return Decision(Leaf.RUNNING, (k * e_d[0], k * e_d[1]), e_d, d.phi, dominant.name)
     s = subordinate.sample(grid, point)
     e_s = s.descent

@@ -76,7 +76,7 @@ def sample_field(v: np.ndarray, labels: np.ndarray, grid: GridSpec, point: tuple
     dv_dx = float(wy_ @ patch @ dwx_) / grid.resolution
     dv_dy = float(dwy_ @ patch @ wx_) / grid.resolution
     vmax = float(patch[1:3, 1:3].max())
-    cx, cy = int(math.floor(gx)), int(math.floor(gy))
+    cx, cy = math.floor(gx), math.floor(gy)
     # The bicubic may overshoot the goal value by a little next to a goal region: that is arrival too.
     at_goal = (0 <= cx < nx and 0 <= cy < ny and labels[cy, cx] == GOAL) or value >= 1.0
     reachable = vmax > 0.0
@@ -153,8 +153,8 @@ def to_unicycle(
     A skid-steer base drives either way, so it goes forwards or backwards, whichever needs less turning (with
     hysteresis). Its speed scales with the cosine of the remaining heading error, and, when ``descent`` (the
     running controller's steepest-descent unit vector) is given, it moves only while its direction of travel itself
-    descends the potential (by at least ``DESCENT_MARGIN``); otherwise it turns in place. That keeps the actual motion in the equivalence class of
-    Eq. 3, so the Lyapunov function cannot rise because the base is still turning.
+    descends the potential (by at least ``DESCENT_MARGIN``); otherwise it turns in place. That keeps the actual
+    motion in the equivalence class of Eq. 3, so the Lyapunov function cannot rise because the base is still turning.
     """
     vx, vy = velocity
     wanted = math.hypot(vx, vy)
@@ -168,11 +168,14 @@ def to_unicycle(
             err = wrap_angle(err - math.pi)
         # Turn no faster than the rate from which the base can still stop at the wanted heading, so the heading
         # does not overshoot under the turn-acceleration limit (sqrt(2 a theta) is the braking-limited rate).
-        rate = min(limits.max_turn_rate, limits.heading_gain * abs(err), math.sqrt(2.0 * limits.max_turn_accel * abs(err)))
+        braking = math.sqrt(2.0 * limits.max_turn_accel * abs(err))
+        rate = min(limits.max_turn_rate, limits.heading_gain * abs(err), braking)
         w_des = math.copysign(rate, err)
         v_des = direction * min(wanted, limits.max_speed) * max(math.cos(err), 0.0)
-        if descent is not None and direction * (descent[0] * math.cos(yaw) + descent[1] * math.sin(yaw)) < DESCENT_MARGIN:
-            v_des = 0.0
+        if descent is not None:
+            descending = direction * (descent[0] * math.cos(yaw) + descent[1] * math.sin(yaw))
+            if descending < DESCENT_MARGIN:
+                v_des = 0.0
     dv = limits.max_accel * dt
     dw = limits.max_turn_accel * dt
     v = min(max(v_des, previous.v - dv), previous.v + dv)

@@ -13,20 +13,24 @@ import numpy as np
 from core.grid import GridSpec
 
 
-def footprint_corners(center: tuple[float, float] | np.ndarray, yaw: float, footprint: tuple[float, float]) -> np.ndarray:
+def footprint_corners(
+    center: tuple[float, float] | np.ndarray, yaw: float, footprint: tuple[float, float]
+) -> np.ndarray:
     """World corners (m) of the footprint, shape (4, 2), counter-clockwise."""
     half_l, half_w = footprint[0] / 2.0, footprint[1] / 2.0
     local = np.array([[half_l, half_w], [-half_l, half_w], [-half_l, -half_w], [half_l, -half_w]])
     c, s = math.cos(yaw), math.sin(yaw)
     rot = np.array([[c, -s], [s, c]])
-    return local @ rot.T + np.asarray(center, dtype=np.float64)
+    corners: np.ndarray = local @ rot.T + np.asarray(center, dtype=np.float64)
+    return corners
 
 
 def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Distances from points ``p`` (..., 2) to segments ``a``-``b`` (..., 2), broadcast."""
     ab = b - a
     t = np.clip(np.sum((p - a) * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-300), 0.0, 1.0)
-    return np.linalg.norm(p - (a + t[..., None] * ab), axis=-1)
+    distances: np.ndarray = np.linalg.norm(p - (a + t[..., None] * ab), axis=-1)
+    return distances
 
 
 def _rect_square_distances(corners: np.ndarray, squares: np.ndarray) -> np.ndarray:
@@ -65,9 +69,9 @@ def footprint_clearance(
     """
     corners = footprint_corners(center, yaw, footprint)
     xmin, xmax, ymin, ymax = grid.extent
-    border = min(
+    border = float(min(
         corners[:, 0].min() - xmin, xmax - corners[:, 0].max(), corners[:, 1].min() - ymin, ymax - corners[:, 1].max()
-    )
+    ))
     lo = grid.world_to_cells(corners.min(0) - search_m)
     hi = grid.world_to_cells(corners.max(0) + search_m)
     x0, y0 = max(lo[0], 0), max(lo[1], 0)

@@ -75,7 +75,9 @@ def triangulate(
     return np.array([x1 + t1 * d1[0], y1 + t1 * d1[1]])
 
 
-def _ranges_and_gamma(c1, c2, target) -> tuple[float, float, float, float, float]:
+def _ranges_and_gamma(
+    c1: np.ndarray | tuple[float, float], c2: np.ndarray | tuple[float, float], target: np.ndarray | tuple[float, float]
+) -> tuple[float, float, float, float, float]:
     b1 = bearing(c1, target)
     b2 = bearing(c2, target)
     r1 = math.dist(_as_xy(c1), _as_xy(target))

@@ -42,7 +42,7 @@ class GridSpec:
         return (ox, ox + self.nx * self.resolution, oy, oy + self.ny * self.resolution)
 
     def world_to_cell(self, xy: np.ndarray | tuple[float, float]) -> tuple[int, int]:
-        """The cell ``(ix, iy)`` containing world point ``xy`` (m). It may lie outside the grid; see ``contains_cell``."""
+        """The cell ``(ix, iy)`` holding world point ``xy`` (m); it may lie outside the grid (see ``contains_cell``)."""
         x, y = float(xy[0]), float(xy[1])
         return (
             int(np.floor((x - self.origin[0]) / self.resolution)),
@@ -52,11 +52,11 @@ class GridSpec:
     def world_to_cells(self, xy: np.ndarray) -> np.ndarray:
         """Vectorised ``world_to_cell``: ``xy`` of shape (..., 2) in metres -> int64 (..., 2) as ``(ix, iy)``."""
         xy = np.asarray(xy, dtype=np.float64)
-        return np.floor((xy - np.asarray(self.origin)) / self.resolution).astype(np.int64)
+        return np.floor((xy - np.asarray(self.origin, dtype=np.float64)) / self.resolution).astype(np.int64)
 
     def to_grid_units(self, xy: np.ndarray | tuple[float, float]) -> np.ndarray:
         """Continuous cell coordinates of world point ``xy``: cell ``(ix, iy)`` spans ``[ix, ix+1) x [iy, iy+1)``."""
-        return (np.asarray(xy, dtype=np.float64) - np.asarray(self.origin)) / self.resolution
+        return (np.asarray(xy, dtype=np.float64) - np.asarray(self.origin, dtype=np.float64)) / self.resolution
 
     def cell_center(self, ix: int, iy: int) -> np.ndarray:
         """World position (m) of the centre of cell ``(ix, iy)``, shape (2,)."""

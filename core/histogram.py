@@ -66,8 +66,8 @@ def _rg_bins_kernel(image: np.ndarray, bins: int, dark_threshold: int, out: np.n
                 out[y, x, 1] = DARK
             else:
                 # r == total (pure red) would land one past the last bin
-                out[y, x, 0] = min((r * bins) // total, bins - 1)
-                out[y, x, 1] = bins + min((g * bins) // total, bins - 1)
+                out[y, x, 0] = min(int((r * bins) // total), bins - 1)
+                out[y, x, 1] = bins + min(int((g * bins) // total), bins - 1)
 
 
 def rg_bins(image: np.ndarray, spec: RgSpec = DEFAULT_SPEC) -> np.ndarray:

@@ -45,7 +45,8 @@ class Limit:
         return f"a finite number in [{self.minimum:g}, {self.maximum:g}]{unit}"
 
     def problem(self, value: object) -> str | None:
-        """None when ``value`` is valid, else what is wrong, e.g. ``must be a finite number in [0.05, 1.5] m/s, got nan``.
+        """None when ``value`` is valid, else what is wrong, e.g. ``must be a finite number in [0.05, 1.5] m/s, got
+        nan``.
 
         bool and str are not numbers; an integer setting accepts a whole float (a slider's 8.0) but not 8.5.
         """
@@ -69,7 +70,7 @@ class Limit:
 
 
 def as_float(value: object) -> float | None:
-    """``value`` as a float if it is a real number (bool is not; an int too large for a float becomes inf), else None."""
+    """``value`` as a float if it is a real number (bool is not; an int too large for a float is inf), else None."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         return None
     try:

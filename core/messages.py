@@ -32,7 +32,7 @@ class Command:
     stamp: float
 
     @staticmethod
-    def stop(stamp: float) -> "Command":
+    def stop(stamp: float) -> Command:
         return Command(0.0, 0.0, stamp)
 
 

@@ -139,7 +139,7 @@ class Unwarper:
     map2: np.ndarray = field(repr=False)
 
     @staticmethod
-    def build(calibration: PanoramaCalibration) -> "Unwarper":
+    def build(calibration: PanoramaCalibration) -> Unwarper:
         """Build the maps: cylinder pixel (u, v) samples the donut at heading(u) and radius r(v).
 
         r(v) = r_out − (r_out − r_in)·(v + 0.5)/H, so row centres split the ring evenly; the donut azimuth of

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
 
 
 class ConstantError(ValueError):
@@ -39,25 +38,7 @@ SONAR_BANKS_MAX = 16
 TICKS_MIN = 1.0
 
 
-class WireConstants(Protocol):
-    """The constants that reach the wire (an :class:`RflexConfig`, or a candidate the rig parser checks)."""
-
-    ticks_per_m: float
-    ticks_per_rad: float
-    trans_acc_mps2: float
-    rot_acc_ticks: int
-    trans_torque: int
-    rot_torque: int
-    stop_trans_acc_mps2: float
-    stop_rot_acc_rps2: float
-    max_v_mps: float
-    max_omega_rps: float
-    sonar_max_raw: int
-    sonar_banks: tuple[int, ...]
-    odometry_period_us: int
-
-
-def wire_misfit(c: WireConstants) -> tuple[str, str] | None:
+def wire_misfit(c: RflexConfig) -> tuple[str, str] | None:
     """The first constant that cannot fit its frame field, as (attribute name, one-line reason); None if all fit.
 
     An SI rate goes out as round(rate x ticks) in a 32-bit AXIS_SET_DIR field (§4.3); the ticks are blamed when

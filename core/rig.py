@@ -203,8 +203,8 @@ def _parse_camera(t: _Table, name: str, folder: Path, *, posed: bool) -> CameraR
     source = _camera_source(t, folder)
     position = yaw = None
     if posed:
-        position = t.numbers("position_m", 2)
-        yaw = t.number("yaw_rad")
+        x, y = t.numbers("position_m", 2)
+        position, yaw = (x, y), t.number("yaw_rad")
     calibration = _parse_calibration(t.table("calibration"))
     t.finish()
     return CameraRig(name, source, calibration, position, yaw)

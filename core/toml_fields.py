@@ -20,7 +20,7 @@ import reprlib
 import stat
 import tomllib
 from pathlib import Path
-from typing import Any, Literal, NoReturn, overload
+from typing import Any, Literal, NoReturn, Self, overload
 
 from core.errors import ViewpointError
 from core.limits import Limit, as_float
@@ -202,12 +202,12 @@ class Table:
         return red, green, blue
 
     @overload
-    def table(self, key: str, required: Literal[True] = ...) -> Table: ...
+    def table(self, key: str, required: Literal[True] = ...) -> Self: ...
 
     @overload
-    def table(self, key: str, required: bool) -> Table | None: ...
+    def table(self, key: str, required: bool) -> Self | None: ...
 
-    def table(self, key: str, required: bool = True) -> Table | None:
+    def table(self, key: str, required: bool = True) -> Self | None:
         """The sub-table ``key`` (of this table's subclass); None when it is absent and not ``required``."""
         value = self.raw(key, MISSING if required else None)
         return None if value is None else type(self)(self.source, self.where(key), value)
@@ -227,7 +227,7 @@ _SHORT.maxother = 36
 
 
 def describe(value: Any) -> str:
-    """A short, one-line rendering of a TOML value for messages: its type and a truncated repr (bounded for any depth)."""
+    """A short one-line rendering of a TOML value for messages: its type and a truncated repr (bounded at any depth)."""
     return f"{type(value).__name__} {_SHORT.repr(value)}"
 
 

@@ -92,7 +92,7 @@ class OpenCVCamera:
         self._stop.set()
         self._thread.join(timeout=self._timeout_ms / 1000 + 1.0)
 
-    def __enter__(self) -> "OpenCVCamera":
+    def __enter__(self) -> OpenCVCamera:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -117,11 +117,12 @@ class OpenCVCamera:
                 ok, f"camera {self._name!r}: {message}", old.frames + int(frame), old.reopens + int(reopened)
             )
 
-    def _run(self, capture: cv2.VideoCapture | None) -> None:
+    def _run(self, opened: cv2.VideoCapture) -> None:
+        capture: cv2.VideoCapture | None = opened  # None while the source is gone and being reopened
         seq = 0
         delay = self._backoff[0]
         attempts = 0
-        period = self._period(capture)
+        period = self._period(opened)
         try:
             while not self._stop.is_set():
                 if capture is None:

@@ -4,7 +4,8 @@ Two threads: a reader that owns the port's life cycle (open, parse, detect LINK 
 back-off) and a watchdog that re-sends the current velocity at a steady rate, sends zero once the runtime's last
 command is older than ``command_timeout_s`` (U's host watchdog, §4.8) and sends nothing while the link is down, so
 the base's own failsafe stops it. Stops nobody ramped (that stale zero, an exact zero command such as E-STOP's)
-go out at the configured stop accelerations, so the base is at rest sooner than at its driving acceleration. Pose comes from host-side integration of the cumulative counters (§4.4).
+go out at the configured stop accelerations, so the base is at rest sooner than at its driving acceleration. Pose
+comes from host-side integration of the cumulative counters (§4.4).
 
 Faults. A command :func:`drivers.robot.command_fault` refuses (NaN, inf, beyond the configured limits) and a bumper
 contact (the edge of a bumper bit in the digital-IO report, §4.7) latch a fault: the base is sent a stop at once
@@ -185,7 +186,7 @@ class RflexRobot:
             self._message = f"closed {self.port}"
         self._link_up.clear()
 
-    def __enter__(self) -> "RflexRobot":
+    def __enter__(self) -> RflexRobot:
         return self
 
     def __exit__(self, *exc) -> None:

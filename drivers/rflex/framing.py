@@ -172,7 +172,7 @@ class FrameDecoder:
     def _try(self, buf: bytearray, j: int):
         """Decode a frame starting at ``buf[j]`` (a ``1B 02``): (Frame, end index), _WAIT or _FAIL."""
         by_escape = self._try_escape(buf, j) if self.family is not Family.LENGTH else _FAIL
-        if by_escape is not _WAIT and by_escape is not _FAIL and j + buf[j + 5] + OVERHEAD >= by_escape[1]:
+        if isinstance(by_escape, tuple) and j + buf[j + 5] + OVERHEAD >= by_escape[1]:  # a frame, not _WAIT/_FAIL
             return by_escape  # the length reading could not end sooner, so it could not win (see below)
         by_length = self._try_length(buf, j) if self.family is not Family.ESCAPE else _FAIL
         found = [r for r in (by_escape, by_length) if r is not _WAIT and r is not _FAIL]

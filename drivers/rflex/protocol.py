@@ -113,7 +113,7 @@ class MotionReport:
         return encode(Port.MOT, MotOp.SYSTEM_REPORT, data, ident, escape=escape)
 
     @classmethod
-    def decode(cls, frame: Frame) -> "MotionReport":
+    def decode(cls, frame: Frame) -> MotionReport:
         # Cross-check note: the public drivers read the known fields of any longer report; rejecting all but LEN 25
         # would lose odometry completely on a firmware that sends more.
         if len(frame.data) < cls._LAYOUT.size:
@@ -140,7 +140,7 @@ class SonarReport:
         return encode(Port.SONAR, SonarOp.REPORT, data, ident, escape=escape)
 
     @classmethod
-    def decode(cls, frame: Frame) -> "SonarReport":
+    def decode(cls, frame: Frame) -> SonarReport:
         # §4.5: records are 3 bytes (id, range BE); the txt's "/2" is wrong, and C's off-by-one is avoided (§6.10).
         if len(frame.data) < 8 or (len(frame.data) - 8) % 3:
             raise PacketError(f"SONAR_REPORT needs LEN 8 + 3k, got {len(frame.data)}")
@@ -165,7 +165,7 @@ class SystemStatus:
         return encode(Port.SYS, SysOp.STATUS, data, ident, escape=escape)
 
     @classmethod
-    def decode(cls, frame: Frame) -> "SystemStatus":
+    def decode(cls, frame: Frame) -> SystemStatus:
         if len(frame.data) < 9:  # §4.6: LEN >= 9
             raise PacketError(f"SYS_STATUS reply needs LEN >= 9, got {len(frame.data)}")
         ts, raw, brake = _STATUS.unpack_from(frame.data)
@@ -191,7 +191,7 @@ class DioReport:
         return encode(Port.DIO, DioOp.REPORT, data, ident, escape=escape)
 
     @classmethod
-    def decode(cls, frame: Frame) -> "DioReport":
+    def decode(cls, frame: Frame) -> DioReport:
         # Like the odometry report: P reads the known fields and ignores any further bytes (P l.414-435).
         if len(frame.data) < cls._LAYOUT.size:
             raise PacketError(f"DIO_REPORT needs LEN >= {cls._LAYOUT.size}, got {len(frame.data)}")
@@ -241,7 +241,7 @@ class AxisVelocity:
         return encode(Port.MOT, MotOp.AXIS_SET_DIR, data)
 
     @classmethod
-    def decode(cls, frame: Frame) -> "AxisVelocity":
+    def decode(cls, frame: Frame) -> AxisVelocity:
         if len(frame.data) != cls._LAYOUT.size:
             raise PacketError(f"MOT_AXIS_SET_DIR needs LEN {cls._LAYOUT.size}, got {len(frame.data)}")
         return cls(*cls._LAYOUT.unpack(frame.data))
@@ -267,7 +267,7 @@ class OdometryRequest:
                                                                self.mask))
 
     @classmethod
-    def decode(cls, frame: Frame) -> "OdometryRequest":
+    def decode(cls, frame: Frame) -> OdometryRequest:
         if len(frame.data) != cls._LAYOUT.size:
             raise PacketError(f"MOT_SYSTEM_REPORT_REQ needs LEN 8, got {len(frame.data)}")
         return cls(*cls._LAYOUT.unpack(frame.data))
@@ -285,7 +285,7 @@ class DioRequest:
         return encode(Port.DIO, DioOp.REPORTS_REQ, _pack(self._LAYOUT, "DIO_REPORTS_REQ", self.period))
 
     @classmethod
-    def decode(cls, frame: Frame) -> "DioRequest":
+    def decode(cls, frame: Frame) -> DioRequest:
         if len(frame.data) != cls._LAYOUT.size:
             raise PacketError(f"DIO_REPORTS_REQ needs LEN 4, got {len(frame.data)}")
         return cls(*cls._LAYOUT.unpack(frame.data))
@@ -308,7 +308,7 @@ class SonarRun:
         return encode(Port.SONAR, SonarOp.RUN, data, SONAR_ID)
 
     @classmethod
-    def decode(cls, frame: Frame) -> "SonarRun":
+    def decode(cls, frame: Frame) -> SonarRun:
         if len(frame.data) != 13:
             raise PacketError(f"SONAR_RUN needs LEN 13, got {len(frame.data)}")
         return cls(*_SONAR_RUN.unpack(frame.data))

@@ -323,13 +323,18 @@ class SimRflexBase:
     new pty and points the same symlink at it, as udev would for a USB adapter. Without ``link_path`` the symlink
     lives in a temporary directory the base removes on :meth:`stop`. ``model_options`` go to
     :class:`SimRflexModel` (initial_pose, initial_counters, battery_v, brake_on, failsafe_timeout_s, sonar_source,
-    escape_output, contact; ``contact`` and ``sonar_source`` are called on the base's thread). Use as a context manager, or call :meth:`start` and :meth:`stop`.
+    escape_output, contact; ``contact`` and ``sonar_source`` are called on the base's thread). Use as a context
+    manager, or call :meth:`start` and :meth:`stop`.
     """
 
     def __init__(self, config: RflexConfig = ATRV_MINI, *, link_path: str | os.PathLike | None = None,
                  seed: int = 0, faults: FaultConfig = FaultConfig(), **model_options) -> None:
-        self._owned_dir = None if link_path is not None else tempfile.mkdtemp(prefix="sim-rflex-")
-        self.path = str(link_path) if link_path is not None else os.path.join(self._owned_dir, "ttyRFLEX")
+        if link_path is None:
+            self._owned_dir: str | None = tempfile.mkdtemp(prefix="sim-rflex-")
+            self.path = os.path.join(self._owned_dir, "ttyRFLEX")
+        else:
+            self._owned_dir = None
+            self.path = str(link_path)
         self._clock = time.monotonic
         self.model = SimRflexModel(config, start_time=self._clock(), **model_options)
         self.injector = FaultInjector(seed)
@@ -346,7 +351,7 @@ class SimRflexBase:
 
     # --- lifecycle ---
 
-    def start(self) -> "SimRflexBase":
+    def start(self) -> SimRflexBase:
         """Create the pty and the symlink, and start the base thread."""
         self._open_pty()
         self._thread = threading.Thread(target=self._run, name="sim-rflex-base", daemon=True)
@@ -363,7 +368,7 @@ class SimRflexBase:
         if self._owned_dir is not None:
             shutil.rmtree(self._owned_dir, ignore_errors=True)
 
-    def __enter__(self) -> "SimRflexBase":
+    def __enter__(self) -> SimRflexBase:
         return self.start()
 
     def __exit__(self, *exc) -> None:

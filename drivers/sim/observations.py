@@ -6,7 +6,6 @@ vision pipeline replaces it with rendered images and correspondence.
 
 from __future__ import annotations
 
-
 import numpy as np
 
 from core.angles import wrap_angle
