@@ -163,12 +163,29 @@ def _trace_columns(
         along[u] = (eye_y + d * dy) if x_face else (eye_x + d * dx)
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _put(out: np.ndarray, v: int, u: int, r: float, g: float, b: float, light: float, noise: np.ndarray) -> None:
-    """Write one lit, noisy pixel; ``noise`` is this pixel's (3,) int8 noise."""
-    out[v, u, 0] = min(max(r * light + noise[0] + 0.5, 0.0), 255.0)
-    out[v, u, 1] = min(max(g * light + noise[1] + 0.5, 0.0), 255.0)
-    out[v, u, 2] = min(max(b * light + noise[2] + 0.5, 0.0), 255.0)
+# Not inline="always": numba's IR-level inlining of this store made the pixel loop twice as slow; LLVM inlines it.
+@njit(cache=True, nogil=True)
+def _put(row: np.ndarray, u: int, r: float, g: float, b: float, light: float) -> None:
+    """Store one pixel's lit radiance (r, g, b) × ``light`` in the (W, 3) float row buffer."""
+    row[u, 0] = r * light
+    row[u, 1] = g * light
+    row[u, 2] = b * light
+
+
+@njit(cache=True, nogil=True)
+def _expose(out: np.ndarray, v: int, row: np.ndarray, noise: np.ndarray, noise_v: int, noise_dx: int) -> None:
+    """Write row ``v`` of ``out`` (H, W, 3) uint8: the (W, 3) radiance plus row ``noise_v`` of ``noise`` (H, W, 3)
+    int8 shifted by ``noise_dx`` columns, rounded and saturated to 0 … 255."""
+    W = row.shape[0]
+    noise_row = noise[noise_v]
+    out_row = out[v]
+    shift = noise_dx % W
+    for u in range(W):
+        nu = u + shift
+        if nu >= W:
+            nu -= W
+        for c in range(3):
+            out_row[u, c] = min(max(row[u, c] + noise_row[nu, c] + 0.5, 0.0), 255.0)
 
 
 @njit(cache=True, nogil=True)
@@ -208,11 +225,150 @@ def _compose(
 ) -> None:
     """Shade every pixel of ``out`` (H, W, 3) uint8 from the traced columns (see the module docstring).
 
+    What depends only on the column is computed once per column, and pixels are shaded a row at a time into a
+    (W, 3) float buffer that :func:`_expose` adds the noise to and rounds: both walks follow ``out`` and ``noise`` in
+    memory. Bit-for-bit equal to :func:`_compose_reference`, and about 2.3× faster (1440×360: 4.1 against 9.4 ms
+    CPU, best of 15, on the 2-core machine).
+
     ``tan_elev`` (H,) is tan(elevation) of each row, decreasing down the image; per column (W,): ray direction, wall
     range and surface, and the subject's range (inf where the ray misses it) and signed lateral offset (m).
     ``surface_colors`` (S, 3) and ``surface_textures`` (S, T, T, 3) are per surface (T a power of two);
     ``person_colors`` (3, 3) are trousers, shirt, head. ``noise`` (H, W, 3) int8 is added at circular offset
     (``noise_dy``, ``noise_dx``). ``gradient`` is the gradient amplitude per metre along (``grad_ux``, ``grad_uy``).
+    """
+    H, W = out.shape[0], out.shape[1]
+    mask = surface_textures.shape[1] - 1
+    P0 = person_texture.shape[0]
+    P1 = person_texture.shape[1]
+    trousers_top = 0.46 * subject_height
+    head_bottom = 0.83 * subject_height
+    lit = gradient != 0.0
+    wall_rgb = np.empty((W, 3))
+    wall_light = np.empty(W)
+    wall_texel = np.empty(W, dtype=np.int64)
+    body_shade = np.empty(W)
+    body_texel = np.empty(W, dtype=np.int64)
+    has_head = np.empty(W, dtype=np.bool_)
+    subject_light = np.empty(W)
+    for u in range(W):
+        cx, sy = cos_az[u], sin_az[u]
+        d = dist[u]
+        sid = surface[u]
+        shade = (0.8 if across_x[u] else 1.0) * (1.0 + 0.08 * math.sin(TWO_PI * along[u] / stripe_wavelengths[sid]))
+        wall_rgb[u, 0] = surface_colors[sid, 0] * shade
+        wall_rgb[u, 1] = surface_colors[sid, 1] * shade
+        wall_rgb[u, 2] = surface_colors[sid, 2] * shade
+        wall_texel[u] = int(math.floor(along[u] / _TEXEL_M)) & mask
+        wall_light[u] = gain
+        if lit:
+            wall_light[u] *= 1.0 + gradient * (
+                (eye_x + d * cx - grad_cx) * grad_ux + (eye_y + d * sy - grad_cy) * grad_uy
+            )
+        ts = subject_dist[u]
+        b = subject_offset[u] / subject_radius  # -1 … 1 across the body
+        body_shade[u] = 0.55 + 0.45 * math.sqrt(max(0.0, 1.0 - b * b))
+        body_texel[u] = min(int((b + 1.0) * 0.5 * P0), P0 - 1)
+        has_head[u] = abs(b) < 0.55
+        subject_light[u] = gain
+        if lit and ts < d:
+            subject_light[u] *= 1.0 + gradient * (
+                (eye_x + ts * cx - grad_cx) * grad_ux + (eye_y + ts * sy - grad_cy) * grad_uy
+            )
+    row = np.empty((W, 3))
+    for v in range(H):
+        te = tan_elev[v]
+        # Where the floor and the ceiling are met along this row's rays (m), inf where the row never meets them.
+        floor_range = -eye_z / te if te < 0.0 else np.inf
+        ceiling_range = (ceiling - eye_z) / te if te > 0.0 else np.inf
+        for u in range(W):
+            d = dist[u]
+            ts = subject_dist[u]
+            if ts < d:
+                z = eye_z + ts * te
+                if 0.0 <= z <= subject_height:
+                    part = 0 if z < trousers_top else (1 if z < head_bottom else 2)
+                    if part < 2 or has_head[u]:
+                        k = body_shade[u] * person_texture[body_texel[u], min(int(z / subject_height * P1), P1 - 1)]
+                        _put(
+                            row, u, person_colors[part, 0] * k, person_colors[part, 1] * k,
+                            person_colors[part, 2] * k, subject_light[u],
+                        )  # fmt: skip
+                        continue
+            if ceiling_range < d:
+                light = gain
+                if lit:
+                    px, py = eye_x + ceiling_range * cos_az[u], eye_y + ceiling_range * sin_az[u]
+                    light *= 1.0 + gradient * ((px - grad_cx) * grad_ux + (py - grad_cy) * grad_uy)
+                _put(row, u, ceiling_color[0], ceiling_color[1], ceiling_color[2], light)
+            elif floor_range < d:
+                px, py = eye_x + floor_range * cos_az[u], eye_y + floor_range * sin_az[u]
+                fx, fy = math.floor(px / _TEXEL_M), math.floor(py / _TEXEL_M)
+                tile = (int(math.floor(px / _FLOOR_TILE_M)) + int(math.floor(py / _FLOOR_TILE_M))) & 1
+                texel = surface_textures[0, int(fx) & mask, int(fy) & mask]
+                light = gain
+                if lit:
+                    light *= 1.0 + gradient * ((px - grad_cx) * grad_ux + (py - grad_cy) * grad_uy)
+                _put(
+                    row, u, floor_colors[tile, 0] * texel[0], floor_colors[tile, 1] * texel[1],
+                    floor_colors[tile, 2] * texel[2], light,
+                )  # fmt: skip
+            else:
+                texel = surface_textures[surface[u], wall_texel[u], int(math.floor((eye_z + d * te) / _TEXEL_M)) & mask]
+                _put(
+                    row, u, wall_rgb[u, 0] * texel[0], wall_rgb[u, 1] * texel[1], wall_rgb[u, 2] * texel[2],
+                    wall_light[u],
+                )  # fmt: skip
+        _expose(out, v, row, noise, (v + noise_dy) % H, noise_dx)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _put_pixel(out: np.ndarray, v: int, u: int, r: float, g: float, b: float, light: float, noise: np.ndarray) -> None:
+    """Write one lit, noisy pixel; ``noise`` is this pixel's (3,) int8 noise."""
+    out[v, u, 0] = min(max(r * light + noise[0] + 0.5, 0.0), 255.0)
+    out[v, u, 1] = min(max(g * light + noise[1] + 0.5, 0.0), 255.0)
+    out[v, u, 2] = min(max(b * light + noise[2] + 0.5, 0.0), 255.0)
+
+
+@njit(cache=True, nogil=True)
+def _compose_reference(
+    out: np.ndarray,
+    tan_elev: np.ndarray,
+    cos_az: np.ndarray,
+    sin_az: np.ndarray,
+    dist: np.ndarray,
+    surface: np.ndarray,
+    across_x: np.ndarray,
+    along: np.ndarray,
+    subject_dist: np.ndarray,
+    subject_offset: np.ndarray,
+    surface_colors: np.ndarray,
+    surface_textures: np.ndarray,
+    stripe_wavelengths: np.ndarray,
+    floor_colors: np.ndarray,
+    ceiling_color: np.ndarray,
+    person_colors: np.ndarray,
+    person_texture: np.ndarray,
+    eye_x: float,
+    eye_y: float,
+    eye_z: float,
+    ceiling: float,
+    subject_height: float,
+    subject_radius: float,
+    gain: float,
+    gradient: float,
+    grad_cx: float,
+    grad_cy: float,
+    grad_ux: float,
+    grad_uy: float,
+    noise: np.ndarray,
+    noise_dy: int,
+    noise_dx: int,
+) -> None:
+    """The reference for :func:`_compose`, bit-for-bit: the renderer's kernel before issue 11 (slow).
+
+    Each pixel is shaded where it stands, column by column, and stored through a numba-IR-inlined ``_put_pixel``
+    (that inlining alone made it twice as slow as the same arithmetic without it). Kept as the test reference of the
+    fast kernel and the anchor of ``viewpoint bench vision``; same arguments as :func:`_compose`.
     """
     H, W = out.shape[0], out.shape[1]
     mask = surface_textures.shape[1] - 1
@@ -265,7 +421,7 @@ def _compose(
                     part = 0 if z < trousers_top else (1 if z < head_bottom else 2)
                     if part < 2 or has_head:
                         k = body_shade * person_texture[pi, min(int(z / subject_height * P1), P1 - 1)]
-                        _put(
+                        _put_pixel(
                             out, v, u, person_colors[part, 0] * k, person_colors[part, 1] * k,
                             person_colors[part, 2] * k, subject_light, pixel_noise,
                         )  # fmt: skip
@@ -276,7 +432,7 @@ def _compose(
                     r = ceiling_range[v]
                     px, py = eye_x + r * cx, eye_y + r * sy
                     light *= 1.0 + gradient * ((px - grad_cx) * grad_ux + (py - grad_cy) * grad_uy)
-                _put(out, v, u, ceiling_color[0], ceiling_color[1], ceiling_color[2], light, pixel_noise)
+                _put_pixel(out, v, u, ceiling_color[0], ceiling_color[1], ceiling_color[2], light, pixel_noise)
             elif floor_range[v] < d:
                 r = floor_range[v]
                 px, py = eye_x + r * cx, eye_y + r * sy
@@ -286,13 +442,13 @@ def _compose(
                 light = gain
                 if lit:
                     light *= 1.0 + gradient * ((px - grad_cx) * grad_ux + (py - grad_cy) * grad_uy)
-                _put(
+                _put_pixel(
                     out, v, u, floor_colors[tile, 0] * texel[0], floor_colors[tile, 1] * texel[1],
                     floor_colors[tile, 2] * texel[2], light, pixel_noise,
                 )  # fmt: skip
             else:
                 texel = surface_textures[sid, tex_i, int(math.floor((eye_z + d * te) / _TEXEL_M)) & mask]
-                _put(out, v, u, wr * texel[0], wg * texel[1], wb * texel[2], wall_light, pixel_noise)
+                _put_pixel(out, v, u, wr * texel[0], wg * texel[1], wb * texel[2], wall_light, pixel_noise)
 
 
 def _subject_hits(
@@ -315,6 +471,8 @@ def _subject_hits(
 class PanoramaRenderer:
     """Renders 360° views of a scene's room; shared by both cameras (same walls, textures and light).
 
+    ``shade`` is the pixel kernel (:func:`_compose`; tests and the benchmark swap in :func:`_compose_reference`).
+
     ``calibration`` gives the image size and the column → heading map (and the donut, if images are raw donuts).
     ``lighting`` is the illumination over time, ``noise_sigma`` the sensor noise (grey levels, 1 sigma), ``horizon``
     the horizon row as a fraction of H, ``ceiling`` the height (m) of walls and obstacles. ``texture_seed`` fixes the
@@ -332,6 +490,7 @@ class PanoramaRenderer:
         ceiling: float = 2.5,
         texture_seed: int = 0,
         seed: int = 0,
+        shade: Callable[..., None] = _compose,
     ) -> None:
         if noise_sigma < 0.0:
             raise ValueError(f"noise_sigma must be >= 0, got {noise_sigma}")
@@ -341,6 +500,7 @@ class PanoramaRenderer:
         self.calibration = calibration
         self.lighting = lighting
         self.ceiling = ceiling
+        self._shade = shade
         W, H = calibration.width, calibration.height
         self._headings = np.asarray(calibration.column_to_heading(np.arange(W)), dtype=np.float64)
         focal = W / TWO_PI
@@ -412,7 +572,7 @@ class PanoramaRenderer:
         out = np.empty(cal.shape, dtype=np.uint8)
         k = int(rng.integers(_NOISE_FIELDS))
         dy, dx = int(rng.integers(cal.height)), int(rng.integers(cal.width))
-        _compose(
+        self._shade(
             out, self._tan_elev, cos_az, sin_az, self._dist, self._surface, self._across_x, self._along,
             subject_dist, subject_offset, self._surface_colors, self._surface_textures, self._stripes,
             self._floor_colors, self._ceiling_color, self._person_colors, self._person_texture,

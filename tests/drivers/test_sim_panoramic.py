@@ -16,7 +16,7 @@ from core.messages import Command
 from core.panorama import DonutGeometry, PanoramaCalibration, Unwarper
 from core.scene import load_scene
 from core.visibility import line_of_sight
-from drivers.sim.panoramic import STEADY, Lighting, PanoramaRenderer, SimPanoramicCamera, warmup
+from drivers.sim.panoramic import STEADY, Lighting, PanoramaRenderer, SimPanoramicCamera, _compose_reference, warmup
 from drivers.sim.world import SimWorld
 
 # The fixture room with a cabinet in the middle: a fixed occluder at known coordinates.
@@ -210,6 +210,28 @@ def test_cameras_follow_the_world() -> None:
     assert stationary.latest().camera == "stationary"
 
 
+@pytest.mark.parametrize(
+    "eye, yaw, subject, t, lighting",
+    [
+        (SCENE.camera.position, SCENE.camera.yaw, (5.4, 3.9), 3.0, Lighting()),
+        ((4.35, 0.9), -2.5, (1.0, 1.8), 7.0, Lighting(gradient=0.3)),  # a lamp carried round: per-pixel light
+        ((3.0, 4.5), 3.0, (1.02, 4.78), 11.0, Lighting(gradient=0.2)),  # the person on the seam
+        ((3.0, 4.5), 0.4, (3.3, 4.6), 0.0, STEADY),  # near enough to fill the rows, head and feet off the image
+        ((2.0, 2.0), 1.0, None, 5.0, Lighting()),
+    ],
+)
+def test_fast_kernel_equals_the_reference_bit_for_bit(eye, yaw: float, subject, t: float, lighting: Lighting) -> None:
+    occupied = SCENE.obstacle_mask()
+    occupied[9, 6:10] = True  # an edited cell: its own surface colour
+    reference = PanoramaRenderer(SCENE, CAL, lighting=lighting, seed=2, shade=_compose_reference)
+    fast = PanoramaRenderer(SCENE, CAL, lighting=lighting, seed=2)
+    expected = reference.render(eye, yaw, 1.1, subject, t, occupied, np.random.default_rng(9))
+    image = fast.render(eye, yaw, 1.1, subject, t, occupied, np.random.default_rng(9))
+    assert np.array_equal(image, expected)
+    assert subject is None or not np.array_equal(image, fast.render(eye, yaw, 1.1, None, t, occupied,
+                                                                    np.random.default_rng(9)))
+
+
 def test_a_frame_renders_in_a_few_ms() -> None:
     warmup()
     renderer = PanoramaRenderer(SCENE, CAL)
@@ -220,4 +242,4 @@ def test_a_frame_renders_in_a_few_ms() -> None:
         start = time.perf_counter()
         renderer.render(SCENE.camera.position, 0.0, 1.2, (5.4, 3.9), 0.0, occupied, rng)
         best = min(best, time.perf_counter() - start)
-    assert best < 0.025  # about 5 ms on an idle core; generous for a loaded CI runner
+    assert best < 0.015  # about 4 ms on an idle core (9 ms before issue 11); generous for a loaded CI runner
