@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Callable
+from collections.abc import Callable
 
 
 def control_cycles(duration_s: float, control_rate_hz: float) -> int:

@@ -1,4 +1,4 @@
-"""The control stage (core/controller.py): it follows the tree, and no plan, gain or pose makes it emit a bad command."""
+"""The control stage (core/controller.py): it follows the tree; no plan, gain or pose makes it emit a bad command."""
 
 from __future__ import annotations
 

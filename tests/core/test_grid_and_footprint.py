@@ -44,7 +44,8 @@ def test_inflate_marks_exactly_the_cells_within_radius(mask, radius):
         for ix in range(mask.shape[1]):
             c = g.cell_center(ix, iy)
             border = min(c[0], c[1], g.extent[1] - c[0], g.extent[3] - c[1])
-            d = min([border] + [point_to_square_distance(c, jx, jy, res) for jy, jx in zip(*np.nonzero(mask))])
+            cells = zip(*np.nonzero(mask), strict=True)
+            d = min([border] + [point_to_square_distance(c, jx, jy, res) for jy, jx in cells])
             if abs(d - radius) > 1e-9:
                 assert got[iy, ix] == (d < radius), (ix, iy, d)
 
@@ -65,7 +66,7 @@ def sampled_clearance(occupied, g, center, yaw, fp, n=40):
             p = a + t * (b - a)
             border = min(p[0] - g.extent[0], g.extent[1] - p[0], p[1] - g.extent[2], g.extent[3] - p[1])
             best = min(best, border)
-            for jy, jx in zip(*np.nonzero(occupied)):
+            for jy, jx in zip(*np.nonzero(occupied), strict=True):
                 best = min(best, point_to_square_distance(p, jx, jy, g.resolution))
     return max(best, 0.0)
 

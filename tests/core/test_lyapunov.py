@@ -12,6 +12,7 @@ Two levels:
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from pathlib import Path
 
@@ -65,7 +66,8 @@ def test_kinematic_law_never_raises_the_running_potential(ordering, target):
         last: tuple[str, float] | None = None
         previous = None
         for _ in range(400):
-            d = decide(grid, tuple(p), plan.dominant, plan.subordinate, plan.subordinate_within, 0.6, DEFAULT_CONE, previous)
+            d = decide(grid, tuple(p), plan.dominant, plan.subordinate, plan.subordinate_within, 0.6, DEFAULT_CONE,
+                       previous)
             if last is not None and last[0] == d.running and not math.isnan(d.lyapunov):
                 assert d.lyapunov <= last[1] + SOLVER_TOLERANCE, (ordering, tuple(p), d.leaf, d.lyapunov - last[1])
             last = (d.running, d.lyapunov)
@@ -95,7 +97,7 @@ def test_simulated_robot_descends_the_running_potential(ordering, target, start)
 
     summary = run_headless(static_scene(target, start, ordering), duration=40.0, progress=False, on_cycle=record)
     assert summary["collisions"] == 0
-    pairs = [(a, b) for a, b in zip(trace, trace[1:]) if a[0] == b[0] and a[0] and not math.isnan(a[1] + b[1])]
+    pairs = [(a, b) for a, b in itertools.pairwise(trace) if a[0] == b[0] and a[0] and not math.isnan(a[1] + b[1])]
     assert sum(1 for a, _ in pairs if a[2]) > 5, "the robot never moved: the case tests nothing"
     rises = [b[1] - a[1] for a, b in pairs]
     assert max(rises) <= DYNAMIC_TOLERANCE, f"V rose by {max(rises):.3g}"

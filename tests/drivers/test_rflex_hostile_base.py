@@ -123,7 +123,7 @@ def test_a_flood_of_fillers_from_the_base_costs_nothing_and_the_link_carries_on(
     line.send(SystemStatus(2300, True).encode(2))
     assert wait_for(lambda: robot.status().brake_on is True, timeout_s=20.0)
     elapsed = time.monotonic() - started
-    assert robot._decoder.buffered < MAX_FRAME_WIRE  # noqa: SLF001 (the bound is the point of this test)
+    assert robot._decoder.buffered < MAX_FRAME_WIRE
     assert robot.status().fault == "" and robot.status().link_ok
     assert elapsed < 15.0, elapsed
     print(f"\nflood: 2 MB of 1B 01 fillers through the pty and decoded in {elapsed:.2f} s")
@@ -154,4 +154,4 @@ def test_no_command_sequence_puts_a_velocity_beyond_the_limits_on_the_wire(line:
     limits = (round(ATRV_MINI.max_v_mps * ATRV_MINI.ticks_per_m),
               round(ATRV_MINI.max_omega_rps * ATRV_MINI.ticks_per_rad) + 256)  # + the 0x1B nudge (§2.4.2)
     assert all(cmd.magnitude <= limits[cmd.axis] for cmd in motion)
-    assert robot._watchdog.is_alive() and robot._reader.is_alive()  # noqa: SLF001 (the driver survived)
+    assert robot._watchdog.is_alive() and robot._reader.is_alive()

@@ -26,7 +26,7 @@ def test_counter_delta_survives_wrap_around(start: int, step: int) -> None:
 
 def _feed(odo: OdometryIntegrator, distance_ticks, bearing_ticks, period=0.1, t0=0.0) -> float:
     t = t0
-    for d, b in zip(distance_ticks, bearing_ticks):
+    for d, b in zip(distance_ticks, bearing_ticks, strict=False):
         odo.update(0, to_int32(round(d)), t)
         odo.update(1, to_int32(round(b)), t)
         t += period

@@ -210,7 +210,7 @@ def test_silence_is_link_lost_the_driver_stops_commanding_and_reconnects(make_ba
     reconnect = wait_for(lambda: (robot.send(Command(0.3, 0.0, time.monotonic())), robot.status().link_ok)[1],
                          3.0, "reconnect")
     print(f"\nsilence: LINK LOST after {detect:.2f} s, link back {reconnect:.2f} s after the base spoke again")
-    drive_until(robot, (0.3, 0.0), lambda p: False if base.velocity()[0] < 0.1 else True)
+    drive_until(robot, (0.3, 0.0), lambda p: base.velocity()[0] >= 0.1)
     assert robot.stats().link_losses == 1
 
 

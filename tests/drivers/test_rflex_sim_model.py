@@ -151,7 +151,9 @@ def test_fault_injection_is_deterministic_for_a_seed() -> None:
     assert out_a == [b.apply(f, faults) for f in frames]
     assert out_a != [c.apply(f, faults) for f in frames]
     assert a.dropped == pytest.approx(50, abs=20)
-    flipped = sum(bin(x ^ y).count("1") for f, o in zip(frames, out_a) if o for x, y in zip(f, o))
+    # Bit flips keep a frame's length; dropped frames come out empty and are skipped.
+    sent = [(f, o) for f, o in zip(frames, out_a, strict=True) if o]
+    flipped = sum(bin(x ^ y).count("1") for f, o in sent for x, y in zip(f, o, strict=True))
     sent_bytes = sum(len(o) for o in out_a)
     assert flipped / sent_bytes == pytest.approx(0.01, rel=0.3)
 
@@ -163,7 +165,7 @@ def test_recovery_at_a_corruption_rate_matches_the_probability_of_an_intact_fram
     injector = FaultInjector(1)
     stream = b"".join(injector.apply(f, FaultConfig(corrupt_rate=corrupt_rate)) for f in frames)
     decoded = FrameDecoder().feed(stream)
-    originals = {f: True for f in frames}
+    originals = dict.fromkeys(frames, True)
     recovered = sum(d.raw in originals for d in decoded)
     false_accepts = len(decoded) - recovered
     expected = sum((1 - corrupt_rate) ** len(f) for f in frames) / len(frames)

@@ -19,7 +19,7 @@ def open_world():
 
 
 def drive(world, v, w, seconds, dt=0.02, resend=True):
-    for k in range(int(round(seconds / dt))):
+    for _k in range(round(seconds / dt)):
         if resend:
             world.set_command(Command(v, w, world.t))
         world.step(dt)
