@@ -17,7 +17,7 @@ import math
 from dataclasses import MISSING, dataclass, field, fields, replace
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -37,6 +37,9 @@ from core.limits import (
 from core.rflex_config import ATRV_MINI
 from core.toml_fields import Table, parse_toml, read_toml
 from core.toml_fields import describe as _describe
+
+if TYPE_CHECKING:
+    from core.scenario import ScenarioEvent
 
 #: Where ``load_scene("paper_room")`` looks for scenes given by name: the ``static_scenes`` package's folder, in a
 #: checkout or an installed wheel (a regular package on disk, so ``files`` gives a real path).
@@ -170,6 +173,7 @@ class Scene:
     description: str = ""
     cleared_cells: tuple[tuple[int, int], ...] = ()
     source: Path | None = None
+    events: tuple[ScenarioEvent, ...] = ()  # scripted events, sorted by time (see core.scenario)
     # The rasterised map, made on first use. A frozen scene never changes, so one per instance is always current;
     # ``replace`` makes a new instance, which starts without one. Not a constructor argument, not compared.
     _ids: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
@@ -313,6 +317,10 @@ def parse_scene(text: str, source: str | Path = "<scene>") -> Scene:
     subject = _parse_subject(top.table("subject"), grid)
     planner = _parse_planner(top.table("planner", required=False))
     simulation = _parse_simulation(top.table("simulation", required=False))
+    from core.scenario import parse_events  # core.scenario builds on this module's types
+
+    events = parse_events(top, lambda t, key: _parse_obstacle(src, 0, t.raw(key, MISSING), grid, t.where(key)),
+                          {ob.name for ob in obstacles})
     top.finish()
 
     scene = Scene(
@@ -327,6 +335,7 @@ def parse_scene(text: str, source: str | Path = "<scene>") -> Scene:
         description=description,
         cleared_cells=cleared,
         source=Path(source) if not isinstance(source, Path) else source,
+        events=events,
     )
     _check_consistency(src, scene)
     return scene
@@ -461,8 +470,8 @@ def _check_inside(t: Table, key: str, p: tuple[float, float], grid: GridSpec) ->
         t.fail(key, f"[{p[0]:g}, {p[1]:g}] is outside the map [{xmin:g}, {xmax:g}) x [{ymin:g}, {ymax:g}) m")
 
 
-def _parse_obstacle(src: str, i: int, raw: Any, grid: GridSpec) -> Obstacle:
-    t = _Table(src, f"obstacles[{i}]", raw)
+def _parse_obstacle(src: str, i: int, raw: Any, grid: GridSpec, prefix: str | None = None) -> Obstacle:
+    t = _Table(src, prefix or f"obstacles[{i}]", raw)
     name = t.string("name", f"obstacle {i}", max_length=MAX_NAME_CHARS)
     color = t.color("color", _defaults(Obstacle)["color"])
     shapes = [k for k in ("rect_m", "circle_m", "cells") if k in t.data]
