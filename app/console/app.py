@@ -348,21 +348,40 @@ class Console:
         if cell is None:
             return
         adding = panel.tool.startswith("add")
-        who = f"tab {client_id}"
         if panel.tool.endswith("cell"):
-            self.session.submit(EditCells((cell,), adding), who)
+            self._edit(panel, (cell,), adding, snap)
         elif panel.corner is None:
             panel.corner = cell
             panel.client.add_notification("Rectangle", f"corner {cell}; click the opposite corner",
                                           auto_close_seconds=3.0)
         else:
-            cells = rectangle_cells(panel.corner, cell)
-            self.session.submit(EditCells(cells, adding), who)
+            changed = self._edit(panel, rectangle_cells(panel.corner, cell), adding, snap)
             panel.client.add_notification(
-                "Rectangle", f"{'added' if adding else 'cleared'} {len(cells)} cells from {panel.corner} to {cell}",
+                "Rectangle", f"{'added' if adding else 'cleared'} {changed} cells from {panel.corner} to {cell}",
                 auto_close_seconds=3.0, color="green",
             )
             panel.corner = None
+        self._redraw = True
+
+    def _edit(self, panel: ClientPanel, cells: tuple[tuple[int, int], ...], adding: bool, snap: Snapshot) -> int:
+        """Submit the cells of ``cells`` that this edit really changes, and remember them for the tab's Undo."""
+        occupied = snap.occupied
+        changed = tuple(c for c in cells if bool(occupied[c[1], c[0]]) != adding)
+        if changed:
+            self.session.submit(EditCells(changed, adding), f"tab {panel.client_id}")
+            panel.undo.append(EditCells(changed, adding))
+        return len(changed)
+
+    def undo_edit(self, panel: ClientPanel) -> None:
+        """Undo the tab's last map edit (its cells flipped back); says so when there is nothing to undo."""
+        if not panel.undo:
+            panel.client.add_notification("Undo", "No map edit of this tab to undo.", auto_close_seconds=3.0,
+                                          color="gray")
+            return
+        last = panel.undo.pop()
+        self.session.submit(EditCells(last.cells, not last.occupied), f"tab {panel.client_id} (undo)")
+        panel.client.add_notification("Undo", f"{'removed' if last.occupied else 'restored'} {len(last.cells)} cells",
+                                      auto_close_seconds=3.0)
         self._redraw = True
 
     def _refuse(self, client_id: int) -> None:
@@ -386,16 +405,18 @@ class Console:
                                           auto_close_seconds=4.0, color="gray")
             return
         cells = quad_cells(self.scene.grid, quad)
-        if not cells:
+        snap = self.session.snapshot
+        if not cells or snap is None:
             return
-        self.session.submit(EditCells(cells, panel.tool.startswith("add")), f"tab {client_id}")
+        self._edit(panel, cells, panel.tool.startswith("add"), snap)
         self._redraw = True
 
     def save_scene(self, client: Any, file_name: str) -> Path | None:
         """Save the edited map (``Session.save_scene``) and tell the tab that asked."""
         outcome = self.session.save_scene(file_name, f"tab {getattr(client, 'client_id', '?')}")
         if outcome.ok:
-            client.add_notification("Scene saved", outcome.message, color="green", auto_close_seconds=6.0)
+            client.add_notification("Scene saved", outcome.message, color="yellow" if outcome.warning else "green",
+                                    auto_close_seconds=10.0 if outcome.warning else 6.0)
         else:
             client.add_notification("Not saved", outcome.message, color="red", auto_close_seconds=8.0)
         return outcome.path
@@ -412,6 +433,7 @@ class Console:
         for panel in self.panels.values():
             panel.ground = None
             panel.corner = None
+            panel.undo.clear()  # edits of another map
         if client is not None:
             client.add_notification("Scene loaded", outcome.message, color="green", auto_close_seconds=4.0)
         return True

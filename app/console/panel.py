@@ -13,6 +13,7 @@ table the scene loader and the pipeline check, so a value a tab can show is a va
 from __future__ import annotations
 
 import time
+from collections import deque
 from typing import TYPE_CHECKING, Any, Callable
 
 import viser
@@ -20,7 +21,7 @@ import viser
 from app.console.gate import Role
 from app.events import EventKind
 from app.console.layers import Field, LayerConfig
-from app.pipeline import ChangeSettings, SetTracking
+from app.pipeline import ChangeSettings, EditCells, SetTracking
 from core.limits import PLANNER_LIMITS
 from core.scene import Ordering, PlannerSpec
 
@@ -34,6 +35,8 @@ TOOLS = ("off", "add cell", "remove cell", "add rectangle", "remove rectangle")
 #: Hand-drive speeds: forward (m/s) and turn (rad/s) at full stick.
 DRIVE_V = 0.3
 DRIVE_OMEGA = 0.8
+#: Map edits a tab can undo, newest last.
+UNDO_DEPTH = 50
 #: After an operator edits a setting, the panel does not overwrite it from the snapshot for this long (s), so the
 #: control does not jump back while the command is on its way.
 SYNC_GRACE_S = 1.5
@@ -53,6 +56,7 @@ class ClientPanel:
         self.layers = LayerConfig()
         self.tool = "off"
         self.corner: tuple[int, int] | None = None
+        self.undo: deque[EditCells] = deque(maxlen=UNDO_DEPTH)
         self.ground: Any = None
         self.edited_at: dict[str, float] = {}
         self.gated: list[Any] = []
@@ -123,6 +127,8 @@ class ClientPanel:
             )
             self.tool_input.on_update(self._guard(lambda e: self._queue(self._tool_changed, self.tool_input.value)))
             self.save_name = gui.add_text("Save as", f"{console.scene.name}_edited")
+            undo = gui.add_button("Undo last edit", icon=viser.Icon.ARROW_BACK_UP)
+            undo.on_click(self._guard(lambda e: self._queue(console.undo_edit, self)))
             save = gui.add_button("Save scene file", icon=viser.Icon.DEVICE_FLOPPY)
             save.on_click(self._guard(lambda e: self._queue(console.save_scene, self.client, self.save_name.value)))
             self.load_choice = gui.add_dropdown("Scene", tuple(console.scene_names), initial_value=console.scene_label)
@@ -133,7 +139,7 @@ class ClientPanel:
                     lambda e: self._queue(console.load_scene, self.client, self.load_path.value or self.load_choice.value)
                 )
             )
-            self.gated += [self.tool_input, self.save_name, save, self.load_choice, self.load_path, load]
+            self.gated += [self.tool_input, undo, self.save_name, save, self.load_choice, self.load_path, load]
 
         with tabs.add_tab("Drive", viser.Icon.STEERING_WHEEL):
             gui.add_markdown("Hold a button to drive; release (or 0.5 s without a refresh) stops. Ends tracking.")

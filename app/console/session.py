@@ -15,11 +15,12 @@ from __future__ import annotations
 
 import datetime as _dt
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Callable
 
 from app.console.scenefile import save_path, scene_to_toml, write_atomically
+from app.console.walk import reroute
 from app.estop import EStopLatch
 from app.events import EventKind, EventLog, session_dir
 from app.pipeline import OperatorCommand, ResetEStop, Snapshot
@@ -38,6 +39,7 @@ class Outcome:
     ok: bool
     message: str
     path: Path | None = None
+    warning: bool = False  # saved, but with something the operator should know (said in ``message``)
 
 
 class Session:
@@ -131,7 +133,11 @@ class Session:
             snap = self.snapshot
             settings = snap.settings if snap is not None else self.scene.planner
             occupied = snap.occupied if snap is not None else self.scene.obstacle_mask()
-            text = scene_to_toml(self.scene, occupied, settings, name=path.stem)
+            scene = self.scene
+            walk = reroute(scene.grid, occupied, scene.subject.waypoints)
+            if walk is not None:  # the edits cross the simulated person's walk: save it re-routed around them
+                scene = replace(scene, subject=replace(scene.subject, waypoints=walk))
+            text = scene_to_toml(scene, occupied, settings, name=path.stem)
             parse_scene(text, source=path)  # refuse to write a file that would not load back
             write_atomically(path, text)
         except (ViewpointError, OSError) as exc:
@@ -139,6 +145,10 @@ class Session:
             self.events.record(EventKind.REFUSED, f"save refused: {message}", source=who)
             return Outcome(False, message)
         self.events.record(EventKind.OPERATOR, f"scene saved to {path} by {who}", source=who, path=str(path))
+        if walk is not None:
+            note = f"{path} (the person's walk crossed the edits: saved re-routed around them, {len(walk)} waypoints)"
+            self.events.record(EventKind.OPERATOR, f"walk re-routed in {path.name}", waypoints=len(walk))
+            return Outcome(True, note, path, warning=True)
         return Outcome(True, str(path), path)
 
     def load_scene(self, name_or_path: str, who: str) -> Outcome:

@@ -242,3 +242,52 @@ def test_teleop_refuses_non_finite_and_out_of_limit_speeds(session):
     snap = session.snapshot
     assert not snap.teleop and snap.command.v == 0.0
     assert sum("teleop refused" in e["message"] for e in session.events.recent()) == 4
+
+
+# ---- edits that cross the person's walk, and undo
+
+
+def test_an_edit_across_the_walk_saves_with_the_walk_rerouted(session):
+    from app.console.walk import leg_blocked
+
+    scene = session.scene
+    walk = scene.subject.waypoints
+    # Wall off the middle of the walk's first leg (the running world accepts any edit).
+    a, b = walk[0], walk[1]
+    mid = scene.grid.world_to_cell(((a[0] + b[0]) / 2, (a[1] + b[1]) / 2))
+    wall = tuple((mid[0] + dx, mid[1] + dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)
+                 if scene.grid.contains_cell(mid[0] + dx, mid[1] + dy))
+    session.submit(EditCells(wall, True), "test")
+    assert wait_for(lambda: session.snapshot.occupied[mid[1], mid[0]], 2.0)
+    outcome = session.save_scene("walled", "test")
+    assert outcome.ok and outcome.warning and "re-routed" in outcome.message
+    loaded = load_scene(outcome.path)
+    occupied = loaded.obstacle_mask()
+    assert np.array_equal(occupied, session.snapshot.occupied)
+    legs = list(zip(loaded.subject.waypoints, loaded.subject.waypoints[1:]))
+    assert not any(leg_blocked(loaded.grid, occupied, p, q) for p, q in legs)
+    for original, saved in ((walk[0], loaded.subject.waypoints[0]), (walk[-1], loaded.subject.waypoints[-1])):
+        ix, iy = loaded.grid.world_to_cell(original)
+        # A waypoint stays where it was unless the edit walled it in; then it moves to the nearest free cell.
+        assert saved == original if not occupied[iy, ix] else not occupied[loaded.grid.world_to_cell(saved)[::-1]]
+
+
+def test_undo_flips_back_only_what_the_edit_changed(console):
+    from app.benchmarks.console import WireClient
+
+    wc = WireClient(console.port)
+    try:
+        assert wc.connected.wait(10.0) and wait_for(lambda: len(console.panels) == 1, 5.0)
+        panel = next(iter(console.panels.values()))
+        snap = console.session.snapshot
+        before = snap.occupied.copy()
+        occupied_cell = tuple(int(v) for v in np.argwhere(before)[0][::-1])  # (ix, iy) of an obstacle cell
+        free_cell = tuple(int(v) for v in np.argwhere(~before)[0][::-1])
+        console._edit(panel, (occupied_cell, free_cell), True, snap)  # only the free cell changes
+        assert wait_for(lambda: console.session.snapshot.occupied[free_cell[1], free_cell[0]], 2.0)
+        assert panel.undo[-1].cells == (free_cell,)
+        console.undo_edit(panel)
+        assert wait_for(lambda: np.array_equal(console.session.snapshot.occupied, before), 2.0)
+        assert not panel.undo
+    finally:
+        wc.close()
