@@ -191,6 +191,14 @@ def _cmd_console(args: argparse.Namespace) -> int:
     return serve(args)
 
 
+_EXAMPLES = """examples:
+  viewpoint check-scene paper_room office          validate shipped scenes (or paths to scene files)
+  viewpoint headless --scene office --json         120 s of the office on a simulated clock, as JSON
+  viewpoint headless --ordering 'v<|p'             quote the short orderings: bash reads | as a pipe
+  viewpoint console --port 8080                    the operator console at http://127.0.0.1:8080
+  viewpoint COMMAND --help                         what each command does and takes"""
+
+
 def _subcommand(sub: argparse._SubParsersAction[_Parser], name: str, summary: str, description: str) -> _Parser:
     """A subcommand with its one-line ``summary`` (in ``viewpoint --help``) and a longer ``description`` (in its own
     ``--help``), laid out as written."""
@@ -219,11 +227,13 @@ def _add_robot(parser: argparse.ArgumentParser) -> None:
 def build_parser() -> argparse.ArgumentParser:
     from app.bench import available
 
-    parser = _Parser(prog="viewpoint", description="Viewpoint control: planning, console, simulation.")
+    parser = _Parser(prog="viewpoint", description="Viewpoint control: planning, console, simulation.",
+                     epilog=_EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     parser.add_argument("-v", "--verbose", action="count", default=0,
-                        help="log more on stderr: -v progress, -vv debug (default: warnings and errors)")
-    parser.add_argument("-q", "--quiet", action="count", default=0, help="log less: -q errors only")
+                        help="log more on stderr: -v adds info, -vv debug (default: warnings and errors)")
+    parser.add_argument("-q", "--quiet", action="count", default=0,
+                        help="log less: -q errors only, -qq nothing but critical failures")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
 
     h = _subcommand(sub, "headless", "run a scene on a simulated clock and print a summary",

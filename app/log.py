@@ -15,8 +15,8 @@ from core.toml_fields import one_line
 
 LOGGER_NAME = "viewpoint"
 
-#: ``-v`` / ``-q`` counts (verbose minus quiet) to levels: the default shows warnings and errors, ``-v`` adds the
-#: console's progress (info), ``-vv`` debug; ``-q`` leaves errors only, ``-qq`` critical only.
+#: ``-v`` / ``-q`` counts (verbose minus quiet) to levels: the default shows warnings and errors, ``-v`` adds info,
+#: ``-vv`` debug; ``-q`` leaves errors only, ``-qq`` critical only.
 _LEVELS = {-2: logging.CRITICAL, -1: logging.ERROR, 0: logging.WARNING, 1: logging.INFO, 2: logging.DEBUG}
 
 
