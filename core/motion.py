@@ -4,6 +4,13 @@ Background subtraction is OpenCV's MOG2, whose model is state held in the :class
 threads, no clock: one :meth:`MotionDetector.step` per frame). Shadow pixels (MOG2 marks them 127) are not motion.
 The foreground mask is opened (noise) and closed (holes) with the panorama wrapped horizontally, and its components
 are labelled with the seam moved to an empty column, so a person standing on the 360° seam is one blob.
+
+MOG2, the morphology and the labelling run on the frame shrunk ``scale`` times in each direction (area averaging,
+which also averages the sensor noise down); the blob's mask is then blown back up to the frame, and its histogram is
+taken from the frame's own pixels. At 1440×360 and ``scale`` 2 that costs 3.2 instead of 9.7 ms CPU for MOG2 and 0.6
+instead of 2.2 ms for the labelling. The box is then good to ``scale`` px, and the histogram takes in up to
+``scale`` − 1 px of background round the blob (a 30-px-wide box still matches its own colours above 0.9 at 2, not at
+3); headings do not come from the box (the vision stage refines them on the full frame).
 """
 
 from __future__ import annotations
@@ -42,9 +49,11 @@ class MotionDetector:
     """MOG2 background subtraction plus blob extraction for a stream of (H, W, 3) uint8 RGB cylinder panoramas.
 
     ``history`` (frames), ``var_threshold`` (squared Mahalanobis distance) and ``learning_rate`` (−1: automatic, from
-    the history) are MOG2's. ``kernel`` (px, odd) is the size of the elliptical open/close element. A blob needs at
-    least ``min_area`` foreground pixels; one covering more than ``max_area_fraction`` of the image is a global change
-    (the first frames, a light switched on), not a person, and is ignored. ``spec`` bins the model histogram.
+    the history) are MOG2's. ``kernel`` (frame px, odd) is the size of the elliptical open/close element. A blob
+    needs at least ``min_area`` foreground pixels of the frame; one covering more than ``max_area_fraction`` of the
+    image is a global change (the first frames, a light switched on), not a person, and is ignored. ``spec`` bins the
+    model histogram. ``scale`` (a positive integer) is how many times smaller the frame is for the subtraction and
+    the labelling; frame sizes need not be multiples of it.
 
     With the automatic rate MOG2 learns at 1/min(frames seen, history), so it needs some tens of frames of background
     before a slow or uniformly coloured person stops being absorbed into it within a frame or two.
@@ -60,15 +69,20 @@ class MotionDetector:
         min_area: int = 150,
         max_area_fraction: float = 0.5,
         spec: RgSpec = DEFAULT_SPEC,
+        scale: int = 2,
     ) -> None:
         if kernel < 1 or kernel % 2 == 0:
             raise ValueError(f"motion kernel must be a positive odd size, got {kernel}")
+        if scale < 1:
+            raise ValueError(f"motion scale must be a positive integer, got {scale}")
         self._subtractor = cv2.createBackgroundSubtractorMOG2(
             history=history, varThreshold=var_threshold, detectShadows=True
         )
         self._learning_rate = learning_rate
-        self._element = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (kernel, kernel))
-        self._pad = kernel  # enough wrap-around context for open followed by close
+        self._scale = int(scale)
+        small_kernel = max(1, kernel // self._scale) | 1  # the same size in frame px, odd
+        self._element = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (small_kernel, small_kernel))
+        self._pad = small_kernel  # enough wrap-around context for open followed by close
         self._min_area = min_area
         self._max_area_fraction = max_area_fraction
         self._spec = spec
@@ -80,9 +94,17 @@ class MotionDetector:
 
     def step(self, image: np.ndarray) -> Blob | None:
         """Update the background with one (H, W, 3) uint8 RGB frame; the largest foreground blob, or None."""
-        raw = self._subtractor.apply(image, learningRate=self._learning_rate)
+        raw = self._subtractor.apply(self._shrink(image), learningRate=self._learning_rate)
         mask = self._clean(raw > _FOREGROUND_LEVEL)
         return self._largest_blob(image, mask)
+
+    def _shrink(self, image: np.ndarray) -> np.ndarray:
+        """The frame at 1/``scale`` size (each axis rounded up), by area averaging."""
+        if self._scale == 1:
+            return image
+        H, W = image.shape[:2]
+        size = (-(-W // self._scale), -(-H // self._scale))
+        return cv2.resize(image, size, interpolation=cv2.INTER_AREA)
 
     def _clean(self, foreground: np.ndarray) -> np.ndarray:
         """Open then close the (H, W) bool mask with the seam wrapped, so blobs on the seam are treated as whole."""
@@ -93,28 +115,43 @@ class MotionDetector:
         return padded[:, p:-p].astype(bool)
 
     def _largest_blob(self, image: np.ndarray, mask: np.ndarray) -> Blob | None:
-        H, W = mask.shape
+        """The largest component of the shrunk (h, w) bool ``mask`` as a blob of the (H, W, 3) frame ``image``."""
+        H, W = image.shape[:2]
+        k = self._scale
         column_load = mask.sum(axis=0)
         # Roll the emptiest column to the left edge: a blob that straddles the seam is then contiguous.
         shift = int(np.argmin(column_load))
         rolled = np.roll(mask, -shift, axis=1).astype(np.uint8)
-        n, labels, stats, centroids = cv2.connectedComponentsWithStats(rolled, connectivity=8)
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(rolled, connectivity=8)
         if n <= 1:
             return None
         best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-        area = int(stats[best, cv2.CC_STAT_AREA])
-        if area < self._min_area or area > self._max_area_fraction * H * W:
+        if stats[best, cv2.CC_STAT_AREA] > self._max_area_fraction * mask.size:
             return None
-        blob_mask = np.roll(labels == best, shift, axis=1)
+        blob_mask = self._grow(np.roll(labels == best, shift, axis=1), (H, W))
+        area = int(np.count_nonzero(blob_mask))
+        if area < self._min_area:
+            return None
+        band = int(stats[best, cv2.CC_STAT_TOP]) * k  # the frame rows the blob's shrunk rows cover
+        rows, columns = np.nonzero(blob_mask[band : band + int(stats[best, cv2.CC_STAT_HEIGHT]) * k])
+        rows += band
+        # Columns counted from the emptiest one, where the blob cannot be cut by the seam.
+        unrolled = (columns - shift * k) % W
+        left, top = int(unrolled.min()), int(rows.min())
         counts = rg_counts(image[blob_mask][None], spec=self._spec)  # the blob's pixels as a 1×n image
-        fields = [cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT]
-        x, y, w, h = (int(v) for v in stats[best, fields])
-        cx, cy = centroids[best]
         return Blob(
-            bbox=((x + shift) % W, y, w, h),
+            bbox=((left + shift * k) % W, top, int(unrolled.max()) - left + 1, int(rows.max()) - top + 1),
             area=area,
-            centroid=(float((cx + shift) % W), float(cy)),
+            centroid=(float((unrolled.mean() + shift * k) % W), float(rows.mean())),
             counts=counts,
             histogram=normalise(counts),
             mask=blob_mask,
         )
+
+    def _grow(self, mask: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+        """The shrunk bool ``mask`` blown up ``scale`` times to the frame's (H, W) ``shape`` (nearest pixel)."""
+        k = self._scale
+        if k == 1:
+            return mask
+        grown = cv2.resize(mask.view(np.uint8), (mask.shape[1] * k, mask.shape[0] * k), interpolation=cv2.INTER_NEAREST)
+        return np.ascontiguousarray(grown[: shape[0], : shape[1]]).view(bool)

@@ -40,15 +40,22 @@ def _frames(xs: list[int], y: int = 40, seed: int = 6):
         yield frame
 
 
-def test_no_motion_no_blob() -> None:
-    detector = MotionDetector()
+SCALES = pytest.mark.parametrize("scale", [1, 2])
+
+
+@SCALES
+def test_no_motion_no_blob(scale: int) -> None:
+    detector = MotionDetector(scale=scale)
     assert all(detector.step(frame) is None for frame in _frames([None] * WARMUP))
 
 
-def test_moving_box_is_recovered() -> None:
-    detector = MotionDetector()
+@SCALES
+@pytest.mark.parametrize("crop", [0, 1])
+def test_moving_box_is_recovered(scale: int, crop: int) -> None:
+    """Also on frames whose sides are no multiple of the scale (``crop`` px off the bottom and the right)."""
+    detector = MotionDetector(scale=scale)
     xs = [None] * WARMUP + list(range(100, 140, 4))
-    blobs = [detector.step(frame) for frame in _frames(xs)]
+    blobs = [detector.step(np.ascontiguousarray(frame[: H - crop, : W - crop])) for frame in _frames(xs)]
     assert all(blob is None for blob in blobs[:WARMUP])
     last = blobs[-1]
     assert last is not None
@@ -59,22 +66,28 @@ def test_moving_box_is_recovered() -> None:
     person_hist = rg_histogram(_person())
     assert intersection(last.histogram, person_hist) > 0.9
     assert last.counts.sum() == 2 * last.area
-    assert last.mask.sum() == last.area
+    assert last.mask.shape == (H - crop, W - crop) and last.mask.sum() == last.area
+    rows, columns = np.nonzero(last.mask)
+    assert (x, y, w, h) == (columns.min(), rows.min(), np.ptp(columns) + 1, np.ptp(rows) + 1)
+    assert last.centroid == pytest.approx((columns.mean(), rows.mean()))
 
 
-def test_box_on_the_seam_is_one_blob() -> None:
-    detector = MotionDetector()
+@SCALES
+def test_box_on_the_seam_is_one_blob(scale: int) -> None:
+    detector = MotionDetector(scale=scale)
     xs = [None] * WARMUP + list(range(330, 346, 4))  # the last one spans columns 342 … 11
     blob = [detector.step(frame) for frame in _frames(xs)][-1]
     assert blob is not None
     x, _, w, _ = blob.bbox
     assert abs(x - 342) <= 3 and abs(w - 30) <= 4 and x + w > W
     assert (blob.centroid[0] - (342 + 14.5) % W + W / 2) % W - W / 2 == pytest.approx(0.0, abs=2)
+    assert blob.mask[:, (x + np.arange(w)) % W].sum() == blob.area == blob.mask.sum()
     assert intersection(blob.histogram, rg_histogram(_person())) > 0.9
 
 
-def test_global_change_is_not_a_blob() -> None:
-    detector = MotionDetector()
+@SCALES
+def test_global_change_is_not_a_blob(scale: int) -> None:
+    detector = MotionDetector(scale=scale)
     for frame in _frames([None] * WARMUP):
         detector.step(frame)
     assert detector.step(np.full((H, W, 3), 250, np.uint8)) is None  # the lights came on
