@@ -72,7 +72,8 @@ _OBSERVATIONS = {"vision": "vision", "simulated": "ideal", "ideal": "ideal"}
 def _observations(text: str) -> str:
     """An argparse type: an ``--observations`` name, as the runtime's name for that bearing source."""
     if text not in _OBSERVATIONS:
-        raise argparse.ArgumentTypeError(f"unknown observations {_quoted(text)} (one of: vision, simulated)")
+        # argparse's own wording for a bad choice (the deprecated alias is accepted but not offered)
+        raise argparse.ArgumentTypeError(f"invalid choice: {_quoted(text)} (choose from 'vision', 'simulated')")
     return _OBSERVATIONS[text]
 
 
