@@ -10,7 +10,7 @@ import pytest
 
 from app.bench import available
 from app.cli import build_parser, main
-from app.log import LOGGER_NAME
+from app.log import LOGGER_NAME, configure
 from core.scene import Ordering
 
 
@@ -92,3 +92,14 @@ def test_log_lines_escape_control_characters(capsys: pytest.CaptureFixture[str],
     assert main(["check-scene", str(scene)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "\\x0a" in err
+
+
+def test_configuring_twice_keeps_one_handler_and_writes_to_the_current_stderr(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    logger = configure(0)
+    configure(1)
+    assert len(logger.handlers) == 1
+    logging.getLogger(f"{LOGGER_NAME}.runtime").info("loop %s started", "control")
+    assert capsys.readouterr().err == "viewpoint.runtime: info: loop control started\n"
+    configure(0)
