@@ -94,7 +94,7 @@ class WireClient:
                 while not self._closing:
                     try:
                         msg = await asyncio.wait_for(self._outbox.get(), timeout=0.1)
-                    except asyncio.TimeoutError:
+                    except TimeoutError:
                         if read.done():
                             return
                         continue

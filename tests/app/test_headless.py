@@ -11,7 +11,6 @@ import subprocess
 import sys
 
 import pytest
-
 from support import control_cycles
 
 from app.headless import run_headless
@@ -32,7 +31,8 @@ def runs():
 
     def get(name: str) -> dict:
         if name not in cache:
-            cache[name] = run_headless(load_scene(name), duration=DURATION_S, seed=0, progress=False, observations="ideal")
+            cache[name] = run_headless(load_scene(name), duration=DURATION_S, seed=0, progress=False,
+                                       observations="ideal")
         return cache[name]
 
     return get
@@ -41,7 +41,7 @@ def runs():
 @pytest.mark.parametrize("name", ["paper_room", "l_room", "two_rooms", "office"])
 def test_scene_meets_the_criteria(runs, name):
     s = runs(name)
-    assert REQUIRED_KEYS <= set(s)
+    assert set(s) >= REQUIRED_KEYS
     assert s["subject_stops_at_s"] < 60.0, "the subject must stand still long before the run ends"
     assert s["collisions"] == 0
     assert s["min_clearance_m"] > 0.0
@@ -81,7 +81,7 @@ def test_cli_prints_one_json_object():
     lines = res.stdout.strip().splitlines()
     assert len(lines) == 1
     summary = json.loads(lines[0])
-    assert REQUIRED_KEYS <= set(summary) and summary["duration_s"] == 20.0 and summary["seed"] == 3
+    assert set(summary) >= REQUIRED_KEYS and summary["duration_s"] == 20.0 and summary["seed"] == 3
 
 
 def test_cli_bad_flags_exit_2_without_traceback(tmp_path):
@@ -89,8 +89,10 @@ def test_cli_bad_flags_exit_2_without_traceback(tmp_path):
                          capture_output=True, text=True)
     assert res.returncode == 2
     assert res.stderr.strip() == f"viewpoint: error: {tmp_path / 'nope.toml'}: file not found"
-    res = subprocess.run([sys.executable, "-m", "app.cli", "headless", "--duration", "-3"], capture_output=True, text=True)
-    assert res.returncode == 2 and "argument --duration: must be a finite number in" in res.stderr and "Traceback" not in res.stderr
+    res = subprocess.run([sys.executable, "-m", "app.cli", "headless", "--duration", "-3"], capture_output=True,
+                         text=True)
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert "argument --duration: must be a finite number in" in res.stderr
 
 
 def test_progress_bar_draws_on_a_terminal_and_stays_silent_otherwise():

@@ -2,8 +2,8 @@
 
 The paper scene runs 60 s in real time (the subject stops at about 17 s) with ideal bearings and must meet the same
 criteria as with the direct simulated robot. Mid-run the serial device is unplugged for a second: the pipeline's
-RobotStatus must show LINK LOST, tracking must end, and the driver must reconnect. Separate short tests measure contact against a
-wall and the times to rest after E-STOP and after a runtime freeze (the driver's watchdog).
+RobotStatus must show LINK LOST, tracking must end, and the driver must reconnect. Separate short tests measure contact
+against a wall and the times to rest after E-STOP and after a runtime freeze (the driver's watchdog).
 """
 
 from __future__ import annotations
@@ -60,7 +60,8 @@ def _run_closed_loop(scene_name: str = "paper_room", seed: int = 0) -> dict:
     assert unplugged_wall is not None
     return summary | {
         "link_lost_after_s": None if link_lost_wall is None else link_lost_wall - unplugged_wall,
-        "link_back_after_replug_s": None if link_back_wall is None else link_back_wall - (unplugged_wall + UNPLUG_FOR_S),
+        "link_back_after_replug_s": (None if link_back_wall is None
+                                     else link_back_wall - (unplugged_wall + UNPLUG_FOR_S)),
         "lost_message": lost_message,
         "tracking_after_loss": tracking_after_loss,
         "reconnects": reconnects,
@@ -125,7 +126,7 @@ def _time_to_rest(robot: SimRflexRobot, since: float) -> float:
 
 @pytest.mark.parametrize("v, omega", [(0.6, 0.0), (0.0, 1.2)], ids=["driving", "turning"])
 def test_times_to_rest_after_estop_and_after_a_freeze(v: float, omega: float) -> None:
-    robot, world, close = _driving_robot(v, omega)
+    robot, _, close = _driving_robot(v, omega)
     try:
         config = robot.driver.config
         assert robot.base.velocity() == pytest.approx((v, omega), abs=1e-4)
