@@ -232,11 +232,14 @@ class RealTimePacer:
     """Call with a simulated time (s) to sleep until that much wall time has passed since the first call.
 
     ``max_lag_s`` is how far the caller ever fell behind the wall clock (a slow cycle); the loop then runs
-    without sleeping until it has caught up.
+    without sleeping until it has caught up. ``clock`` and ``sleep`` are the wall clock's (injectable, so a test
+    runs on a fake one).
     """
 
-    def __init__(self, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(self, clock: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], None] = time.sleep) -> None:
         self._clock = clock
+        self._sleep = sleep
         self._origin: float | None = None
         self.max_lag_s = 0.0
 
@@ -246,7 +249,7 @@ class RealTimePacer:
             self._origin = wall - now
         delay = self._origin + now - wall
         if delay > 0.0:
-            time.sleep(delay)
+            self._sleep(delay)
         else:
             self.max_lag_s = max(self.max_lag_s, -delay)
 
