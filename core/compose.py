@@ -19,10 +19,20 @@ leaf         rule
 ``1-``       d converged but s cannot run (no goal of s inside d's goal set is reachable): hold still.
 ``0*0*``     d not converged; a direction of d's equivalence class also descends phi_s: run it (s runs in d's
              null space). The speed is d's, c sqrt(phi_d).
-``0*-``      d not converged and no direction of its class descends phi_s: d runs steepest descent (K_d*).
+``0*1``      d not converged, s converged (the robot's cell is one of s's own goals): the direction of d's equivalence
+             class nearest d's steepest descent that keeps s converged (the next cell ahead is still one of s's
+             goals, so phi_s does not rise). The speed is d's. With no such direction, ``0*-``.
+``0*-``      d not converged and no direction of its class descends phi_s (or keeps a converged s converged):
+             d runs steepest descent (K_d*).
 ``0*-*``     d at a saddle: the previous command is reused (K_d*-), whatever s says.
 ``--``       d cannot run (no goal reachable from the robot): hold still.
 ===========  =====================================================================================================
+
+The leaf ``0*1`` completes the reconstruction: the dominant-running branch must cover every state of s, and the
+text gives rules for s running (``0*0*``) and s unable to run (``0*-``) but none for s converged. There the rule of
+the subject-to operator, "run s in d's null space", reduces to "do not undo s": any direction of d's class that does
+not raise phi_s is s's null-space choice, and among those the one nearest d's steepest descent keeps d's descent
+rate highest. Without it a converged subordinate was left by the first step of d (``0*-``), and nothing kept it.
 
 A single objective (visibility only, precision only) uses the leaves ``1``, ``0*``, ``0*-*`` (saddle) and ``-``.
 Outside the tree, ``no target`` means there is no estimate to plan for and ``hold`` that the operator holds the robot
@@ -41,7 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from core.control import FieldSample, null_space_direction, sample_field, speed
-from core.grid import GridSpec
+from core.grid import GOAL, GridSpec
 
 
 class Leaf(enum.Enum):
@@ -52,6 +62,7 @@ class Leaf(enum.Enum):
     SUBORDINATE_SADDLE = "10*-"
     SUBORDINATE_BLOCKED = "1-"
     BOTH_RUNNING = "0*0*"
+    DOMINANT_KEEPS_SUBORDINATE = "0*1"
     DOMINANT_ONLY = "0*-"
     DOMINANT_SADDLE = "0*-*"
     DOMINANT_BLOCKED = "--"
@@ -71,6 +82,7 @@ _MOVING = {
     Leaf.SUBORDINATE_RUNNING,
     Leaf.SUBORDINATE_SADDLE,
     Leaf.BOTH_RUNNING,
+    Leaf.DOMINANT_KEEPS_SUBORDINATE,
     Leaf.DOMINANT_ONLY,
     Leaf.DOMINANT_SADDLE,
     Leaf.RUNNING,
@@ -153,11 +165,37 @@ def decide(
     if subordinate is None:
         return Decision(Leaf.RUNNING, (k * e_d[0], k * e_d[1]), e_d, d.phi, dominant.name)
     s = subordinate.sample(grid, point)
+    if s.at_goal:
+        kept = _keep_converged(grid, point, subordinate.labels, e_d, cone)
+        if kept is not None:
+            return Decision(Leaf.DOMINANT_KEEPS_SUBORDINATE, (k * kept[0], k * kept[1]), e_d, d.phi, dominant.name)
+        return Decision(Leaf.DOMINANT_ONLY, (k * e_d[0], k * e_d[1]), e_d, d.phi, dominant.name)
     e_s = s.descent
     e = null_space_direction(e_d, e_s, cone) if e_s is not None else None
     if e is None:
         return Decision(Leaf.DOMINANT_ONLY, (k * e_d[0], k * e_d[1]), e_d, d.phi, dominant.name)
     return Decision(Leaf.BOTH_RUNNING, (k * e[0], k * e[1]), e_d, d.phi, dominant.name)
+
+
+#: The directions tried by ``_keep_converged``: this far apart (rad), from the dominant's steepest descent outwards.
+_KEEP_STEP = math.radians(5.0)
+
+
+def _keep_converged(
+    grid: GridSpec, point: tuple[float, float], goals: np.ndarray, e_d: tuple[float, float], cone: float
+) -> tuple[float, float] | None:
+    """The unit vector within ``cone`` (rad) of ``e_d`` nearest it whose point one cell ahead of world ``point`` (m)
+    is a goal cell of ``goals`` (int8 labels (ny, nx)), or None when every such step leaves the goal set."""
+    steps = int(cone // _KEEP_STEP)
+    for k in range(steps + 1):
+        for sign in ((1,) if k == 0 else (1, -1)):
+            turn = sign * k * _KEEP_STEP
+            c, s = math.cos(turn), math.sin(turn)
+            e = (c * e_d[0] - s * e_d[1], s * e_d[0] + c * e_d[1])
+            ix, iy = grid.world_to_cell((point[0] + grid.resolution * e[0], point[1] + grid.resolution * e[1]))
+            if grid.contains_cell(ix, iy) and goals[iy, ix] == GOAL:
+                return e
+    return None
 
 
 DEFAULT_CONE = math.radians(70.0)

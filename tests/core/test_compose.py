@@ -111,11 +111,29 @@ def test_dominant_saddle_and_blocked_in_composition():
     assert run(objective(ZERO), objective(NORTH), objective(NORTH)).leaf is Leaf.DOMINANT_BLOCKED
 
 
+def test_dominant_running_keeps_a_converged_subordinate_converged():
+    # phi_d descends north-east; phi_s's goals are the row through the robot (iy = 4), so one cell north-east leaves
+    # them. The direction chosen is the one of d's class nearest north-east that stays in the row.
+    row = [(ix, 4) for ix in range(10)]
+    dominant = objective(ramp(1, 1))
+    d = run(dominant, objective(NORTH, row), objective(NORTH, row))
+    assert d.leaf is Leaf.DOMINANT_KEEPS_SUBORDINATE and d.leaf.moving
+    e = direction(d)
+    steepest = (math.sqrt(0.5), math.sqrt(0.5))
+    assert e[0] * steepest[0] + e[1] * steepest[1] >= math.cos(DEFAULT_CONE)  # in d's equivalence class
+    assert math.floor(P[1] + e[1]) == 4  # the next cell is still one of s's goals
+    assert e[1] > 0.0 and math.atan2(e[1], e[0]) > math.radians(20.0)  # as near d's descent as that allows
+    assert math.hypot(*d.velocity) == pytest.approx(0.6 * math.sqrt(1 - ramp(1, 1)[4, 4]))
+    # s converged on a single cell: every step of d's class leaves it, so d runs alone.
+    assert run(dominant, objective(NORTH, [(4, 4)]), objective(NORTH, [(4, 4)])).leaf is Leaf.DOMINANT_ONLY
+
+
 def test_every_leaf_has_a_test():
     """A new leaf must come with a test above: this list is the tree."""
     covered = {
         Leaf.BOTH_CONVERGED, Leaf.SUBORDINATE_RUNNING, Leaf.SUBORDINATE_SADDLE, Leaf.SUBORDINATE_BLOCKED,
-        Leaf.BOTH_RUNNING, Leaf.DOMINANT_ONLY, Leaf.DOMINANT_SADDLE, Leaf.DOMINANT_BLOCKED, Leaf.CONVERGED,
-        Leaf.RUNNING, Leaf.BLOCKED, Leaf.NO_TARGET, Leaf.HOLD, Leaf.FAULT,  # FAULT: tests/core/test_controller.py
+        Leaf.BOTH_RUNNING, Leaf.DOMINANT_KEEPS_SUBORDINATE, Leaf.DOMINANT_ONLY, Leaf.DOMINANT_SADDLE,
+        Leaf.DOMINANT_BLOCKED, Leaf.CONVERGED, Leaf.RUNNING, Leaf.BLOCKED, Leaf.NO_TARGET, Leaf.HOLD, Leaf.FAULT,  # FAULT: tests/core/test_controller.py
     }
     assert covered == set(Leaf)
+
