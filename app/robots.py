@@ -29,7 +29,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import replace
-from typing import Literal, get_args
+from typing import Any, Literal, get_args
 
 from core.errors import LinkError
 from core.messages import Command, Pose2D
@@ -62,7 +62,7 @@ def sim_config(scene: Scene, base: RflexConfig = ATRV_MINI) -> RflexConfig:
                    width_m=r.footprint[1])
 
 
-def robot_from_rig(rig: Rig, *, initial_pose: Pose2D | None = None, **options) -> RflexRobot:
+def robot_from_rig(rig: Rig, *, initial_pose: Pose2D | None = None, **options: Any) -> RflexRobot:
     """The real base: an :class:`RflexRobot` on the rig's serial port with the rig's constants.
 
     ``initial_pose`` (world m, rad) is where odometry starts; by default the rig scene's robot start. ``options``
@@ -191,7 +191,7 @@ def make_world(kind: str, scene: Scene) -> SimWorld:
 
 
 def make_robot(kind: str, world: SimWorld, *, seed: int, faults: FaultConfig | None = None,
-               **driver_options) -> tuple[Robot, Callable[[], None]]:
+               **driver_options: Any) -> tuple[Robot, Callable[[], None]]:
     """A robot of ``kind`` on ``world`` and the function that shuts it down (the same as ``robot.close``).
 
     ``"sim-rflex"`` needs ``world`` from :func:`make_world` (a :class:`SimRflexWorld`). Its base starts at the

@@ -189,7 +189,7 @@ class RflexRobot:
     def __enter__(self) -> RflexRobot:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     # --- extras ---

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import Final
 
 ESC = 0x1B
 STX = 0x02
@@ -103,9 +104,17 @@ class DecoderStats:
         return self.bytes_in - self.frame_bytes
 
 
-# Outcomes of trying one family at one candidate start.
-_WAIT = "wait"
-_FAIL = "fail"
+class _Outcome(Enum):
+    """Trying one family at one candidate start found no frame: it may still come (WAIT), or cannot (FAIL)."""
+
+    WAIT = "wait"
+    FAIL = "fail"
+
+
+_WAIT: Final = _Outcome.WAIT
+_FAIL: Final = _Outcome.FAIL
+#: What trying one family gives: a frame and the index just past it, or an outcome without a frame.
+_Attempt = tuple[Frame, int] | _Outcome
 
 
 class FrameDecoder:
@@ -169,7 +178,7 @@ class FrameDecoder:
         del buf[:i]
         return out
 
-    def _try(self, buf: bytearray, j: int):
+    def _try(self, buf: bytearray, j: int) -> _Attempt:
         """Decode a frame starting at ``buf[j]`` (a ``1B 02``): (Frame, end index), _WAIT or _FAIL."""
         by_escape = self._try_escape(buf, j) if self.family is not Family.LENGTH else _FAIL
         if isinstance(by_escape, tuple) and j + buf[j + 5] + OVERHEAD >= by_escape[1]:  # a frame, not _WAIT/_FAIL
@@ -186,7 +195,7 @@ class FrameDecoder:
         return _WAIT if _WAIT in (by_length, by_escape) else _FAIL
 
     @staticmethod
-    def _try_length(buf: bytearray, j: int):
+    def _try_length(buf: bytearray, j: int) -> _Attempt:
         """§2.4.3 length-driven: LEN + 9 bytes, ``1B 03`` at the computed end, plus P's port-6 ghost byte."""
         have = len(buf) - j
         if have < 6:
@@ -214,7 +223,7 @@ class FrameDecoder:
             return _FAIL
         return _frame(body, bytes(buf[j : j + total + 1])), j + total + 1
 
-    def _try_escape(self, buf: bytearray, j: int):
+    def _try_escape(self, buf: bytearray, j: int) -> _Attempt:
         """§2.4.3 ESC state machine: ``1B 00`` -> ``1B``, ``1B 01`` dropped, ``1B 03`` ends; anything else fails.
 
         The frame must end within :data:`MAX_FRAME_WIRE` bytes of its start, fillers included. A wait leaves the

@@ -24,7 +24,7 @@ from core.errors import LinkError
 _ATTEMPTS = 5
 
 
-def lock_path(port: str, folder: str | os.PathLike | None = None) -> Path:
+def lock_path(port: str, folder: str | os.PathLike[str] | None = None) -> Path:
     """The lock file of serial ``port``: readable after the port's absolute path, with a short hash that keeps two
     paths from sharing a name (``/dev/tty_S1`` and ``/dev/tty/S1``)."""
     absolute = os.path.abspath(port)
@@ -40,7 +40,7 @@ class PortLock:
     or "... by this process" for a second driver here.
     """
 
-    def __init__(self, port: str, folder: str | os.PathLike | None = None) -> None:
+    def __init__(self, port: str, folder: str | os.PathLike[str] | None = None) -> None:
         self.port = port
         self.path = lock_path(port, folder)
         fd, problem = self._take()

@@ -23,6 +23,7 @@ import tty
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from core.angles import wrap_angle
 from core.errors import LinkError
@@ -327,8 +328,8 @@ class SimRflexBase:
     manager, or call :meth:`start` and :meth:`stop`.
     """
 
-    def __init__(self, config: RflexConfig = ATRV_MINI, *, link_path: str | os.PathLike | None = None,
-                 seed: int = 0, faults: FaultConfig = FaultConfig(), **model_options) -> None:
+    def __init__(self, config: RflexConfig = ATRV_MINI, *, link_path: str | os.PathLike[str] | None = None,
+                 seed: int = 0, faults: FaultConfig = FaultConfig(), **model_options: Any) -> None:
         if link_path is None:
             self._owned_dir: str | None = tempfile.mkdtemp(prefix="sim-rflex-")
             self.path = os.path.join(self._owned_dir, "ttyRFLEX")
@@ -371,7 +372,7 @@ class SimRflexBase:
     def __enter__(self) -> SimRflexBase:
         return self.start()
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.stop()
 
     # --- ground truth and control of the simulation ---
