@@ -9,11 +9,14 @@ first, so ``import core`` finds the installed copy and never the checkout (the c
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import site
 import subprocess
 import sys
 import sysconfig
+import time
+import urllib.request
 import venv
 import zipfile
 from pathlib import Path
@@ -81,6 +84,39 @@ def test_installed_viewpoint_checks_the_default_scene_outside_the_repo(installed
     res = _run(installed, "check-scene", DEFAULT_SCENE, cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     assert res.stdout.startswith(f"{DEFAULT_SCENE}: ok: {DEFAULT_SCENE}, ")
+
+
+#: How long the installed console may take to serve its page (s): numba compiles the planner's kernels at start-up.
+CONSOLE_START_S = 120.0
+
+
+def test_installed_viewpoint_serves_the_console_with_the_default_scene(installed: Path, tmp_path: Path) -> None:
+    """``viewpoint console`` from the wheel: it loads the default scene, serves the page, and keeps its runs in the
+    working directory."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    proc = subprocess.Popen([str(installed), "console", "--port", "0", "--observations", "simulated"], cwd=tmp_path,
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        url = _console_url(proc)
+        with urllib.request.urlopen(url, timeout=30) as page:
+            assert page.status == 200 and b"<html" in page.read().lower()
+        assert list((tmp_path / "runs").glob(f"*-{DEFAULT_SCENE}"))
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+
+
+def _console_url(proc: subprocess.Popen[str]) -> str:
+    """The URL in the console's ``viewpoint console: URL  (scene NAME)`` line, which must name the default scene."""
+    assert proc.stdout is not None
+    deadline = time.monotonic() + CONSOLE_START_S
+    for line in proc.stdout:  # blocks per line; the console prints its banner and then this line
+        match = re.match(r"viewpoint console: (http://\S+)\s+\(scene (\w+)\)", line)
+        if match:
+            assert match.group(2) == DEFAULT_SCENE
+            return match.group(1)
+        assert time.monotonic() < deadline, "the console did not start in time"
+    raise AssertionError(f"the console exited with {proc.wait()} before serving")
 
 
 def test_installed_viewpoint_finds_its_scenes_in_the_installed_package(installed: Path, tmp_path: Path) -> None:
