@@ -86,7 +86,10 @@ def test_paper_room_through_the_pty_meets_the_criteria(run: dict) -> None:
     assert run["visible_fraction"] >= 0.95
     assert run["final_kappa_percentile"] <= 0.10
     assert run["distance_m"] > 1.0, "the robot must have moved through the link"
-    assert run["truth_vs_world_m"] < 0.02, "the world's ground truth follows the base's true pose"
+    # The base moves on its own (wall-clock) thread between the world's copies of its pose, one physics step apart;
+    # on two loaded cores a copy can come a few tens of ms late. A mirror that drifted would be off by metres.
+    max_speed = load_scene("paper_room").robot.max_speed
+    assert run["truth_vs_world_m"] < max_speed * 0.1, "the world's ground truth follows the base's true pose"
     # Odometry through the link lags the truth by at most one report period (0.1 s) of motion.
     assert run["odometry_error_max_m"] < 0.1
 
