@@ -1,15 +1,19 @@
-"""Vision benchmarks: windowed intersection search (fast vs naive), rg binning, MOG2 step, donut unwarp.
+"""Vision benchmarks: the simulated renderer, windowed intersection search, rg binning, motion step, donut unwarp.
 
 Panorama 1440×360 (720×180 with ``quick``), 50×50 windows, stride 1, 16+16 bins, a 40×80 two-colour person on a
-textured background. Times are the best of several runs, in milliseconds, measured after :func:`warmup`. The naive
-method's full-ring time is extrapolated from a band of window rows (it would take tens of seconds); every ratio is
-between figures measured in the same run.
+textured background. Times are CPU times (``time.process_time``, so OpenCV's worker threads count), the best of
+several runs, in milliseconds, measured after :func:`warmup`. Every figure that has an anchor comes with its ratio
+against it, measured in the same run: the renderer against its bit-identical reference kernel (the renderer before
+issue 11), the motion step against the same detector on the full-size frame (``scale=1``), the search against the
+naive per-window count, whose full-ring time is extrapolated from a band of window rows (it would take tens of
+seconds).
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from functools import partial
 
 import cv2
 import numpy as np
@@ -17,18 +21,45 @@ import numpy as np
 from core.histogram import rg_bins, rg_counts
 from core.motion import MotionDetector
 from core.panorama import DonutGeometry, PanoramaCalibration, Unwarper
+from core.scene import SCENES_DIR, load_scene
 from core.window_search import SearchArea, full_area, naive_search, search, tracking_area, warmup
+from drivers.sim import panoramic
 
 WINDOW = (50, 50)
 
 
 def _best_ms(fn: Callable[[], object], repeats: int) -> float:
+    """The best CPU time (ms) of ``repeats`` calls of ``fn``."""
     best = float("inf")
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = time.process_time()
         fn()
-        best = min(best, time.perf_counter() - start)
+        best = min(best, time.process_time() - start)
     return best * 1e3
+
+
+def _ratio(name: str, value_ms: float, anchor_ms: float, anchor: str, **extra: object) -> list[dict]:
+    """A figure (ms) and its ratio to the anchor (ms) measured in the same run, as two result rows."""
+    return [
+        {"name": name, "value": value_ms, "unit": "ms", **extra},
+        {"name": f"{name}.{anchor}", "value": anchor_ms, "unit": "ms", **extra},
+        {"name": f"{name}.speedup", "value": anchor_ms / value_ms, "unit": "x", "anchor": anchor},
+    ]
+
+
+def _render_figures(width: int, height: int, repeats: int) -> list[dict]:
+    """One frame of the paper's room seen by its stationary camera, the person in view: fast kernel vs reference."""
+    scene = load_scene(SCENES_DIR / "paper_room.toml")
+    calibration = PanoramaCalibration(width=width, height=height)
+    cam, occupied = scene.camera, scene.obstacle_mask()
+    times = {}
+    for label, shade in (("fast", panoramic._compose), ("reference", panoramic._compose_reference)):
+        renderer = panoramic.PanoramaRenderer(scene, calibration, shade=shade)
+        view = (cam.position, cam.yaw, cam.height, scene.subject.waypoints[0], 1.0, occupied)
+        frame = partial(renderer.render, *view, np.random.default_rng(0))
+        frame()  # compiles the reference kernel, which the warm-up leaves out
+        times[label] = _best_ms(frame, repeats)
+    return _ratio("vision.render", times["fast"], times["reference"], "reference", width=width, height=height)
 
 
 def _panorama(width: int, height: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -66,9 +97,10 @@ def run(quick: bool = False) -> list[dict]:
     width, height = (720, 180) if quick else (1440, 360)
     repeats = 3 if quick else 10
     warmup()
+    panoramic.warmup()
     image, person = _panorama(width, height)
     size = {"width": width, "height": height, "window": f"{WINDOW[0]}x{WINDOW[1]}"}
-    results: list[dict] = []
+    results = _render_figures(width, height, repeats)
 
     bins_ms = _best_ms(lambda: rg_bins(image), repeats)
     results.append({"name": "vision.rg_bins", "value": bins_ms, "unit": "ms", **size})
@@ -80,11 +112,11 @@ def run(quick: bool = False) -> list[dict]:
     full = full_area(width, height, WINDOW)
     fast_ms: dict[str, float] = {}
     for label, area in (("full", full), ("tracking", tracking)):
-        fast_ms[label] = _best_ms(lambda: search(bins, model, WINDOW, area), repeats)
+        fast_ms[label] = _best_ms(partial(search, bins, model, WINDOW, area), repeats)
         # the naive method on a band of window rows, scaled to the whole area
         band_rows = min(area.ny, 2 if label == "full" else (10 if quick else area.ny))
         band = SearchArea(area.x0, area.y0, area.nx, band_rows)
-        naive_ms = _best_ms(lambda: naive_search(bins, model, WINDOW, band), 1) * area.ny / band_rows
+        naive_ms = _best_ms(partial(naive_search, bins, model, WINDOW, band), 1) * area.ny / band_rows
         windows = area.nx * area.ny
         results += [
             {"name": f"vision.search.{label}", "value": fast_ms[label], "unit": "ms", "windows": windows, **size},
@@ -105,13 +137,17 @@ def run(quick: bool = False) -> list[dict]:
         {"name": "vision.search.tracking.calchist_speedup", "value": calchist_ms / fast_ms["tracking"], "unit": "x"},
     ]
 
-    detector = MotionDetector()
     rng = np.random.default_rng(1)
     frames = [np.clip(image + rng.normal(0, 2, image.shape), 0, 255).astype(np.uint8) for _ in range(4)]
-    for frame in frames:
-        detector.step(frame)
-    mog2_ms = _best_ms(lambda: detector.step(frames[0]), repeats)
-    results.append({"name": "vision.motion.step", "value": mog2_ms, "unit": "ms", "note": "MOG2+morphology+blobs", **size})
+    motion_ms = {}
+    for scale in (2, 1):
+        detector = MotionDetector(scale=scale)
+        for frame in frames:
+            detector.step(frame)
+        motion_ms[scale] = _best_ms(partial(detector.step, frames[0]), repeats)
+    results += _ratio(
+        "vision.motion.step", motion_ms[2], motion_ms[1], "full_size", note="MOG2+morphology+blobs at 1/2 size", **size
+    )
 
     side = 2 * height + 80
     centre = side / 2
