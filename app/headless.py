@@ -10,6 +10,7 @@ import numpy as np
 
 from app.metrics import RunMetrics
 from app.pipeline import BearingSource, Pipeline
+from app.scenario import ScenarioPlayer
 from app.robots import make_robot, make_world, pacer
 from app.vision import FrameSource, simulated_vision
 from app.warmup import warmup
@@ -18,6 +19,7 @@ from core.errors import ViewpointError
 from core.geometry import bearing
 from core.limits import CLI_LIMITS
 from core.messages import Bearing, Pose2D
+from core.scenario import Action, ScenarioEvent
 from core.scene import Ordering, Scene
 from drivers.sim.observations import SimulatedBearings
 from drivers.robot import Robot
@@ -71,8 +73,13 @@ def run_headless(
     observations: str = "ideal",
     robot: str = "sim",
     cameras: Callable[[str, FrameSource], FrameSource] | None = None,
+    start_tracking_at: float = 0.0,
 ) -> dict:
     """Run ``scene`` for ``duration`` simulated seconds and return the summary metrics (see ``RunMetrics.summary``).
+
+    Tracking is on from the start, or with ``start_tracking_at`` > 0 (s) off until then (the cameras and the vision
+    stage run all the time, as in the console). The scene's ``[[events]]`` are played at their times; a scene whose
+    first tracking event is ``start_tracking`` is idle until it.
 
     Stages run at the scene's rates on a simulated clock: physics at ``simulation.physics_rate_hz``, sensing and
     control at ``planner.control_rate_hz``, planning at ``planner.plan_rate_hz``. ``on_cycle`` is called after every
@@ -84,20 +91,29 @@ def run_headless(
     ``cameras``, if given, wraps each rendered camera (called with its name and the camera) before the vision stage
     sees it: tests use it to feed bad frames or make a camera vanish.
     """
-    _check_arguments(duration, seed, observations)
+    _check_arguments(duration, seed, observations, start_tracking_at)
     if ordering is not None:
         scene = scene.with_planner(ordering=ordering)
     warmup()
     world = make_world(robot, scene)
     base, close_base = make_robot(robot, world, seed=seed)
     try:
-        return _loop(scene, world, base, pacer(robot), duration, seed, progress, on_cycle, observations, cameras)
+        return _loop(scene, world, base, pacer(robot), duration, seed, progress, on_cycle, observations, cameras,
+                     start_tracking_at)
     finally:
         close_base()
 
 
-def _check_arguments(duration: float, seed: int, observations: str) -> None:
+def _at(event: ScenarioEvent) -> float:
+    return event.at_s
+
+
+def _check_arguments(duration: float, seed: int, observations: str, start_tracking_at: float) -> None:
     """Raise a one-line ViewpointError unless the run's arguments are inside ``CLI_LIMITS`` (a bounded run)."""
+    if start_tracking_at != 0.0:
+        problem = CLI_LIMITS["duration"].problem(start_tracking_at)
+        if problem is not None:
+            raise ViewpointError(f"start-tracking-at: {problem}")
     for name, value in (("duration", duration), ("seed", seed)):
         problem = CLI_LIMITS[name].problem(value)
         if problem is not None:
@@ -117,6 +133,7 @@ def _loop(
     on_cycle: Callable[[Pipeline, SimWorld], None] | None,
     observations: str,
     cameras: Callable[[str, FrameSource], FrameSource] | None,
+    start_tracking_at: float,
 ) -> dict:
     """The body of :func:`run_headless` once the world and the robot exist (it closes the robot either way)."""
     vision = None
@@ -128,8 +145,18 @@ def _loop(
 
     def map_changed(occupied: np.ndarray) -> None:
         world.occupied = occupied.copy()
+        if vision is not None:
+            vision.occupied = occupied  # the stationary ray is cut on the map the planner uses
 
-    pipeline = Pipeline(scene, robot, bearings, truth=world.subject_position, on_map_changed=map_changed)
+    events = scene.events
+    if start_tracking_at > 0.0:  # the start is one more scripted event, played like the scene's own
+        events = tuple(sorted(events + (ScenarioEvent(start_tracking_at, Action.START_TRACKING),), key=_at))
+    switches = [e.action for e in events if e.action in (Action.START_TRACKING, Action.STOP_TRACKING)]
+    # A run whose first tracking event starts tracking is idle until then.
+    starts_idle = bool(switches) and switches[0] is Action.START_TRACKING
+    pipeline = Pipeline(scene, robot, bearings, truth=world.subject_position, on_map_changed=map_changed,
+                        tracking=not starts_idle)
+    player = ScenarioPlayer(scene, events)
     metrics = RunMetrics(scene)
     physics_dt = 1.0 / scene.simulation.physics_rate_hz
     control_dt = 1.0 / scene.planner.control_rate_hz
@@ -143,6 +170,7 @@ def _loop(
         now = k * physics_dt
         pace(now)
         if now + eps >= next_control:
+            player.play(pipeline, now)
             t0 = time.perf_counter()
             estimate = pipeline.sense(now)
             subject = world.subject_position()
@@ -163,10 +191,8 @@ def _loop(
             output = pipeline.control(now, control_dt)
             cycle_ms = (time.perf_counter() - t0) * 1e3
             robot_xy = (world.pose.x, world.pose.y)
-            est_xy = estimate.position if estimate is not None and estimate.ok else None
-            metrics.control(
-                now, world.occupied, robot_xy, world.subject_position(), est_xy, output.decision.leaf.value, cycle_ms
-            )
+            metrics.control(now, world.occupied, robot_xy, world.subject_position(), estimate, pipeline.tracking,
+                            output.decision.leaf.value, cycle_ms)
             if on_cycle is not None:
                 on_cycle(pipeline, world)
             next_control += control_dt

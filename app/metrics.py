@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from core.geometry import NoFix, kappa, kappa_field
+from core.messages import TargetEstimate, TargetState
 from core.objectives import component_of, disc_mask
 from core.scene import Scene
 from core.visibility import line_of_sight, visible_from
@@ -39,9 +40,17 @@ def kappa_percentile(
     return float(np.count_nonzero(k[allowed] < k[cell[1], cell[0]])) / n, n
 
 
+#: Wrong fixes: an OK estimate farther than this (m) from the true position.
+WRONG_FIX_M = 0.5
+
+
 @dataclass
 class RunMetrics:
-    """Accumulates per-cycle figures of a run; ``summary`` turns them into the JSON that ``headless`` prints."""
+    """Accumulates per-cycle figures of a run; ``summary`` turns them into the JSON that ``headless`` prints.
+
+    Visibility, kappa and blindness are measured from ``warmup_s`` after tracking started (the robot needs that long
+    to reach its first vantage point), wrong fixes over the tracking cycles.
+    """
 
     scene: Scene
     warmup_s: float = 10.0
@@ -60,6 +69,12 @@ class RunMetrics:
     lost_cycles: int = 0
     acquisitions: int | None = None
     distance: float = 0.0
+    tracking_started: float | None = None
+    tracking_cycles: int = 0
+    wrong_fixes: int = 0
+    states: Counter = field(default_factory=Counter)
+    longest_blind: float = 0.0
+    _blind_since: float | None = None
     _in_contact: bool = False
     _last_xy: tuple[float, float] | None = None
 
@@ -76,28 +91,49 @@ class RunMetrics:
         occupied: np.ndarray,
         robot_xy: tuple[float, float],
         subject_xy: tuple[float, float],
-        estimate_xy: tuple[float, float] | None,
+        estimate: TargetEstimate | None,
+        tracking: bool,
         leaf: str,
         cycle_ms: float,
     ) -> None:
-        """Record one control cycle at time ``t`` (s) against ground truth."""
+        """Record one control cycle at time ``t`` (s) against ground truth: positions world m, ``estimate`` the
+        pipeline's, ``tracking`` whether the robot was tracking."""
         self.cycles += 1
         self.leaves[leaf] += 1
         self.cycle_ms.append(cycle_ms)
         if self._last_xy is not None:
             self.distance += math.dist(self._last_xy, robot_xy)
         self._last_xy = robot_xy
-        if estimate_xy is not None:
-            self.estimate_errors.append(math.dist(estimate_xy, subject_xy))
-        if t < self.warmup_s:
+        state = estimate.state if estimate is not None else TargetState.LOST
+        self.states[state.value] += 1
+        ok_xy = estimate.position if estimate is not None and estimate.ok else None
+        if ok_xy is not None:
+            self.estimate_errors.append(math.dist(ok_xy, subject_xy))
+        if tracking:
+            if self.tracking_started is None:
+                self.tracking_started = t
+            self.tracking_cycles += 1
+            self.wrong_fixes += int(ok_xy is not None and math.dist(ok_xy, subject_xy) > WRONG_FIX_M)
+        if self.tracking_started is None or t < self.tracking_started + self.warmup_s:
             return
         self.counted_cycles += 1
-        if line_of_sight(occupied, self.scene.grid, robot_xy, subject_xy):
-            self.visible_cycles += 1
+        visible = line_of_sight(occupied, self.scene.grid, robot_xy, subject_xy)
+        self.visible_cycles += int(visible)
+        self._blind(t, visible)
         try:
             self.kappas.append(kappa(self.scene.camera.position, robot_xy, subject_xy))
         except NoFix:
             pass
+
+    def _blind(self, t: float, visible: bool) -> None:
+        """Follow the spans in which the robot has no line of sight to the person: a span lasts (s) from its first
+        blind cycle to its last."""
+        if visible:
+            self._blind_since = None
+            return
+        if self._blind_since is None:
+            self._blind_since = t
+        self.longest_blind = max(self.longest_blind, t - self._blind_since)
 
     def bearings(self, measured: dict[str, float | None], truth: dict[str, float]) -> None:
         """Record one sensing cycle's world bearings (rad) per camera against the true ones (rad); None = no bearing."""
@@ -139,6 +175,7 @@ class RunMetrics:
         clearance: float,
     ) -> dict:
         pct, n_allowed = kappa_percentile(self.scene, occupied, robot_xy, subject_xy, clearance)
+        measured = self.counted_cycles > 0  # the run went on past tracking start + warmup
         cyc = np.asarray(self.cycle_ms) if self.cycle_ms else np.zeros(1)
         err = np.asarray(self.estimate_errors) if self.estimate_errors else np.zeros(0)
         return {
@@ -149,8 +186,12 @@ class RunMetrics:
             "min_clearance_m": round(float(self.min_clearance), 4),
             "visible_fraction": round(self.visible_cycles / self.counted_cycles, 4) if self.counted_cycles else None,
             "mean_kappa": round(float(np.mean(self.kappas)), 4) if self.kappas else None,
-            "final_kappa_percentile": round(pct, 4),
+            "final_kappa_percentile": round(pct, 4) if measured else None,
             "final_allowed_cells": n_allowed,
+            "tracking_started_s": None if self.tracking_started is None else round(self.tracking_started, 3),
+            "wrong_fix_fraction": round(self.wrong_fixes / self.tracking_cycles, 4) if self.tracking_cycles else None,
+            "longest_blind_s": round(self.longest_blind, 3) if measured else None,
+            "target_states": {s.value: self.states[s.value] for s in TargetState},
             "leaves": dict(sorted(self.leaves.items())),
             "mean_cycle_ms": round(float(cyc.mean()), 3),
             "p95_cycle_ms": round(float(np.percentile(cyc, 95)), 3),
