@@ -140,6 +140,7 @@ def _cmd_headless(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         observations=args.observations,
         robot=args.robot,
+        start_tracking_at=args.start_tracking_at,
     )
     if args.json:
         print(json.dumps(summary))
@@ -251,6 +252,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"override the scene's subject-to ordering, one of: {_ordering_choices()}")
     _add_observations(h)
     _add_robot(h)
+    h.add_argument("--start-tracking-at", type=_bounded(CLI_LIMITS["duration"]), default=0.0, metavar="S",
+                   help="start with tracking off and turn it on at S simulated seconds (default: tracking from 0)")
     h.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     h.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     h.set_defaults(func=_cmd_headless)
