@@ -27,8 +27,10 @@ browser = _base.browser
 wait_for = _base.wait_for
 OUTPUT = _base.OUTPUT
 
-#: An empty patch of the paper room (ix 5..8, iy 11..13), clear of the desks, the camera and the robot's start.
-FREE_X, FREE_Y = range(5, 9), range(11, 14)
+#: An empty patch of the paper room (ix 15..18, iy 10..12), clear of the desks, the camera and the robot's start.
+#: Free cells off every line of sight from the stationary camera to the person's walk: an edit there must not hide
+#: the person (the tracker would then hold in SEARCHING and, rightly, make no new plan for the test to check).
+FREE_X, FREE_Y = range(15, 19), range(10, 13)
 
 
 @pytest.fixture(scope="module")
