@@ -12,8 +12,8 @@ from support import control_cycles
 
 from app.headless import run_headless
 from app.vision import simulated_vision
-from app.vision import FrameSource, VisionBearings, refine_column
-from core.correspondence import TrackState
+from app.vision import FrameSource, VisionBearings
+from core.correspondence import TrackState, refine_column
 from core.frames import Frame
 from core.geometry import bearing
 from core.histogram import rg_counts
@@ -132,7 +132,7 @@ def test_bad_mobile_frames_hold_the_robot_and_it_reacquires() -> None:
     kinds = ("none", "shape", "dtype", "black", "raise", "stale")
     start, end = 1.0, 4.0  # the robot drives to its first vantage point meanwhile
     records = _run_with_faults("mobile", start, end, kinds, duration=9.0)
-    before = [r for r in records if start - 0.5 <= r["t"] < start]
+    before = [r for r in records if start - 0.3 <= r["t"] < start]  # a new track is confirmed by its third fix
     assert all(r["ok"] for r in before) and max(abs(r["v"]) for r in before) > 0.1  # tracking and driving
     during = [r for r in records if start <= r["t"] < end]
     reasons = " | ".join(r["status"].reason for r in during)
@@ -192,8 +192,9 @@ def test_status_holds_what_the_console_draws() -> None:
     assert status.stationary_frame.image.shape == status.mobile_frame.image.shape == (360, 1440, 3)
     assert status.stationary_source == "motion" and len(status.detection) == 4
     x, y, w, h = status.search_area
-    assert (w, h) == (200, 150) and status.best_window[2:] == (50, 50)
-    assert status.score_map.shape == (101, 151) and status.score_map.max() == pytest.approx(status.best_score)
+    # The 200x150 tracking area, cut to the columns where the person on the stationary ray can appear.
+    assert w <= 200 and h == 150 and status.best_window[2:] == (50, 50) and "along the stationary ray" in status.reason
+    assert status.score_map.shape == (101, w - 49) and status.score_map.max() == pytest.approx(status.best_score)
     assert mobile.origin == (world.pose.x, world.pose.y) and stationary.origin == PAPER.camera.position
     subject = world.subject_position()
     for b in (stationary, mobile):

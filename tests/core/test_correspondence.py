@@ -74,7 +74,7 @@ def test_acquire_track_lose_reacquire() -> None:
         expected = MOBILE.column_to_heading(200 + 3 * k + 19.5)
         assert abs(wrap_angle(result.mobile.heading_rad - expected)) <= 6 * MOBILE.rad_per_column
         assert result.mobile.score >= 0.79  # a 50-px window over a 40-px person: 40/50 of it
-        # the stationary heading is the blob centroid's
+        # the stationary heading, refined inside the blob, is the centroid of a clean rectangular blob
         blob_column = result.blob.centroid[0]
         assert result.stationary.heading_rad == pytest.approx(STATIONARY.column_to_heading(blob_column))
         assert result.stamp == 1.5
@@ -163,3 +163,41 @@ def test_window_sizes_scale_with_the_cylinder_resolution():
     assert double.window == (100, 100) and double.search_area == (400, 300)
     tiny = base.scaled_to(PanoramaCalibration(width=160, height=40))
     assert tiny.window == (8, 8) and tiny.search_area == (22, 17)
+
+
+def test_the_stationary_ray_keeps_a_distractor_of_the_persons_colour_out_of_the_mobile_search() -> None:
+    """The mobile view has the person at column 200 and a wider look-alike at column 20, which a full search prefers;
+    with the cameras' poses and the map, only the columns the stationary ray can appear in are searched."""
+    from core.grid import GridSpec
+    from core.messages import Pose2D
+    from core.sight import Sight
+
+    room = Room()
+    x_stationary = 100
+    heading = float(STATIONARY.column_to_heading(x_stationary + 20 + 19.5))  # where the blob will be
+    u = np.array([math.cos(heading), math.sin(heading)])
+    camera = np.array([1.0, 1.0])
+    person, robot = camera + 3.0 * u, camera + 5.0 * u
+    grid = GridSpec((60, 60), 0.2, origin=(-6.0, -6.0))
+    occupied = np.zeros(grid.shape, dtype=bool)
+    ix, iy = grid.world_to_cell(camera + 4.0 * u)
+    occupied[iy - 1 : iy + 2, ix - 1 : ix + 2] = True  # the ray's free part ends before the robot
+    to_person = math.atan2(*(person - robot)[::-1])
+    yaw = to_person - float(MOBILE.column_to_heading(200 + 19.5))
+    sight = Sight(Pose2D(1.0, 1.0, 0.0), Pose2D(robot[0], robot[1], yaw), grid, occupied, 0.25, math.radians(1.0))
+
+    def mobile_view() -> np.ndarray:
+        frame = room.view("mobile", 200)
+        frame[30:60, 20:70] = SHIRT  # the look-alike fills a whole window
+        frame[60:90, 20:70] = TROUSERS
+        return frame
+
+    results = {}
+    for name, given in (("without", None), ("with", sight)):
+        stage = Correspondence(STATIONARY, MOBILE, CorrespondenceConfig(min_score=0.6))
+        _warm_up(stage, room)
+        results[name] = stage.step(room.view("stationary", x_stationary + 20), mobile_view(), 0.0, given)
+    assert results["without"].mobile is not None and _column_error(results["without"].mobile.column, 44.5) <= 6
+    best = results["with"].mobile
+    assert best is not None and _column_error(best.column, 219.5) <= 6
+    assert results["with"].search.area.nx < 90 and "along the stationary ray" in results["with"].reason
