@@ -118,9 +118,8 @@ class MotionDetector:
         """The largest component of the shrunk (h, w) bool ``mask`` as a blob of the (H, W, 3) frame ``image``."""
         H, W = image.shape[:2]
         k = self._scale
-        column_load = mask.sum(axis=0)
         # Roll the emptiest column to the left edge: a blob that straddles the seam is then contiguous.
-        shift = int(np.argmin(column_load))
+        shift = int(np.argmin(mask.sum(axis=0)))
         rolled = np.roll(mask, -shift, axis=1).astype(np.uint8)
         n, labels, stats, _ = cv2.connectedComponentsWithStats(rolled, connectivity=8)
         if n <= 1:
@@ -128,30 +127,29 @@ class MotionDetector:
         best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
         if stats[best, cv2.CC_STAT_AREA] > self._max_area_fraction * mask.size:
             return None
-        blob_mask = self._grow(np.roll(labels == best, shift, axis=1), (H, W))
-        area = int(np.count_nonzero(blob_mask))
+        fields = [cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT]
+        x, y, w, h = (int(v) for v in stats[best, fields])
+        # The frame rows and columns the blob's box covers, columns in ring order from its left edge (a frame side
+        # that is no multiple of the scale cuts the last shrunk row or column short), and the blob in them.
+        rows = np.arange(y * k, min((y + h) * k, H))
+        columns = (((x + shift + np.arange(w)) % mask.shape[1])[:, None] * k + np.arange(k)).ravel()
+        kept = columns < W
+        columns = columns[kept]
+        shrunk_columns = np.repeat(np.arange(w), k)[kept]
+        box = (labels[y : y + h, x : x + w] == best)[(rows - y * k) // k][:, shrunk_columns]
+        area = int(np.count_nonzero(box))
         if area < self._min_area:
             return None
-        band = int(stats[best, cv2.CC_STAT_TOP]) * k  # the frame rows the blob's shrunk rows cover
-        rows, columns = np.nonzero(blob_mask[band : band + int(stats[best, cv2.CC_STAT_HEIGHT]) * k])
-        rows += band
-        # Columns counted from the emptiest one, where the blob cannot be cut by the seam.
-        unrolled = (columns - shift * k) % W
-        left, top = int(unrolled.min()), int(rows.min())
-        counts = rg_counts(image[blob_mask][None], spec=self._spec)  # the blob's pixels as a 1×n image
+        box_rows, box_columns = np.nonzero(box)
+        left, top = int(box_columns.min()), int(box_rows.min())
+        counts = rg_counts(image[np.ix_(rows, columns)][box][None], spec=self._spec)  # the blob's pixels, 1×n
+        blob_mask = np.zeros((H, W), dtype=bool)
+        blob_mask[np.ix_(rows, columns)] = box
         return Blob(
-            bbox=((left + shift * k) % W, top, int(unrolled.max()) - left + 1, int(rows.max()) - top + 1),
+            bbox=(int(columns[left]), int(rows[top]), int(box_columns.max()) - left + 1, int(box_rows.max()) - top + 1),
             area=area,
-            centroid=(float((unrolled.mean() + shift * k) % W), float(rows.mean())),
+            centroid=(float((columns[left] + box_columns.mean() - left) % W), float(rows[0] + box_rows.mean())),
             counts=counts,
             histogram=normalise(counts),
             mask=blob_mask,
         )
-
-    def _grow(self, mask: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-        """The shrunk bool ``mask`` blown up ``scale`` times to the frame's (H, W) ``shape`` (nearest pixel)."""
-        k = self._scale
-        if k == 1:
-            return mask
-        grown = cv2.resize(mask.view(np.uint8), (mask.shape[1] * k, mask.shape[0] * k), interpolation=cv2.INTER_NEAREST)
-        return np.ascontiguousarray(grown[: shape[0], : shape[1]]).view(bool)
