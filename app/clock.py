@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import threading
-from typing import Callable
+from collections.abc import Callable
 
 
 def wall_wait(stop: threading.Event, seconds: float) -> None:

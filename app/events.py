@@ -29,7 +29,7 @@ log = logging.getLogger("viewpoint")
 RECENT = 200
 
 
-class EventKind(str, enum.Enum):
+class EventKind(enum.StrEnum):
     """What an entry is about. The value is what the file says."""
 
     SESSION = "session"  # log opened / closed, scene loaded, runtime started
@@ -78,7 +78,7 @@ class EventLog:
     def record(self, kind: EventKind, message: str, **fields: Any) -> dict[str, Any]:
         """Append one entry (``message`` is the one-line human text); returns the entry as written."""
         entry = {
-            "t": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="microseconds"),
+            "t": _dt.datetime.now(_dt.UTC).isoformat(timespec="microseconds"),
             "mono": round(time.monotonic() - self._mono0, 6),
             "kind": kind.value,
             "message": message,
@@ -117,13 +117,13 @@ class EventLog:
             self._failed = True
             log.error("event log %s cannot be written (%s: %s); keeping entries in memory", self.path,
                       type(exc).__name__, exc)
-            self._recent.append({"t": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="microseconds"),
+            self._recent.append({"t": _dt.datetime.now(_dt.UTC).isoformat(timespec="microseconds"),
                                  "mono": round(time.monotonic() - self._mono0, 6), "kind": EventKind.FAULT.value,
                                  "message": f"event log not written: {type(exc).__name__}: {exc}"})
 
 
 def session_dir(root: Path, scene_name: str, now: _dt.datetime | None = None) -> Path:
     """``root/<UTC time>-<scene>``: one folder per console or headless session (names safe for any filesystem)."""
-    stamp = (now or _dt.datetime.now(_dt.timezone.utc)).strftime("%Y%m%dT%H%M%S.%fZ")
+    stamp = (now or _dt.datetime.now(_dt.UTC)).strftime("%Y%m%dT%H%M%S.%fZ")
     safe = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in scene_name)[:60] or "scene"
     return root / f"{stamp}-{safe}"

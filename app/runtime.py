@@ -19,8 +19,8 @@ import math
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -174,7 +174,8 @@ class StageThread:
 class Setup:
     """What a runtime drives: a robot and a bearing source, plus the simulated world when there is one.
 
-    ``observations`` says which bearing source is in use; ``notes`` are one-line remarks for the operator. ``vision`` is the vision bearing source (its ``status`` holds the camera views) when
+    ``observations`` says which bearing source is in use; ``notes`` are one-line remarks for the operator.
+    ``vision`` is the vision bearing source (its ``status`` holds the camera views) when
     ``observations == "vision"``.
     """
 

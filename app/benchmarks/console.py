@@ -23,6 +23,7 @@ from typing import Any
 import msgspec
 import viser
 import websockets
+from websockets.typing import Origin, Subprotocol
 
 from app.pipeline import SetTracking
 
@@ -55,7 +56,7 @@ class WireClient:
                  flood_hz: float = 0.0):
         # ``host_header`` connects to host:port but names another host (as a DNS-rebinding page would).
         self.url = f"ws://{host_header or f'{host}:{port}'}"
-        self.address = {"host": host, "port": port} if host_header else {}
+        self.address: dict[str, Any] = {"host": host, "port": port} if host_header else {}
         # A browser tab of the console sends its own origin; None sends none (a script: read-only).
         self.origin = f"http://{host}:{port}" if origin == "same" else origin
         self.flood = flood or []
@@ -77,8 +78,8 @@ class WireClient:
         self._outbox = asyncio.Queue()
         try:
             async with websockets.connect(
-                self.url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None, open_timeout=10,
-                origin=self.origin, **self.address,
+                self.url, subprotocols=[Subprotocol(f"viser-v{viser.__version__}")], max_size=None, open_timeout=10,
+                origin=Origin(self.origin) if self.origin is not None else None, **self.address,
             ) as ws:
                 await ws.send(msgspec.msgpack.encode(camera_message()))
                 self.connected.set()
@@ -144,6 +145,11 @@ def _measure(console: Any, seconds: float) -> dict[str, float]:
     }
 
 
+def _estopped(console: Any) -> bool:
+    snap = console.session.snapshot
+    return snap is not None and bool(snap.estopped)
+
+
 def flood_messages(console: Any) -> list[dict[str, Any]]:
     """What a hostile client sends over and over: props other than ``value`` on E-STOP, NaN and huge values, clicks
     and camera messages (see ``app.console.gate``)."""
@@ -188,13 +194,13 @@ def run(quick: bool = False) -> list[dict]:
                 c.connected.wait(10.0)
             flooded = _measure(console, seconds)
             sent = sum(c.sent for c in flooders)
-            estopped_by_flood = console.session.snapshot.estopped
+            estopped_by_flood = _estopped(console)
             # E-STOP still works during the flood: a watching tab presses it; time until the snapshot says so.
             pressed = time.monotonic()
             clients[0].send({"type": "GuiUpdateMessage", "uuid": console.estop._impl.uuid, "updates": {"value": True}})
-            while not console.session.snapshot.estopped and time.monotonic() - pressed < 5.0:
+            while not _estopped(console) and time.monotonic() - pressed < 5.0:
                 time.sleep(0.005)
-            estop_latency = time.monotonic() - pressed if console.session.snapshot.estopped else math.inf
+            estop_latency = time.monotonic() - pressed if _estopped(console) else math.inf
             errors = [c.error for c in clients + flooders if c.error and "1008" not in c.error]
         finally:
             for c in clients + flooders:

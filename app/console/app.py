@@ -4,7 +4,8 @@ Threads: viser's own (event loop and callback pool), the runtime's stage threads
 callbacks only queue (operator commands to the runtime, UI actions to ``Console.actions``). The updater is the one
 writer of everything the console shows and of the per-tab panel state: it drains the action queue and pushes the
 latest snapshot to viser at ``POSE_HZ`` (poses, rays), every ``STATUS_EVERY``-th tick (status, plots) and every
-``FIELD_EVERY``-th tick or on an edit (ground images, trails, camera views). It never opens ``server.atomic()``: image encoding happens in the setters, and an
+``FIELD_EVERY``-th tick or on an edit (ground images, trails, camera views). It never opens ``server.atomic()``:
+image encoding happens in the setters, and an
 atomic block would hold every client's messages while it ran.
 """
 
@@ -18,13 +19,15 @@ import socket
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import viser
 import viser.uplot as uplot
 
+from app.console.gate import Gate, OriginPolicy, Role, gated_server
 from app.console.layers import (
     CAMERA,
     OBSTACLE,
@@ -44,7 +47,6 @@ from app.console.layers import (
     rectangle_cells,
     screen_rect_to_ground,
 )
-from app.console.gate import Gate, OriginPolicy, Role, gated_server
 from app.console.panel import ClientPanel
 from app.console.security import Access, refuse_share_tunnel
 from app.console.session import Session
@@ -56,6 +58,9 @@ from core.scene import Scene
 from core.scene import load_scene as read_scene
 
 log = logging.getLogger("viewpoint")
+
+#: A tab's camera at a gesture: position (m), orientation wxyz, vertical field of view (rad), aspect (w / h).
+CameraView = tuple[tuple[float, float, float], tuple[float, float, float, float], float, float]
 
 POSE_HZ = 10.0
 #: Status and plots every 2nd tick (5 Hz), ground images, trails and camera views every 3rd (3.3 Hz).
@@ -131,7 +136,7 @@ class Console:
         self.session = Session(scene, make_setup, save_dir=save_dir, runs_dir=runs_dir)
         self.host = host
         self.access = Access(host, token)
-        self.actions: queue.Queue[Callable[[], None]] = queue.Queue(maxsize=ACTION_QUEUE)
+        self.actions: queue.Queue[Callable[[], object]] = queue.Queue(maxsize=ACTION_QUEUE)
         self.panels: dict[int, ClientPanel] = {}
         self.rates = {k: RateCounter() for k in ("poses", "status", "fields")}
         self._stop = threading.Event()
@@ -277,7 +282,7 @@ class Console:
 
     # ---- client lifecycle (viser threads: queue only)
 
-    def queue(self, action: Callable[[], None]) -> bool:
+    def queue(self, action: Callable[[], object]) -> bool:
         """Queue a UI action for the updater thread (any thread); False (dropped) when the queue is full."""
         try:
             self.actions.put_nowait(action)
@@ -389,7 +394,8 @@ class Console:
         if panel is not None:
             panel._refuse()
 
-    def _apply_rect(self, client_id: int, view: tuple, screen_min: tuple, screen_max: tuple) -> None:
+    def _apply_rect(self, client_id: int, view: CameraView, screen_min: tuple[float, float],
+                    screen_max: tuple[float, float]) -> None:
         """Turn a shift-drag box into one edit: the cells whose centres lie inside the box's footprint on the floor
         (its four corners cast onto z = 0 with the tab's camera), added or removed by the Map tab's tool."""
         panel = self.panels.get(client_id)

@@ -15,7 +15,8 @@ rate. A console that drives a robot cannot, so every connection to a console pas
   and only a value valid for that control: the right type, finite, inside its range, one of its options; a refused
   value is answered with a notification and the control's true value. Controls have a :class:`Role`: ``ESTOP``
   (never rate-limited), ``ALWAYS`` (the token field), ``VIEW`` (a tab's own layer choices) and ``CONTROL``
-  (everything else, the default, so a new control is gated unless it is declared otherwise). Malformed or oversized (> 1 MiB) messages close that one
+  (everything else, the default, so a new control is gated unless it is declared otherwise). Malformed or
+  oversized (> 1 MiB) messages close that one
   connection with one log line.
 * **Load.** Each connection has token buckets (GUI and pointer messages; camera messages separately). Messages over
   the rate are dropped; a connection that keeps sending what is dropped or refused is closed. E-STOP presses are
@@ -40,8 +41,9 @@ import threading
 import time
 import weakref
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 from urllib.parse import urlsplit
 
 import viser
@@ -109,7 +111,7 @@ class TokenBucket:
 class Peer:
     """One admitted connection: its standing and load state. Written only on viser's event loop."""
 
-    gate: "Gate"
+    gate: Gate
     standing: Standing
     why: str
     remote: str
@@ -157,7 +159,7 @@ class OriginPolicy:
     allowed_origins: frozenset[tuple[str, str, int]] = frozenset()
 
     @staticmethod
-    def build(allowed_hosts: tuple[str, ...] = (), allowed_origins: tuple[str, ...] = ()) -> "OriginPolicy":
+    def build(allowed_hosts: tuple[str, ...] = (), allowed_origins: tuple[str, ...] = ()) -> OriginPolicy:
         names = {"localhost"}
         for name in (socket.gethostname(), socket.getfqdn()):
             if name:
@@ -450,7 +452,7 @@ def _finite_pointer(message: Any) -> bool:
 # ---- the hooks into viser (installed once) ---------------------------------------------------------------------
 
 #: Connections our handshake admitted, with their state (entries vanish with the connection).
-_PEERS: "weakref.WeakKeyDictionary[Any, Peer]" = weakref.WeakKeyDictionary()
+_PEERS: weakref.WeakKeyDictionary[Any, Peer] = weakref.WeakKeyDictionary()
 #: The gate of the server being built (viser's thread calls ``serve`` while ``gated_server`` holds ``_BUILDING``).
 _pending: list[Gate | None] = [None]
 _BUILDING = threading.Lock()
@@ -512,7 +514,7 @@ async def _gated_consumer(websocket: Any, handle_message: Callable[[Any], None],
             if not isinstance(raw, bytes):
                 raise TypeError("text frame")
             message = message_class.deserialize(raw)
-        except Exception as exc:  # noqa: BLE001 - any decoding failure is the client's fault, not the server's
+        except Exception as exc:
             gate.on_refused(peer.client_id, f"malformed message from {peer.remote}: {type(exc).__name__}; closed")
             await websocket.close(1003, "malformed message")
             return
@@ -537,7 +539,7 @@ def _client_id(gate: Gate, websocket: Any) -> int | None:
 def _install() -> None:
     if not isinstance(_infra.websockets, _WebsocketsPackage):
         _infra.websockets = _WebsocketsPackage()  # type: ignore[assignment]
-    _infra._message_consumer = _gated_consumer  # type: ignore[assignment]
+    _infra._message_consumer = _gated_consumer
 
 
 def gated_server(gate: Gate, **kwargs: Any) -> viser.ViserServer:

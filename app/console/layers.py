@@ -94,9 +94,8 @@ def field_values(plan: Plan, which: Field, running: str) -> tuple[np.ndarray, np
     name = {Field.VISIBILITY: "visibility", Field.PRECISION: "precision"}.get(which)
     chosen = None
     for objective in plan.objectives:
-        if which is Field.RUNNING and objective.name == (running or plan.dominant.name):
-            chosen = objective
-        elif name is not None and objective.name == name:
+        running_one = which is Field.RUNNING and objective.name == (running or plan.dominant.name)
+        if running_one or (name is not None and objective.name == name):
             chosen = objective
     if chosen is None:
         return None
@@ -171,7 +170,9 @@ class GroundPainter:
         return (ix, iy) if self.grid.contains_cell(ix, iy) else None
 
 
-def ray_to_ground(origin: tuple[float, float, float], direction: tuple[float, float, float]) -> tuple[float, float] | None:
+def ray_to_ground(
+    origin: tuple[float, float, float], direction: tuple[float, float, float]
+) -> tuple[float, float] | None:
     """Where a view ray (world m, z up) meets the floor z = 0, or None if it points away from it."""
     oz, dz = origin[2], direction[2]
     if abs(dz) < 1e-9:
@@ -254,10 +255,10 @@ def quad_cells(grid: GridSpec, quad: tuple[tuple[float, float], ...]) -> tuple[t
     sign = 1.0 if area2 > 0 else -1.0
     eps = 1e-9 * res
     inside = np.ones(gx.shape, bool)
-    for (ax, ay), (bx, by) in zip(q, nxt):
+    for (ax, ay), (bx, by) in zip(q, nxt, strict=True):
         cross = (bx - ax) * (py - ay) - (by - ay) * (px - ax)
         inside &= sign * cross >= -eps * math.hypot(bx - ax, by - ay)
-    return tuple((int(x), int(y)) for x, y in zip(gx[inside], gy[inside]))
+    return tuple((int(x), int(y)) for x, y in zip(gx[inside], gy[inside], strict=True))
 
 
 def rectangle_cells(a: tuple[int, int], b: tuple[int, int]) -> tuple[tuple[int, int], ...]:
@@ -278,7 +279,7 @@ def obstacle_mesh(occupied: np.ndarray, grid: GridSpec, height: float) -> tuple[
     for iy in range(occupied.shape[0]):
         row = np.concatenate([[False], occupied[iy], [False]])
         edges = np.flatnonzero(np.diff(row.astype(np.int8)))
-        for start, stop in zip(edges[::2], edges[1::2]):
+        for start, stop in zip(edges[::2], edges[1::2], strict=True):
             boxes.append((ox + start * res, oy + iy * res, ox + stop * res, oy + (iy + 1) * res))
     if not boxes:
         return np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint32)

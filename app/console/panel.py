@@ -12,15 +12,17 @@ table the scene loader and the pipeline check, so a value a tab can show is a va
 
 from __future__ import annotations
 
+import functools
 import time
 from collections import deque
-from typing import TYPE_CHECKING, Any, Callable
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import viser
 
 from app.console.gate import Role
-from app.events import EventKind
 from app.console.layers import Field, LayerConfig
+from app.events import EventKind
 from app.pipeline import ChangeSettings, EditCells, SetTracking
 from core.limits import PLANNER_LIMITS
 from core.scene import Ordering, PlannerSpec
@@ -49,7 +51,7 @@ def ordering_label(ordering: Ordering) -> str:
 class ClientPanel:
     """The controls of one client. ``layers``, ``tool`` and ``corner`` are read by the console's updater."""
 
-    def __init__(self, console: "Console", client: viser.ClientHandle, settings: PlannerSpec):
+    def __init__(self, console: Console, client: viser.ClientHandle, settings: PlannerSpec):
         self.console = console
         self.client = client
         self.client_id = client.client_id
@@ -72,7 +74,7 @@ class ClientPanel:
                     "**Read-only.** Enter the token printed by `viewpoint console` to use the controls."
                     if not allowed else "Controls unlocked."
                 )
-                self.token = gui.add_text("Token", "", hint="printed on the console's terminal at start-up")
+                self.token: Any = gui.add_text("Token", "", hint="printed on the console's terminal at start-up")
                 unlock = gui.add_button("Unlock controls", icon=viser.Icon.LOCK_OPEN)
                 unlock.on_click(lambda e: self._queue(self._unlock, self.token.value))
                 gui.add_markdown("<small>Off loopback the console is plain HTTP: use it on a trusted network or "
@@ -136,7 +138,9 @@ class ClientPanel:
             load = gui.add_button("Load scene", icon=viser.Icon.FOLDER_OPEN)
             load.on_click(
                 self._guard(
-                    lambda e: self._queue(console.load_scene, self.client, self.load_path.value or self.load_choice.value)
+                    lambda e: self._queue(
+                        console.load_scene, self.client, self.load_path.value or self.load_choice.value
+                    )
                 )
             )
             self.gated += [self.tool_input, undo, self.save_name, save, self.load_choice, self.load_path, load]
@@ -150,7 +154,7 @@ class ClientPanel:
                 ("Back", viser.Icon.ARROW_DOWN, -0.5 * DRIVE_V, 0.0),
             ):
                 button = gui.add_button(label, icon=icon)
-                button.on_hold(self._guard(lambda e, v=v, w=w: session.teleop(v, w)), callback_hz=10.0)
+                button.on_hold(self._guard(functools.partial(_drive, session, v, w)), callback_hz=10.0)
                 # The click arrives on release: stop at once instead of waiting for the deadman.
                 button.on_click(self._guard(lambda e: session.teleop(0.0, 0.0)))
                 self.gated.append(button)
@@ -159,7 +163,7 @@ class ClientPanel:
 
     # ---- callback plumbing (pool threads): check access, then queue
 
-    def _guard(self, fn: Callable[[Any], None]) -> Callable[[Any], None]:
+    def _guard(self, fn: Callable[[Any], object]) -> Callable[[Any], None]:
         def guarded(event: Any) -> None:
             if self.console.access.allowed(event.client_id):
                 fn(event)
@@ -168,7 +172,7 @@ class ClientPanel:
 
         return guarded
 
-    def _queue(self, fn: Callable[..., None], *args: Any) -> None:
+    def _queue(self, fn: Callable[..., object], *args: Any) -> None:
         self.console.queue(lambda: fn(*args))
 
     def _declare(self, role: Role, *handles: Any) -> None:
@@ -247,15 +251,21 @@ class ClientPanel:
     def sync(self, settings: PlannerSpec) -> None:
         """Show settings changed elsewhere (another tab, a scene load), except ones this tab just edited."""
         now = time.monotonic()
-        for key, handle, value in (
+        rows: tuple[tuple[str, Any, object], ...] = (
             ("ordering", self.ordering, ordering_label(settings.ordering)),
             ("c", self.c, settings.c),
             ("precision_goals", self.n, settings.precision_goals),
             ("clearance", self.clearance, settings.clearance),
             ("visibility_margin", self.margin, settings.visibility_margin),
-        ):
+        )
+        for key, handle, value in rows:
             if now - self.edited_at.get(key, -1e9) > SYNC_GRACE_S and handle.value != value:
                 handle.value = value
+
+
+def _drive(session: Any, v: float, omega: float, event: Any) -> None:
+    """A drive button's hold callback: hand drive at (v m/s, omega rad/s), refreshed while held."""
+    session.teleop(v, omega)
 
 
 def _inside(value: float, key: str) -> float:

@@ -75,7 +75,9 @@ def _obstacle(ob: Obstacle) -> list[str]:
     return lines
 
 
-def scene_to_toml(scene: Scene, occupied: np.ndarray, settings: PlannerSpec | None = None, name: str | None = None) -> str:
+def scene_to_toml(
+    scene: Scene, occupied: np.ndarray, settings: PlannerSpec | None = None, name: str | None = None
+) -> str:
     """The scene with map ``occupied`` (bool (ny, nx)) and planner ``settings`` as scene-file TOML text."""
     added, cleared = edits(scene, occupied)
     p = settings or scene.planner

@@ -15,9 +15,10 @@ from __future__ import annotations
 
 import datetime as _dt
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from app.console.scenefile import save_path, scene_to_toml, write_atomically
 from app.console.walk import reroute
@@ -61,7 +62,7 @@ class Session:
         self.scene = scene
         self.save_dir = save_dir if save_dir is not None else Path.cwd() / "runs" / "scenes"
         runs = runs_dir if runs_dir is not None else Path.cwd() / "runs"
-        self.dir = session_dir(runs, scene.name, _dt.datetime.now(_dt.timezone.utc))
+        self.dir = session_dir(runs, scene.name, _dt.datetime.now(_dt.UTC))
         self.events = EventLog(self.dir / "events.jsonl")
         self.latch = EStopLatch()
         self.scene_names = sorted(p.stem for p in SCENES_DIR.glob("*.toml"))

@@ -78,7 +78,8 @@ def status_html(
     v = snap.decision.lyapunov if snap.decision is not None else math.nan
     plan = snap.plan
     planned = (
-        f"V = {v:.3g} ({html.escape(snap.decision.running or '–')})" if math.isfinite(v) else "V –"
+        f"V = {v:.3g} ({html.escape(snap.decision.running or '–')})"
+        if snap.decision is not None and math.isfinite(v) else "V –"
     )
     if plan is not None:
         planned += f" · sweeps {sum(plan.sweeps.values())}" + ("" if plan.converged else " (not converged)")
@@ -127,6 +128,7 @@ def events_html(entries: list[dict]) -> str:
         colour = _KIND_COLOURS.get(kind, "#455a64")
         lines.append(
             f'<div><span style="color:#889">{html.escape(stamp)}</span> '
-            f'<b style="color:{colour}">{html.escape(kind)}</b> {html.escape(str(entry.get("message", ""))[:160])}</div>'
+            f'<b style="color:{colour}">{html.escape(kind)}</b> '
+            f'{html.escape(str(entry.get("message", ""))[:160])}</div>'
         )
     return f'<div style="font-size:11px;line-height:1.35;font-family:monospace">{"".join(lines)}</div>'

@@ -10,6 +10,7 @@ accepts every new leg. Coordinates are world metres; ``occupied`` is bool (ny, n
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import deque
 
@@ -73,7 +74,7 @@ def _free_path(grid: GridSpec, occupied: np.ndarray, start: Cell, goal: Cell) ->
 def _corners(path: list[Cell]) -> list[Cell]:
     """The path's end cells and the cells where it turns (straight runs become one leg)."""
     kept = [path[0]]
-    for before, here, after in zip(path, path[1:], path[2:]):
+    for before, here, after in zip(path, path[1:], path[2:], strict=False):  # triples: the shorter ones end it
         if (here[0] - before[0], here[1] - before[1]) != (after[0] - here[0], after[1] - here[1]):
             kept.append(here)
     if len(path) > 1:
@@ -99,13 +100,13 @@ def reroute(grid: GridSpec, occupied: np.ndarray, waypoints: tuple[Point, ...]) 
             raise SceneError(f"subject.waypoints_m[{i}]: no free cell left for the walk")
         points.append(p if free == cell else centre(free))
     route: list[Point] = [points[0]]
-    for i, (a, b) in enumerate(zip(points, points[1:])):
+    for i, (a, b) in enumerate(itertools.pairwise(points)):
         if leg_blocked(grid, occupied, a, b):
             path = _free_path(grid, occupied, grid.world_to_cell(a), grid.world_to_cell(b))
             if path is None:
                 raise SceneError(f"subject.waypoints_m[{i}]: the edits cut the walk to waypoints_m[{i + 1}] off")
             route.extend(centre(c) for c in _corners(path))
         route.append(b)
-    deduplicated = [route[0]] + [q for p, q in zip(route, route[1:]) if q != p]
+    deduplicated = [route[0]] + [q for p, q in itertools.pairwise(route) if q != p]
     walk = tuple(deduplicated)
     return None if walk == tuple(waypoints) else walk

@@ -15,11 +15,11 @@ import time
 
 import numpy as np
 import pytest
-from support import wait_for
+import viser._viser
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from support import wait_for
 
-import viser._viser
 from app.benchmarks.console import WireClient
 from app.console import Console
 from app.console.layers import (
@@ -47,8 +47,6 @@ from app.pipeline import EditCells, SetTracking
 from core.errors import SceneError
 from core.planner import Planner
 from core.scene import Ordering, load_scene, parse_scene
-
-
 
 
 @pytest.fixture
@@ -83,7 +81,8 @@ def test_binds_loopback_by_default_and_reports_the_real_port(console):
 
 
 @pytest.mark.parametrize("host, loop", [("127.0.0.1", True), ("localhost", True), ("::1", True), ("127.1.2.3", True),
-                                        ("0.0.0.0", False), ("192.168.1.5", False), ("::", False), ("robot.lab", False)])
+                                        ("0.0.0.0", False), ("192.168.1.5", False), ("::", False),
+                                        ("robot.lab", False)])
 def test_is_loopback(host, loop):
     assert is_loopback(host) is loop
 
@@ -331,7 +330,7 @@ def test_every_field_layer_draws(scene, which):
         return
     t, mask = field_values(plan, which, running)
     assert t.shape == plan.kappa.shape and mask.any()
-    assert 0.0 <= t[mask].min() and t[mask].max() <= 1.0
+    assert t[mask].min() >= 0.0 and t[mask].max() <= 1.0
     img = GroundPainter(scene).compose(scene.obstacle_mask(), plan, LayerConfig(field=which))
     assert img.std() > 10
 

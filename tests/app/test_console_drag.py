@@ -14,8 +14,8 @@ import time
 
 import numpy as np
 import pytest
-from support import wait_for
 import viser.transforms as vtf
+from support import wait_for
 
 from app.benchmarks.console import WireClient, camera_message
 from app.console.layers import (
@@ -131,7 +131,7 @@ def test_on_a_tilted_camera_the_cells_are_those_whose_centres_are_in_the_screen_
             if smin[0] <= u <= smax[0] and smin[1] <= v <= smax[1]:
                 expected.add((ix, iy))
     assert got == expected and len(got) > 20
-    xs, ys = zip(*quad)
+    xs, ys = zip(*quad, strict=True)
     box = {(ix, iy) for ix in range(grid.nx) for iy in range(grid.ny)
            if min(xs) <= grid.cell_center(ix, iy)[0] <= max(xs) and min(ys) <= grid.cell_center(ix, iy)[1] <= max(ys)}
     assert got < box, "cells in the bounding box but outside the trapezoid are left alone"
@@ -167,7 +167,8 @@ def drag_message(smin, smax, modifier="shift") -> dict:
 
 def test_a_shift_drag_adds_and_removes_the_cells_by_the_map_tool(console, client):
     wc, panel = client
-    occ = lambda: console.runtime.pipeline.occupied
+    def occ():
+        return console.runtime.pipeline.occupied
     cells = {(13, 17), (14, 17), (13, 18), (14, 18)}
     assert not any(occ()[iy, ix] for ix, iy in cells)
     before = occ().copy()
@@ -181,7 +182,7 @@ def test_a_shift_drag_adds_and_removes_the_cells_by_the_map_tool(console, client
     assert np.array_equal(occ(), before)
     wc.send(drag_message((0.6, 0.1), (0.7, 0.2)))
     assert wait_for(lambda: all(occ()[iy, ix] for ix, iy in cells), 2.0)
-    changed = {(int(ix), int(iy)) for iy, ix in zip(*np.nonzero(occ() != before))}
+    changed = {(int(ix), int(iy)) for iy, ix in zip(*np.nonzero(occ() != before), strict=True)}
     assert changed == cells, "exactly the cells under the box"
     assert wait_for(lambda: all(console.runtime.setup.world.occupied[iy, ix] for ix, iy in cells), 2.0)
     wc.send(gui_update(panel.tool_input, "remove cell"))

@@ -17,17 +17,17 @@ import urllib.error
 import urllib.request
 
 import pytest
-from support import wait_for
-
 import viser
-from app.benchmarks.console import FLOOD_CLIENTS, WireClient, flood_messages
+from support import wait_for
+from viser.infra import _infra
+
 import app.console.gate as gate_module
+from app.benchmarks.console import FLOOD_CLIENTS, WireClient, flood_messages
 from app.console import Console
 from app.console.gate import OriginPolicy, Standing, value_refusal
 from app.console.security import Access
 from app.pipeline import ResetEStop, SetTracking
 from core.limits import PLANNER_LIMITS
-from viser.infra import _infra
 
 
 def gui_update(handle, updates: dict) -> dict:
@@ -58,7 +58,8 @@ def every_input(console, panel) -> list:
 
 def state_fields(handle) -> dict:
     """Everything a client might try to set on a handle: its internal state and its props, except ``value``."""
-    names = {f.name for f in dataclasses.fields(handle._impl)} | {f.name for f in dataclasses.fields(handle._impl.props)}
+    names = {f.name for f in dataclasses.fields(handle._impl)}
+    names |= {f.name for f in dataclasses.fields(handle._impl.props)}
     return {n: getattr(handle._impl, n, None) if hasattr(handle._impl, n) else getattr(handle._impl.props, n)
             for n in sorted(names - {"value"})}
 

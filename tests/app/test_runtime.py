@@ -8,6 +8,7 @@ real time by its pty and watchdog).
 
 from __future__ import annotations
 
+import itertools
 import math
 import threading
 import time
@@ -111,7 +112,7 @@ def test_stage_thread_skips_missed_deadlines_instead_of_bursting(clock):
     t.join()
     assert starts[:3] == pytest.approx([0.0, 0.1, 0.2])
     assert starts[3] == pytest.approx(0.6), "the next cycle is the first deadline after the overrun"
-    gaps = [b - a for a, b in zip(starts, starts[1:])]
+    gaps = [b - a for a, b in itertools.pairwise(starts)]
     assert min(gaps) == pytest.approx(0.1)
     assert t.stats().overruns == 1
 

@@ -9,6 +9,7 @@ and fault of a scripted session, one JSON object per line.
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import socket
@@ -145,7 +146,8 @@ def test_a_failed_save_leaves_the_previous_file_untouched(session, monkeypatch, 
     assert any(e["kind"] == "refused" and "save refused" in e["message"] for e in session.events.recent())
 
 
-@pytest.mark.parametrize("name", ["Küche", "実験室-2", "лаборатория_1", "café au lait", "😀 robot", "a'b\"c", "x" * 120])
+@pytest.mark.parametrize("name", ["Küche", "実験室-2", "лаборатория_1", "café au lait", "😀 robot", "a'b\"c",
+                                  "x" * 120])
 def test_save_names_in_any_script_load_back(session, name):
     outcome = session.save_scene(name, "test")
     assert outcome.ok, outcome.message
@@ -154,7 +156,8 @@ def test_save_names_in_any_script_load_back(session, name):
     assert np.array_equal(loaded.obstacle_mask(), session.snapshot.occupied)
 
 
-@pytest.mark.parametrize("name", ["../evil", "a/b", ".hidden", "", "nul\x00l", "tab\tname", "x" * 121, "é" * 101, "\ud800"])
+@pytest.mark.parametrize("name", ["../evil", "a/b", ".hidden", "", "nul\x00l", "tab\tname", "x" * 121, "é" * 101,
+                                  "\ud800"])
 def test_unsafe_save_names_are_refused_with_one_line(session, name):
     outcome = session.save_scene(name, "test")
     assert not outcome.ok and "\n" not in outcome.message
@@ -264,7 +267,7 @@ def test_an_edit_across_the_walk_saves_with_the_walk_rerouted(session):
     loaded = load_scene(outcome.path)
     occupied = loaded.obstacle_mask()
     assert np.array_equal(occupied, session.snapshot.occupied)
-    legs = list(zip(loaded.subject.waypoints, loaded.subject.waypoints[1:]))
+    legs = list(itertools.pairwise(loaded.subject.waypoints))
     assert not any(leg_blocked(loaded.grid, occupied, p, q) for p, q in legs)
     for original, saved in ((walk[0], loaded.subject.waypoints[0]), (walk[-1], loaded.subject.waypoints[-1])):
         ix, iy = loaded.grid.world_to_cell(original)

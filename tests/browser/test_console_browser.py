@@ -155,7 +155,8 @@ def test_an_obstacle_drawn_by_clicking_changes_the_plan(page, console):
     assert wait_for(lambda: runtime.snapshot.plan.stamp > before.stamp + 0.3, 5.0)
     after = runtime.snapshot.plan
     assert not np.array_equal(after.cspace, before.cspace), "the plan is made on the edited map"
-    changed = any(not np.array_equal(a.labels, b.labels) for a, b in zip(after.objectives, before.objectives))
+    pairs = zip(after.objectives, before.objectives, strict=True)
+    changed = any(not np.array_equal(a.labels, b.labels) for a, b in pairs)
     assert changed, "the objectives' boundary conditions follow the new obstacle"
     OUTPUT.mkdir(exist_ok=True)
     page.screenshot(path=str(OUTPUT / "console_edit.png"))
@@ -240,9 +241,8 @@ def test_a_page_of_another_origin_cannot_connect(browser, tmp_path):
 
     console = _serve("ideal", tmp_path)
     (tmp_path / "evil.html").write_text(
-        "<script>const ws = new WebSocket('ws://127.0.0.1:%d', 'viser-v%s');"
+        f"<script>const ws = new WebSocket('ws://127.0.0.1:{console.port}', 'viser-v{viser.__version__}');"
         "ws.onopen = () => document.title = 'opened'; ws.onerror = () => document.title = 'refused';</script>"
-        % (console.port, viser.__version__)
     )
     handler = lambda *a, **k: http.server.SimpleHTTPRequestHandler(*a, directory=str(tmp_path), **k)  # noqa: E731
     evil = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)

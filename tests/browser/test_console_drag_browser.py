@@ -21,7 +21,7 @@ _spec = importlib.util.spec_from_file_location("_console_browser", Path(__file__
 _base = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(_base)  # skips this module too when Playwright or Chromium is missing
 
-from app.console.layers import ray_to_ground, screen_ray
+from app.console.layers import ray_to_ground, screen_ray  # noqa: E402 (after the base module's skips)
 
 browser = _base.browser
 wait_for = _base.wait_for
@@ -128,7 +128,7 @@ def test_a_shift_drag_adds_then_removes_the_cells_in_the_box(page, console):
     _shift_drag(page, near_left, far_right)
     assert wait_for(lambda: all(runtime.pipeline.occupied[iy, ix] for ix, iy in surely_in), 10.0)
     time.sleep(0.3)
-    added = {(int(ix), int(iy)) for iy, ix in zip(*np.nonzero(runtime.pipeline.occupied & ~before_map))}
+    added = {(int(ix), int(iy)) for iy, ix in zip(*np.nonzero(runtime.pipeline.occupied & ~before_map), strict=True)}
     assert surely_in <= added <= maybe_in, (sorted(added), sorted(surely_in))
     assert panel.corner is None, "a drag is not taken as a rectangle's first corner"
     assert wait_for(lambda: runtime.snapshot.plan.stamp > before_plan.stamp + 0.3, 10.0)
