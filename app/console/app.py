@@ -84,7 +84,7 @@ KEYBOARD_ESTOP_HTML = (
 #: UI actions waiting for the updater at most (callbacks beyond it are dropped: a flood cannot grow memory).
 ACTION_QUEUE = 512
 #: Event-log entries shown in the console.
-EVENTS_SHOWN = 12
+EVENTS_SHOWN = 6
 #: Camera views are sent at most this wide (px) as JPEG: small enough that encoding stays well under a millisecond.
 CAMERA_VIEW_WIDTH = 480
 
@@ -234,7 +234,7 @@ class Console:
                 "rates": plot("loop rates (Hz)", (("control", "#2ca02c"), ("sense", "#17becf"), ("plan", "#bcbd22"),
                                                   ("physics", "#8c564b"))),
             }
-        with gui.add_folder("Event log", order=80, expand_by_default=False):
+        with gui.add_folder("Event log", order=50):
             self.event_view = gui.add_html(events_html([]))
         self._events_shown: tuple[str, ...] = ()
 
