@@ -34,7 +34,7 @@ from app.events import EventKind, EventLog
 from core.compose import Decision, Leaf
 from core.controller import ControlOutput, Controller
 from core.errors import ViewpointError
-from core.estimator import TrackingEstimator
+from core.estimator import TrackerConfig, TrackingEstimator
 from core.limits import apply_settings
 from core.messages import Bearing, Command, Pose2D, TargetEstimate
 from core.planner import Plan, Planner
@@ -157,7 +157,7 @@ class Pipeline:
         self.on_map_changed = on_map_changed
         self.planner = Planner(scene)
         self.controller = Controller(scene)
-        self.estimator = TrackingEstimator(scene.grid)
+        self.estimator = TrackingEstimator(scene.grid, TrackerConfig(person_radius=scene.subject.radius))
         self.settings = scene.planner
         self.occupied = scene.obstacle_mask()
         self.map_version = 0
@@ -288,7 +288,7 @@ class Pipeline:
             # still until it is found again. With only the stationary bearing the plan is for the part of its ray
             # the robot cannot see, which is how it regains sight (see core.recovery).
             self.aim = plan_target(self.scene.grid, self.occupied, estimate, stationary, mobile,
-                                   (self.pose.x, self.pose.y), self.estimator.config.horizon)
+                                   (self.pose.x, self.pose.y), self.estimator.config.horizon, self.aim)
             self.holding = self.aim.aim is Aim.SEARCHING
         self.timings_ms["sense"] = (time.perf_counter() - t0) * 1e3
         return estimate

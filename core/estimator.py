@@ -8,7 +8,8 @@ there is weak and moves the estimate little. This goes beyond the paper, which u
 The filter is a constant-velocity Kalman filter on ``x = (px, py, vx, vy)`` with white-acceleration process noise.
 A fix is gated twice before it may update the track:
 
-* by the map: a fix outside the room or inside an obstacle is never accepted (nobody stands in a wall);
+* by the map: a fix outside the room, inside an obstacle or hidden by the map from a camera that reports it is never
+  accepted (nobody stands in a wall, and no camera sees through one);
 * by its Mahalanobis distance ``d² = yᵀ S⁻¹ y`` to the prediction, ``S = H P Hᵀ + R``, against ``gate`` (a χ² bound
   with two degrees of freedom).
 
@@ -28,6 +29,7 @@ import numpy as np
 from core.geometry import NoFix, kappa, triangulate, viewpoint_jacobian
 from core.grid import GridSpec
 from core.messages import Bearing, TargetEstimate, TargetState
+from core.visibility import line_of_sight
 
 #: Measurement matrix: a fix observes the position only.
 _H = np.hstack([np.eye(2), np.zeros((2, 2))])
@@ -42,7 +44,7 @@ class TrackerConfig:
     position standard deviation (largest axis) exceeds this is PREDICTED, not OK. ``confirm``: gated fixes in a row
     that confirm a new track. ``drop_after``: rejected fixes in a row that drop the track. ``horizon`` (s): the
     longest coast without an accepted fix before the track is LOST. ``max_speed`` (m/s): the initial velocity's
-    standard deviation.
+    standard deviation. ``person_radius`` (m): how much of the person may be hidden before a fix counts as unseen.
     """
 
     heading_sigma: float = math.radians(1.0)
@@ -53,6 +55,7 @@ class TrackerConfig:
     drop_after: int = 10
     horizon: float = 3.0
     max_speed: float = 1.5
+    person_radius: float = 0.25
 
 
 def fix_covariance(
@@ -66,13 +69,27 @@ def fix_covariance(
     return heading_sigma**2 * (j @ j.T)
 
 
-def map_problem(grid: GridSpec, occupied: np.ndarray, xy: np.ndarray) -> str | None:
-    """Why no person can stand at ``xy`` (world m) on map ``occupied`` (bool (ny, nx)), or None if one can."""
+def map_problem(
+    grid: GridSpec, occupied: np.ndarray, xy: np.ndarray, observers: tuple[Bearing, ...], radius: float
+) -> str | None:
+    """Why no person seen by ``observers`` can stand at ``xy`` (world m) on map ``occupied`` (bool (ny, nx)), or
+    None if one can.
+
+    A person cannot stand outside the room or inside an obstacle, nor where the map hides them from a camera that
+    reports them. "Hidden" is judged for the person's near side, ``radius`` (m) back towards the camera, so a person
+    beside an obstacle's corner is not hidden by the corner's cell.
+    """
+    where = f"fix ({xy[0]:.2f}, {xy[1]:.2f}) m"
     if not grid.contains_point(xy):
-        return f"fix ({xy[0]:.2f}, {xy[1]:.2f}) m is outside the room"
+        return f"{where} is outside the room"
     ix, iy = grid.world_to_cell(xy)
     if occupied[iy, ix]:
-        return f"fix ({xy[0]:.2f}, {xy[1]:.2f}) m is inside an obstacle"
+        return f"{where} is inside an obstacle"
+    for b in observers:
+        gap = math.dist(b.origin, xy)
+        near = xy + (np.asarray(b.origin) - xy) * min(radius / gap, 1.0) if gap > 0.0 else xy
+        if not line_of_sight(occupied, grid, b.origin, (float(near[0]), float(near[1]))):
+            return f"{where} is hidden from the {b.camera} camera"
     return None
 
 
@@ -108,7 +125,7 @@ class TrackingEstimator:
         except NoFix as exc:
             return self._coast(now, str(exc))
         score = min(stationary.score, mobile.score)
-        problem = map_problem(self.grid, occupied, z)
+        problem = map_problem(self.grid, occupied, z, (stationary, mobile), self.config.person_radius)
         if problem is None and self._x is not None:
             problem = self._gate_problem(z, R)
         if problem is not None:

@@ -3,7 +3,7 @@
 The planner plans for one target point. Which point is right depends on who sees the person:
 
 * both cameras: the filter's estimate (:class:`Aim.ESTIMATE`);
-* only the stationary camera: the person is on its ray, in the free, in-room part before the first obstacle, and
+* only the stationary camera (or the mobile camera's match gave no accepted fix): the person is on its ray, in the free, in-room part before the first obstacle, and
   (since the robot camera has lost them) most likely where the robot cannot see. Planning for the last fix would be
   planning for a point the robot already sees, so the planner reports "converged" and the robot never moves again.
   Instead the target is the point of that hidden part nearest the filter's estimate (:class:`Aim.RAY`), so the robot
@@ -23,7 +23,7 @@ import numpy as np
 
 from core.grid import GridSpec
 from core.messages import Bearing, TargetEstimate, TargetState
-from core.visibility import line_of_sight
+from core.visibility import line_of_sight, visible_from
 
 
 class Aim(enum.Enum):
@@ -41,6 +41,12 @@ class PlanTarget:
     aim: Aim
     target: tuple[float, float] | None
     reason: str
+
+
+#: Ray points (half a cell apart) that a target keeps from the edge of the robot's view: one cell.
+_EDGE_POINTS = 2
+#: Candidates checked against the planner's visibility at most (each check is one visibility sweep of the map).
+_PLANNER_CHECKS = 8
 
 
 def ray_segment(grid: GridSpec, occupied: np.ndarray, origin: tuple[float, float], bearing: float) -> np.ndarray:
@@ -70,23 +76,39 @@ def hidden_ray_target(
     stationary: Bearing,
     robot_xy: tuple[float, float],
     prior: tuple[float, float] | None,
+    keep: tuple[float, float] | None = None,
 ) -> tuple[float, float] | None:
     """The point of the stationary ray's free segment hidden from the robot that is nearest ``prior`` (world m;
     without one, the middle of the hidden points), or None when the robot sees the whole segment.
 
-    A point is hidden when the segment from ``robot_xy`` (world m) to it is blocked, or the segment from it to the
-    centre of the robot's cell is: the planner judges visibility at cell centres, and a point that the robot's cell
-    "sees" while the robot itself does not would have it report converged without seeing anyone.
+    ``keep`` (world m), the last cycle's target, stays the target while a hidden point lies within half a cell of it:
+    a target that hopped between points as the robot turned would have it turn back and forth. A point is hidden when
+    the segment from ``robot_xy`` (world m) to it is blocked and the planner's visibility (``visible_from`` the point,
+    judged at cell centres) does not include the robot's cell either: a point that the robot's cell "sees" while the
+    robot does not would have the planner report converged with nobody in sight.
     """
-    cell_centre = tuple(grid.cell_center(*grid.world_to_cell(robot_xy)))
     points = [(float(x), float(y)) for x, y in ray_segment(grid, occupied, stationary.origin, stationary.bearing)]
-    hidden = [p for p in points
-              if not (line_of_sight(occupied, grid, robot_xy, p) and line_of_sight(occupied, grid, p, cell_centre))]
-    if not hidden:
+    hidden = np.array([not line_of_sight(occupied, grid, robot_xy, p) for p in points], dtype=bool)
+    if not hidden.any():
         return None
-    if prior is None:
-        return hidden[len(hidden) // 2]
-    return min(hidden, key=lambda p: math.dist(p, prior))
+    # Keep away from the shadow's edge by one cell (two points), where the two judgements of visibility disagree.
+    seen_near = np.convolve((~hidden).astype(int), np.ones(2 * _EDGE_POINTS + 1, dtype=int), mode="same") > 0
+    deep = hidden & ~seen_near
+    candidates = [p for p, chosen in zip(points, deep if deep.any() else hidden) if chosen]
+    if keep is not None:
+        near = min(candidates, key=lambda p: math.dist(p, keep))
+        if math.dist(near, keep) <= 0.5 * grid.resolution:
+            candidates.insert(0, near)
+    elif prior is not None:
+        candidates.sort(key=lambda p: math.dist(p, prior))
+    else:
+        middle = len(candidates) // 2
+        candidates.sort(key=lambda p: math.dist(p, candidates[middle]))
+    ix, iy = grid.world_to_cell(robot_xy)
+    for p in candidates[:_PLANNER_CHECKS]:
+        if not (grid.contains_cell(ix, iy) and visible_from(occupied, grid, p)[iy, ix]):
+            return p
+    return None
 
 
 def plan_target(
@@ -97,17 +119,21 @@ def plan_target(
     mobile: Bearing | None,
     robot_xy: tuple[float, float],
     horizon: float,
+    previous: PlanTarget | None = None,
 ) -> PlanTarget:
     """Choose this cycle's planning target (see the module docstring) at ``estimate.stamp``.
 
     ``occupied`` is the map (bool (ny, nx)), ``robot_xy`` the robot's position (world m), ``horizon`` (s) how old the
-    filter's last fix may be for its estimate to be planned for.
+    filter's last fix may be for its estimate to be planned for, ``previous`` the last cycle's choice. A LOST
+    estimate says nothing about where on the ray the person is: the middle of the hidden part is looked at then.
     """
     if stationary is None and mobile is None:
         return PlanTarget(Aim.SEARCHING, None, "SEARCHING: neither camera sees the target")
-    if mobile is None:
-        assert stationary is not None
-        point = hidden_ray_target(grid, occupied, stationary, robot_xy, estimate.position)
+    # A mobile bearing whose fix was rejected (or gave none) is no sighting either: it matched something else.
+    if stationary is not None and (mobile is None or estimate.state in (TargetState.SUSPECT, TargetState.LOST)):
+        prior = estimate.position if estimate.state is not TargetState.LOST else None
+        keep = previous.target if previous is not None and previous.aim is Aim.RAY else None
+        point = hidden_ray_target(grid, occupied, stationary, robot_xy, prior, keep)
         if point is not None:
             return PlanTarget(Aim.RAY, point, "only the stationary camera sees the target: looking along its ray")
     fresh = estimate.fix_age(estimate.stamp) <= horizon and estimate.state is not TargetState.LOST
