@@ -133,7 +133,8 @@ def test_every_leaf_has_a_test():
     covered = {
         Leaf.BOTH_CONVERGED, Leaf.SUBORDINATE_RUNNING, Leaf.SUBORDINATE_SADDLE, Leaf.SUBORDINATE_BLOCKED,
         Leaf.BOTH_RUNNING, Leaf.DOMINANT_KEEPS_SUBORDINATE, Leaf.DOMINANT_ONLY, Leaf.DOMINANT_SADDLE,
-        Leaf.DOMINANT_BLOCKED, Leaf.CONVERGED, Leaf.RUNNING, Leaf.BLOCKED, Leaf.NO_TARGET, Leaf.HOLD, Leaf.FAULT,  # FAULT: tests/core/test_controller.py
+        Leaf.DOMINANT_BLOCKED, Leaf.CONVERGED, Leaf.RUNNING, Leaf.BLOCKED, Leaf.NO_TARGET, Leaf.HOLD,
+        Leaf.FAULT,  # tested in tests/core/test_controller.py
     }
     assert covered == set(Leaf)
 
