@@ -39,6 +39,7 @@ from app.console.layers import (
     LayerConfig,
     Trail,
     circle_segments,
+    colour_bar_html,
     draw_camera_view,
     obstacle_mesh,
     polyline_segments,
@@ -80,6 +81,26 @@ KEYBOARD_ESTOP_HTML = (
     "var b = Array.prototype.find.call(document.querySelectorAll('button'), function (x) {"
     "return x.textContent.trim() === 'E-STOP'; });"
     "if (b) { e.preventDefault(); b.click(); } }, true); }\">"
+)
+#: What every tab sees under the status: the markers and floor colours of the 3-D view.
+MARKER_LEGEND = (
+    '<div style="font-size:11px;line-height:1.5">'
+    '<span style="color:#f58214">■</span> robot '
+    '<span style="color:#d71e23">●</span> estimate (grey: not a good fix) '
+    '<span style="color:#781414">○</span> true person (simulation) '
+    '<span style="color:#2870dc">▮</span> stationary camera<br>'
+    '<span style="color:#3a3c44">■</span> obstacle '
+    '<span style="color:#babeca">■</span> c-space '
+    '<span style="color:#1eaa46">□</span> dominant goals '
+    '<span style="color:#18963c">■</span> final goals · lines: rays to the estimate, trails, velocity (green)'
+    "</div>"
+)
+#: Under the camera views: what the robot camera's overlay means.
+HEATMAP_LEGEND = (
+    '<div style="font-size:11px;line-height:1.4">Robot camera: <span style="color:#00b4d8">cyan box</span> the '
+    "search area, its colours the histogram-intersection score of each window there (blue low, red high), "
+    '<span style="color:#ff2828">red box</span> the best window. Stationary camera: '
+    '<span style="color:#e6b800">yellow box</span> the detected motion blob.</div>'
 )
 #: UI actions waiting for the updater at most (callbacks beyond it are dropped: a flood cannot grow memory).
 ACTION_QUEUE = 512
@@ -208,9 +229,11 @@ class Console:
         self.estop.on_click(estop)
         gui.add_html(KEYBOARD_ESTOP_HTML, order=0.5)
         self.status = gui.add_html(status_html(None, {}), order=1)
+        gui.add_html(MARKER_LEGEND, order=2)
         self.camera_folder = gui.add_folder("Camera views", order=60)
         with self.camera_folder:
             self.camera_note = gui.add_markdown("")
+            gui.add_html(HEATMAP_LEGEND)
             self.camera_images: dict[str, Any] = {}
         with gui.add_folder("Telemetry", order=70):
             self.history = History(("kappa", "V", "speed", "cmd", "error", "control", "sense", "plan", "physics"))
@@ -589,6 +612,9 @@ class Console:
             img = images.get(panel.layers)
             if img is None:
                 img = images[panel.layers] = self.painter.compose(occupied, snap.plan, panel.layers, running)
+            bar = colour_bar_html(snap.plan, panel.layers.field, running)
+            if bar != panel.colour_bar_shown:
+                panel.colour_bar_shown = panel.colour_bar.content = bar
             if panel.ground is None:
                 panel.ground = panel.client.scene.add_image(
                     "/ground", img, render_width=xmax - xmin, render_height=ymax - ymin, format="jpeg",

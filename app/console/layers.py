@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from core.compose import SolvedObjective
 from core.grid import GOAL, GridSpec
 from core.planner import Plan
 from core.scene import Scene
@@ -81,6 +82,50 @@ def _log_normalised(values: np.ndarray, valid: np.ndarray, top: float | None = N
     return out
 
 
+def _log_range(values: np.ndarray, valid: np.ndarray) -> tuple[float, float] | None:
+    """(min, max) of the positive finite ``values`` on ``valid`` cells, or None when there are none."""
+    ok = valid & (values > 0) & np.isfinite(values)
+    return (float(values[ok].min()), float(values[ok].max())) if ok.any() else None
+
+
+def _css_gradient(cmap: int, stops: int = 9) -> str:
+    """A CSS linear-gradient, left to right, through the OpenCV colour map as the ground image uses it (t: 0 -> 1)."""
+    rgb = _colormap(1.0 - np.linspace(0.0, 1.0, stops)[None, :], cmap)[0]
+    return "linear-gradient(to right, " + ", ".join(f"rgb({r},{g},{b})" for r, g, b in rgb) + ")"
+
+
+def colour_bar_html(plan: Plan | None, which: Field, running: str) -> str:
+    """The numeric colour bar for the ground field a tab shows: bright = best (goal / most precise), both ends
+    labelled in the field's own units (κ in m²/rad²; potentials as log10 v, where v = 1 - φ)."""
+    if plan is None or which is Field.NONE:
+        return ""
+    if which is Field.KAPPA:
+        span = _log_range(plan.kappa, plan.kappa_valid & ~plan.cspace)
+        cmap, label = cv2.COLORMAP_MAGMA, "κ (m²/rad², log scale)"
+        ends = None if span is None else (f"{span[0]:.3g}", f"{span[1]:.3g}")
+    else:
+        chosen = _chosen_objective(plan, which, running)
+        span = None if chosen is None else _log_range(chosen.v, (chosen.labels != 1) & (chosen.v > 0))
+        cmap, label = cv2.COLORMAP_VIRIDIS, f"log₁₀ v of {chosen.name if chosen is not None else 'the field'}"
+        ends = None if span is None else ("0 (goal)", f"{math.log10(span[0]):.1f} (far)")
+    if ends is None:
+        return '<div style="font-size:11px;color:#667">no values to show for this field yet</div>'
+    bar = f'<div style="height:10px;border-radius:3px;background:{_css_gradient(cmap)}"></div>'
+    return (f'<div style="font-size:11px">{label}{bar}<div style="display:flex;justify-content:space-between">'
+            f"<span>{ends[0]}</span><span>{ends[1]}</span></div></div>")
+
+
+def _chosen_objective(plan: Plan, which: Field, running: str) -> SolvedObjective | None:
+    """The objective a potential layer shows (``Field.RUNNING``: the running controller's), or None."""
+    name = {Field.VISIBILITY: "visibility", Field.PRECISION: "precision"}.get(which)
+    chosen = None
+    for objective in plan.objectives:
+        running_one = which is Field.RUNNING and objective.name == (running or plan.dominant.name)
+        if running_one or (name is not None and objective.name == name):
+            chosen = objective
+    return chosen
+
+
 def field_values(plan: Plan, which: Field, running: str) -> tuple[np.ndarray, np.ndarray] | None:
     """(t, mask): the field as t in [0, 1] (0 = best: goal or most precise) and the cells it is defined on.
 
@@ -91,12 +136,7 @@ def field_values(plan: Plan, which: Field, running: str) -> tuple[np.ndarray, np
     if which is Field.KAPPA:
         t = _log_normalised(plan.kappa, plan.kappa_valid & ~plan.cspace)
         return t, plan.kappa_valid & ~plan.cspace
-    name = {Field.VISIBILITY: "visibility", Field.PRECISION: "precision"}.get(which)
-    chosen = None
-    for objective in plan.objectives:
-        running_one = which is Field.RUNNING and objective.name == (running or plan.dominant.name)
-        if running_one or (name is not None and objective.name == name):
-            chosen = objective
+    chosen = _chosen_objective(plan, which, running)
     if chosen is None:
         return None
     # Cells with v = 0 cannot reach a goal: left uncoloured rather than shown as "far".

@@ -116,7 +116,8 @@ class ClientPanel:
             self.show_visibility = gui.add_checkbox("Shade cells hidden from the target", self.layers.visibility)
             self.show_goals = gui.add_checkbox("Goal sets", self.layers.goals)
             self.show_cspace = gui.add_checkbox("Configuration-space dilation", self.layers.cspace)
-            self.legend = gui.add_markdown(_LEGEND)
+            self.colour_bar = gui.add_html("")
+            self.colour_bar_shown = ""
             for handle in (self.field, self.show_visibility, self.show_goals, self.show_cspace):
                 handle.on_update(lambda e: self._queue(self._layers_changed))
             self._declare(Role.VIEW, self.field, self.show_visibility, self.show_goals, self.show_cspace)
@@ -278,17 +279,3 @@ def _slider(gui: Any, label: str, key: str, value: float) -> Any:
     """A slider over ``PLANNER_LIMITS[key]`` in steps of 0.05 (the limits are multiples of it)."""
     limit = PLANNER_LIMITS[key]
     return gui.add_slider(label, min=limit.minimum, max=limit.maximum, step=0.05, initial_value=_inside(value, key))
-
-
-_LEGEND = (
-    '<span style="font-size:12px">'
-    '<span style="color:#3a3c44">■</span> obstacle '
-    '<span style="color:#babeca">■</span> c-space '
-    '<span style="color:#1eaa46">□</span> dominant goal set '
-    '<span style="color:#18963c">■</span> final goals '
-    '<span style="color:#f58214">■</span> robot '
-    '<span style="color:#d71e23">●</span> estimate '
-    '<span style="color:#781414">○</span> truth<br>'
-    "fields: bright = low potential (near goals) / most precise"
-    "</span>"
-)

@@ -404,3 +404,17 @@ def test_tracking_with_a_client_connected_moves_the_robot(console, client):
     assert wait_for(lambda: console.runtime.snapshot.tracking, 2.0)
     assert wait_for(lambda: math.hypot(world.pose.x - x0, world.pose.y - y0) > 0.05, 8.0)
     console.runtime.submit(SetTracking(False))
+
+
+def test_colour_bars_label_both_ends_in_the_fields_units(scene):
+    from app.console.layers import colour_bar_html
+
+    plan = _plan(scene)
+    kappa = colour_bar_html(plan, Field.KAPPA, "")
+    valid = plan.kappa_valid & ~plan.cspace
+    lo, hi = float(plan.kappa[valid].min()), float(plan.kappa[valid].max())
+    assert "κ" in kappa and f"{lo:.3g}" in kappa and f"{hi:.3g}" in kappa and "linear-gradient" in kappa
+    potential = colour_bar_html(plan, Field.VISIBILITY, "")
+    v = next(o for o in plan.objectives if o.name == "visibility").v
+    assert "0 (goal)" in potential and f"{np.log10(v[v > 0].min()):.1f} (far)" in potential
+    assert colour_bar_html(plan, Field.NONE, "") == "" and colour_bar_html(None, Field.KAPPA, "") == ""
