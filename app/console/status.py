@@ -68,6 +68,10 @@ def status_html(
     rs = snap.robot_status
     link = _badge("LINK OK", "#2e7d32") if rs.link_ok else _badge("LINK LOST", "#c62828")
     robot = link + html.escape(rs.message)
+    if rs.battery_v is not None:
+        robot += f' <span style="color:#667">· battery {rs.battery_v:.1f} V</span>'
+    if rs.bumper:
+        robot += " " + _badge("BUMPER", "#ef6c00")
     if rs.fault:
         robot += " " + _badge("FAULT", "#c62828") + html.escape(rs.fault)
     if snap.pose is not None:

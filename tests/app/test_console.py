@@ -418,3 +418,14 @@ def test_colour_bars_label_both_ends_in_the_fields_units(scene):
     v = next(o for o in plan.objectives if o.name == "visibility").v
     assert "0 (goal)" in potential and f"{np.log10(v[v > 0].min()):.1f} (far)" in potential
     assert colour_bar_html(plan, Field.NONE, "") == "" and colour_bar_html(None, Field.KAPPA, "") == ""
+
+
+def test_status_shows_battery_bumper_and_fault(console):
+    from dataclasses import replace
+
+    from drivers.robot import RobotStatus
+
+    snap = replace(console.runtime.snapshot, robot_status=RobotStatus(
+        link_ok=True, message="rFLEX", battery_v=23.4, bumper=True, fault="bumper contact (front)"))
+    text = status_html(snap, {}, ())
+    assert "battery 23.4 V" in text and "BUMPER" in text and "FAULT" in text and "bumper contact (front)" in text
