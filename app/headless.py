@@ -4,14 +4,15 @@ from __future__ import annotations
 
 import sys
 import time
-from typing import Callable, TextIO
+from collections.abc import Callable
+from typing import TextIO
 
 import numpy as np
 
 from app.metrics import RunMetrics
 from app.pipeline import BearingSource, Pipeline
-from app.scenario import ScenarioPlayer
 from app.robots import make_robot, make_world, pacer
+from app.scenario import ScenarioPlayer
 from app.vision import FrameSource, simulated_vision
 from app.warmup import warmup
 from core.correspondence import TrackState
@@ -21,9 +22,10 @@ from core.limits import CLI_LIMITS
 from core.messages import Bearing, Pose2D
 from core.scenario import Action, ScenarioEvent
 from core.scene import Ordering, Scene
-from drivers.sim.observations import SimulatedBearings
 from drivers.robot import Robot
+from drivers.sim.observations import SimulatedBearings
 from drivers.sim.world import SimWorld
+
 
 class BearingTap:
     """A BearingSource that passes another's bearings through and keeps the last pair (for the metrics)."""

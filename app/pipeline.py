@@ -24,15 +24,16 @@ import enum
 import math
 import queue
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable, Protocol
+from typing import Protocol
 
 import numpy as np
 
 from app.estop import EStopLatch, LatchState
 from app.events import EventKind, EventLog
 from core.compose import Decision, Leaf
-from core.controller import ControlOutput, Controller
+from core.controller import Controller, ControlOutput
 from core.errors import ViewpointError
 from core.estimator import TrackerConfig, TrackingEstimator
 from core.limits import apply_settings
@@ -58,10 +59,10 @@ class Snapshot:
     """Everything a viewer needs about one moment, swapped atomically by the control stage.
 
     ``truth_subject`` is the simulated ground truth and ``true_speed`` the base's true speed (m/s), both None on
-    hardware. ``aim`` is what the plan is for (the estimate, the stationary ray, or nothing while searching; None before
-    the first sensing). ``occupied`` is the map the planner uses (bool (ny, nx), never written after it is published; an edit
-    publishes a new array and bumps ``map_version``). ``estop`` says why the latch holds (None when released).
-    Times in seconds, durations in ms.
+    hardware. ``aim`` is what the plan is for (the estimate, the stationary ray, or nothing while searching; None
+    before the first sensing). ``occupied`` is the map the planner uses (bool (ny, nx), never written after it is
+    published; an edit publishes a new array and bumps ``map_version``). ``estop`` says why the latch holds (None when
+    released). Times in seconds, durations in ms.
     """
 
     stamp: float

@@ -46,15 +46,16 @@ class ScenarioPlayer:
             return EditCells(self._cells(self._obstacles.pop(event.name)), False)
         if action is Action.SET_ORDERING:
             return ChangeSettings((("ordering", event.ordering),))
-        return {
+        switches: dict[Action, OperatorCommand] = {
             Action.START_TRACKING: SetTracking(True),
             Action.STOP_TRACKING: SetTracking(False),
             Action.ESTOP: EStop(),
             Action.RESET_ESTOP: ResetEStop(),
-        }[action]
+        }
+        return switches[action]
 
     def _cells(self, obstacle: Obstacle) -> tuple[tuple[int, int], ...]:
         """The grid cells ``(ix, iy)`` the obstacle covers."""
         iy, ix = (rasterize(self.scene.grid, (obstacle,)) > 0).nonzero()
-        return tuple(zip(ix.tolist(), iy.tolist()))
+        return tuple(zip(ix.tolist(), iy.tolist(), strict=True))
 

@@ -13,8 +13,9 @@ and the map (a :class:`core.sight.Sight`), so that the mobile search is cut to t
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Callable, Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
@@ -128,9 +129,9 @@ class VisionBearings:
         self.heading_sigma = heading_sigma
         self.occupied = scene.obstacle_mask()
         self._stale_after = stale_after
-        self._last_seq: dict[str, int | None] = {name: None for name in CAMERAS}
-        self._repeats = {name: 0 for name in CAMERAS}
-        self._frames: dict[str, Frame | None] = {name: None for name in CAMERAS}
+        self._last_seq: dict[str, int | None] = dict.fromkeys(CAMERAS)
+        self._repeats = dict.fromkeys(CAMERAS, 0)
+        self._frames: dict[str, Frame | None] = dict.fromkeys(CAMERAS)
         self._acquisitions = 0
         self.status = VisionStatus()
 
@@ -248,12 +249,12 @@ BACKGROUND_FRAMES = 50
 
 
 def simulated_vision(
-    world: "SimWorld",
+    world: SimWorld,
     seed: int,
-    lighting: "Lighting | None" = None,
+    lighting: Lighting | None = None,
     calibration: PanoramaCalibration = PanoramaCalibration(),
     cameras: Callable[[str, FrameSource], FrameSource] | None = None,
-) -> tuple[VisionBearings, "SimPanoramicCamera", "SimPanoramicCamera"]:
+) -> tuple[VisionBearings, SimPanoramicCamera, SimPanoramicCamera]:
     """Rendered cameras on a simulated ``world`` and the vision stage on them, with the stationary background learnt.
 
     The one set-up of simulated vision, for the headless runner and the console alike. Both cameras share one

@@ -24,13 +24,13 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import cv2
 import numpy as np
 
 from core.frames import Frame
 from core.histogram import DARK, DEFAULT_SPEC, RgSpec, counts_from_bins, normalise, rg_bins
-from core.messages import Pose2D
 from core.motion import Blob, MotionDetector
 from core.panorama import PanoramaCalibration, Unwarper
 from core.sight import Sight, arc_columns, constrain, ray_arc
@@ -135,7 +135,9 @@ class CorrespondenceConfig:
     lost_after: int = 5
     spec: RgSpec = DEFAULT_SPEC
 
-    def scaled_to(self, calibration: PanoramaCalibration, reference_width: int = REFERENCE_WIDTH) -> "CorrespondenceConfig":
+    def scaled_to(
+        self, calibration: PanoramaCalibration, reference_width: int = REFERENCE_WIDTH
+    ) -> CorrespondenceConfig:
         """The same settings for a cylinder of ``calibration.width`` columns: pixel sizes scale with the angular
         resolution, so a window spans the same angle (50 px = 12.5 degrees at the reference 1440 columns).
 
@@ -176,7 +178,7 @@ class ExposureNormalisedMotion(MotionDetector):
     by well under one grey level. Same arguments as :class:`MotionDetector`.
     """
 
-    def __init__(self, **kwargs: object) -> None:
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self._reference: float | None = None
 
@@ -252,7 +254,7 @@ class Correspondence:
         """
         notes: list[str] = []
         cylinders: dict[str, np.ndarray] = {}
-        for name, frame in zip(CAMERAS, (stationary, mobile)):
+        for name, frame in zip(CAMERAS, (stationary, mobile), strict=True):
             image, problem = self._cylinder(name, frame)
             if image is None:
                 notes.append(str(problem))
@@ -270,7 +272,7 @@ class Correspondence:
 
         W, H = m_image.shape[1], m_image.shape[0]
         window = self._config.window
-        if self._state is TrackState.TRACK:
+        if self._state is TrackState.TRACK and self._last_xy is not None:
             area = tracking_area(W, H, self._last_xy, window, self._config.search_area)
         else:
             area = full_area(W, H, window)
@@ -349,7 +351,7 @@ class Correspondence:
         return constrain(area, columns, cal.width)
 
     def _miss(
-        self, event: Event, notes: list[str], seen: "_Seen", found: SearchResult | None
+        self, event: Event, notes: list[str], seen: _Seen, found: SearchResult | None
     ) -> CorrespondenceResult:
         """A step without a mobile match: counts towards LOST while tracking."""
         if self._state is TrackState.TRACK:
@@ -364,7 +366,7 @@ class Correspondence:
         return self._result(event, notes, seen, None, found)
 
     def _result(
-        self, event: Event, notes: list[str], seen: "_Seen", mobile: Match | None, found: SearchResult | None
+        self, event: Event, notes: list[str], seen: _Seen, mobile: Match | None, found: SearchResult | None
     ) -> CorrespondenceResult:
         return CorrespondenceResult(self._state, event, "; ".join(notes), seen.stationary, mobile, seen.now,
                                     seen.source, found, seen.blob, seen.cylinders)
@@ -437,7 +439,7 @@ def refine_column(
         profile = np.where(usable, np.minimum(r_weight, g_weight), 0.0).mean(axis=0)  # (span,)
         seed = (x - start) + int(np.argmax(profile[x - start : x - start + w]))
         if profile[seed] <= 0.0:
-            return (x + (w - 1) / 2.0) % W
+            return float((x + (w - 1) / 2.0) % W)
         level = threshold * profile[seed]
         lo = seed
         while lo > 0 and profile[lo - 1] >= level:
@@ -450,5 +452,5 @@ def refine_column(
         span = min(W, 2 * span)
     run = profile[lo : hi + 1]
     centre = lo + float(np.dot(np.arange(run.shape[0]), run) / run.sum())
-    return (start + centre) % W
+    return float((start + centre) % W)
 

@@ -66,7 +66,8 @@ def fix_covariance(
     ``heading_sigma`` is each bearing's standard deviation (rad). Raises ``NoFix`` on the singular line.
     """
     j = viewpoint_jacobian(c1, c2, fix)
-    return heading_sigma**2 * (j @ j.T)
+    covariance: np.ndarray = heading_sigma**2 * (j @ j.T)
+    return covariance
 
 
 def map_problem(

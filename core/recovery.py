@@ -3,11 +3,12 @@
 The planner plans for one target point. Which point is right depends on who sees the person:
 
 * both cameras: the filter's estimate (:class:`Aim.ESTIMATE`);
-* only the stationary camera (or the mobile camera's match gave no accepted fix): the person is on its ray, in the free, in-room part before the first obstacle, and
-  (since the robot camera has lost them) most likely where the robot cannot see. Planning for the last fix would be
-  planning for a point the robot already sees, so the planner reports "converged" and the robot never moves again.
-  Instead the target is the point of that hidden part nearest the filter's estimate (:class:`Aim.RAY`), so the robot
-  drives to where it will see them. If the robot sees the whole ray segment, the estimate is used;
+* only the stationary camera (or the mobile camera's match gave no accepted fix): the person is on its ray, in the
+  free, in-room part before the first obstacle, and (since the robot camera has lost them) most likely where the
+  robot cannot see. Planning for the last fix would be planning for a point the robot already sees, so the planner
+  reports "converged" and the robot never moves again. Instead the target is a point of that hidden part
+  (:class:`Aim.RAY`, see :func:`hidden_ray_target`), so the robot drives to where it will see them. If the robot sees
+  the whole ray segment, the estimate is used;
 * only the mobile camera: the filter's prediction, for as long as the filter's horizon allows;
 * neither, or an estimate older than the horizon: nothing (:class:`Aim.SEARCHING`): the robot holds and the vision
   stage searches. A "converged" on a stale fix is never reported, because nothing is planned for it.
@@ -94,7 +95,7 @@ def hidden_ray_target(
     # Keep away from the shadow's edge by one cell (two points), where the two judgements of visibility disagree.
     seen_near = np.convolve((~hidden).astype(int), np.ones(2 * _EDGE_POINTS + 1, dtype=int), mode="same") > 0
     deep = hidden & ~seen_near
-    candidates = [p for p, chosen in zip(points, deep if deep.any() else hidden) if chosen]
+    candidates = [p for p, chosen in zip(points, deep if deep.any() else hidden, strict=True) if chosen]
     if keep is not None:
         near = min(candidates, key=lambda p: math.dist(p, keep))
         if math.dist(near, keep) <= 0.5 * grid.resolution:

@@ -17,8 +17,9 @@ Events are plain values; the headless runner and the console turn each into the 
 from __future__ import annotations
 
 import enum
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 from core.limits import CLI_LIMITS
 from core.scene import Obstacle, Ordering

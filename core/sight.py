@@ -14,9 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.angles import wrap_angle
 from core.grid import GridSpec
 from core.messages import Pose2D
-from core.panorama import PanoramaCalibration, wrap_angle
+from core.panorama import PanoramaCalibration
 from core.recovery import ray_segment
 from core.window_search import SearchArea
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -102,7 +103,7 @@ def test_coasting_is_predicted_with_a_growing_covariance_then_lost_after_the_hor
             spreads.append(np.trace(out.covariance))
     assert states[:19] == [TargetState.PREDICTED] * 19  # 2 s after the last fix at 1.9 s
     assert set(states[20:]) == {TargetState.LOST}
-    assert all(b > a for a, b in zip(spreads, spreads[1:]))
+    assert all(b > a for a, b in itertools.pairwise(spreads))
     assert out.fix_age(4.8) > config.horizon
 
 

@@ -7,9 +7,10 @@ import math
 import numpy as np
 import pytest
 
+from core.angles import wrap_angle
 from core.grid import GridSpec
 from core.messages import Pose2D
-from core.panorama import PanoramaCalibration, wrap_angle
+from core.panorama import PanoramaCalibration
 from core.sight import Sight, arc_columns, intersect_columns, ray_arc
 
 GRID = GridSpec((30, 30), 0.2)  # 6 x 6 m
