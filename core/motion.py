@@ -8,9 +8,10 @@ are labelled with the seam moved to an empty column, so a person standing on the
 MOG2, the morphology and the labelling run on the frame shrunk ``scale`` times in each direction (area averaging,
 which also averages the sensor noise down); the blob's mask is then blown back up to the frame, and its histogram is
 taken from the frame's own pixels. At 1440×360 and ``scale`` 2 that costs 3.2 instead of 9.7 ms CPU for MOG2 and 0.6
-instead of 2.2 ms for the labelling. The box is then good to ``scale`` px, and the histogram takes in up to
-``scale`` − 1 px of background round the blob (a 30-px-wide box still matches its own colours above 0.9 at 2, not at
-3); headings do not come from the box (the vision stage refines them on the full frame).
+instead of 2.2 ms for the labelling. The box is then good to ``scale`` px, and the blown-up edge may take in up to
+``scale`` − 1 px of background, so the model histogram is taken from the blob's core, the pixels at least ``scale``
+− 1 px inside its edge: on the office scene that keeps the stationary heading error's p95 at 0.46° (0.58° with the
+whole blob). Headings do not come from the box (the vision stage refines them on the full frame).
 """
 
 from __future__ import annotations
@@ -33,7 +34,8 @@ class Blob:
     ``bbox`` = (x, y, w, h) px, x in [0, W); x + w may exceed W when the blob straddles the seam. ``area`` is its
     foreground pixel count; ``centroid`` (column, row) the mean pixel position, the column fractional in [0, W) (pass
     it to ``PanoramaCalibration.column_to_heading``). ``counts`` (2B,) int64 is the rg histogram of the blob's
-    foreground pixels only, ``histogram`` the same at unit mass (the model for the window search). ``mask`` (H, W)
+    foreground pixels only (of its core at a ``scale`` above 1, see the module docstring), ``histogram`` the same at
+    unit mass (the model for the window search). ``mask`` (H, W)
     bool marks the blob's pixels.
     """
 
@@ -142,7 +144,7 @@ class MotionDetector:
             return None
         box_rows, box_columns = np.nonzero(box)
         left, top = int(box_columns.min()), int(box_rows.min())
-        counts = rg_counts(image[np.ix_(rows, columns)][box][None], spec=self._spec)  # the blob's pixels, 1×n
+        counts = rg_counts(image[np.ix_(rows, columns)][self._core(box)][None], spec=self._spec)  # pixels as 1×n
         blob_mask = np.zeros((H, W), dtype=bool)
         blob_mask[np.ix_(rows, columns)] = box
         return Blob(
@@ -153,3 +155,13 @@ class MotionDetector:
             histogram=normalise(counts),
             mask=blob_mask,
         )
+
+    def _core(self, box: np.ndarray) -> np.ndarray:
+        """The pixels of the grown blob ``box`` (h, w) bool at least ``scale`` − 1 px inside its edge (all of it when
+        that leaves nothing: a blob only a few shrunk pixels thick)."""
+        if self._scale == 1:
+            return box
+        side = 2 * self._scale - 1
+        element = np.ones((side, side), np.uint8)
+        core = cv2.erode(box.view(np.uint8), element, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        return core.view(bool) if core.any() else box

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -65,7 +66,9 @@ def test_moving_box_is_recovered(scale: int, crop: int) -> None:
     # the model is the person's colours, not the box's background
     person_hist = rg_histogram(_person())
     assert intersection(last.histogram, person_hist) > 0.9
-    assert last.counts.sum() == 2 * last.area
+    # the model is the blob's pixels, or at scale 2 its core one pixel in from the blown-up (2-px-stepped) edge
+    core = cv2.erode(last.mask.view(np.uint8), np.ones((3, 3), np.uint8)).sum() if scale == 2 else last.area
+    assert last.counts.sum() == 2 * core
     assert last.mask.shape == (H - crop, W - crop) and last.mask.sum() == last.area
     rows, columns = np.nonzero(last.mask)
     assert (x, y, w, h) == (columns.min(), rows.min(), np.ptp(columns) + 1, np.ptp(rows) + 1)
