@@ -41,6 +41,7 @@ from app.console.layers import (
     circle_segments,
     colour_bar_html,
     draw_camera_view,
+    ellipse_segments,
     obstacle_mesh,
     polyline_segments,
     quad_cells,
@@ -548,6 +549,12 @@ class Console:
             "/target/rays", np.asarray(rays, np.float32).reshape(-1, 2, 3), colours.reshape(-1, 2, 3),
             thickness=1.5, thickness_units="screen",
         )
+        # The tracking filter's 2-sigma position ellipse: how far to trust the estimate (it grows while coasting).
+        ellipse = np.zeros((0, 2, 3), np.float32)
+        if est is not None and est.position is not None and est.covariance is not None:
+            ellipse = ellipse_segments(est.position, est.covariance, 2.0, 0.02)
+        self.server.scene.add_line_segments("/target/covariance", ellipse, TARGET, thickness=1.5,
+                                            thickness_units="screen")
         if snap.pose is not None and snap.decision is not None:
             vx, vy = snap.decision.velocity
             p = (snap.pose.x, snap.pose.y, 0.32)

@@ -347,6 +347,20 @@ def circle_segments(center: tuple[float, float], radius: float, z: float, n: int
     return np.stack([pts[:-1], pts[1:]], axis=1).astype(np.float32)
 
 
+def ellipse_segments(
+    center: tuple[float, float], covariance: tuple[tuple[float, float], tuple[float, float]], sigmas: float, z: float,
+    n: int = 32,
+) -> np.ndarray:
+    """Line segments (n, 2, 3) of the ``sigmas``-sigma ellipse of a 2x2 position ``covariance`` (m^2, world frame)
+    around ``center`` (world m), in the plane z."""
+    values, vectors = np.linalg.eigh(np.asarray(covariance, dtype=np.float64))
+    axes = vectors * (sigmas * np.sqrt(np.maximum(values, 0.0)))  # columns: the semi-axes (m)
+    a = np.linspace(0.0, 2.0 * math.pi, n + 1)
+    xy = np.asarray(center) + (axes @ np.stack([np.cos(a), np.sin(a)])).T
+    pts = np.column_stack([xy, np.full(n + 1, z)])
+    return np.stack([pts[:-1], pts[1:]], axis=1).astype(np.float32)
+
+
 def polyline_segments(points: np.ndarray, z: float) -> np.ndarray:
     """Segments (n-1, 2, 3) joining consecutive (x, y) points (n, 2) at height z; (0, 2, 3) for fewer than 2."""
     if len(points) < 2:
