@@ -27,15 +27,15 @@ def wait_for(predicate: Callable[[], object], timeout: float = 5.0, step: float 
     return bool(predicate())
 
 
-#: Run in a fresh interpreter: exec the warm-up (argv[1]), note every compiled signature of core's numba kernels,
-#: exec the workload (argv[2]), and print as JSON how many the warm-up compiled and what the workload added.
+#: Run in a fresh interpreter: exec the warm-up (argv[1]), note every compiled signature of core's and drivers' numba
+#: kernels, exec the workload (argv[2]), and print as JSON how many the warm-up compiled and what the workload added.
 _SIGNATURES = """
 import json, sys
 from numba.core.registry import CPUDispatcher
 
 def signatures():
     return {f"{m.__name__}.{n}": {str(s) for s in k.signatures} for m in list(sys.modules.values())
-            if getattr(m, "__name__", "").startswith("core.") for n, k in vars(m).items()
+            if getattr(m, "__name__", "").startswith(("core.", "drivers.")) for n, k in vars(m).items()
             if isinstance(k, CPUDispatcher) and k.__module__ == m.__name__}
 
 exec(sys.argv[1])
@@ -48,8 +48,8 @@ print(json.dumps({"warm": sum(map(len, warm.values())), "new": {n: s for n, s in
 
 def signatures_beyond_warmup(warmup: str, workload: str) -> tuple[int, dict[str, list[str]]]:
     """Run the statements ``warmup`` and then ``workload`` in a fresh interpreter (so no other test has compiled
-    anything): (how many numba signatures of core's kernels the warm-up compiled, and the ones the workload compiled
-    on top, by ``module.kernel``). A warm-up that covers its module leaves the second part empty."""
+    anything): (how many numba signatures of core's and drivers' kernels the warm-up compiled, and the ones the
+    workload compiled on top, by ``module.kernel``). A warm-up that covers its modules leaves the second part empty."""
     argv = [sys.executable, "-c", _SIGNATURES, textwrap.dedent(warmup), textwrap.dedent(workload)]
     out = subprocess.run(argv, capture_output=True, text=True, timeout=600, check=False)
     assert out.returncode == 0, out.stderr[-2000:]
