@@ -40,7 +40,7 @@ from core.limits import apply_settings
 from core.messages import Bearing, Command, Pose2D, TargetEstimate
 from core.planner import Plan, Planner
 from core.recovery import Aim, PlanTarget, plan_target
-from core.scene import PlannerSpec, Scene
+from core.scene import Ordering, PlannerSpec, Scene
 from drivers.robot import Robot, RobotStatus, command_fault
 
 #: Operator commands waiting for the control stage at most (a flood beyond this is dropped and reported; E-STOP
@@ -289,7 +289,8 @@ class Pipeline:
             # still until it is found again. With only the stationary bearing the plan is for the part of its ray
             # the robot cannot see, which is how it regains sight (see core.recovery).
             self.aim = plan_target(self.scene.grid, self.occupied, estimate, stationary, mobile,
-                                   (self.pose.x, self.pose.y), self.estimator.config.horizon, self.aim)
+                                   (self.pose.x, self.pose.y), self.estimator.config.horizon, self.aim,
+                                   seeks_sight=self.settings.ordering is not Ordering.PRECISION_ONLY)
             self.holding = self.aim.aim is Aim.SEARCHING
         self.timings_ms["sense"] = (time.perf_counter() - t0) * 1e3
         return estimate

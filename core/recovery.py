@@ -112,6 +112,13 @@ def hidden_ray_target(
     return None
 
 
+def _distance_to_ray(xy: tuple[float, float], ray: Bearing) -> float:
+    """The distance (m) from ``xy`` (world m) to the half-line of ``ray``; inf behind its origin."""
+    dx, dy = xy[0] - ray.origin[0], xy[1] - ray.origin[1]
+    along = dx * math.cos(ray.bearing) + dy * math.sin(ray.bearing)
+    return abs(dy * math.cos(ray.bearing) - dx * math.sin(ray.bearing)) if along > 0.0 else math.inf
+
+
 def plan_target(
     grid: GridSpec,
     occupied: np.ndarray,
@@ -121,22 +128,31 @@ def plan_target(
     robot_xy: tuple[float, float],
     horizon: float,
     previous: PlanTarget | None = None,
+    seeks_sight: bool = True,
 ) -> PlanTarget:
     """Choose this cycle's planning target (see the module docstring) at ``estimate.stamp``.
 
     ``occupied`` is the map (bool (ny, nx)), ``robot_xy`` the robot's position (world m), ``horizon`` (s) how old the
     filter's last fix may be for its estimate to be planned for, ``previous`` the last cycle's choice. A LOST
     estimate says nothing about where on the ray the person is: the middle of the hidden part is looked at then.
+    ``seeks_sight`` is False for an ordering without the visibility objective: planning for another point would not
+    bring the person into sight, so such a plan stays with the estimate while the stationary ray passes through it
+    (within a cell), and until the horizon otherwise.
     """
     if stationary is None and mobile is None:
         return PlanTarget(Aim.SEARCHING, None, "SEARCHING: neither camera sees the target")
     # A mobile bearing whose fix was rejected (or gave none) is no sighting either: it matched something else.
-    if stationary is not None and (mobile is None or estimate.state in (TargetState.SUSPECT, TargetState.LOST)):
+    unseen = mobile is None or estimate.state in (TargetState.SUSPECT, TargetState.LOST)
+    if seeks_sight and stationary is not None and unseen:
         prior = estimate.position if estimate.state is not TargetState.LOST else None
         keep = previous.target if previous is not None and previous.aim is Aim.RAY else None
         point = hidden_ray_target(grid, occupied, stationary, robot_xy, prior, keep)
         if point is not None:
             return PlanTarget(Aim.RAY, point, "only the stationary camera sees the target: looking along its ray")
+    on_the_ray = stationary is not None and estimate.position is not None and (
+        _distance_to_ray(estimate.position, stationary) <= grid.resolution)
+    if not seeks_sight and on_the_ray and estimate.position is not None:
+        return PlanTarget(Aim.ESTIMATE, estimate.position, "the stationary camera still sees the target there")
     fresh = estimate.fix_age(estimate.stamp) <= horizon and estimate.state is not TargetState.LOST
     if estimate.position is not None and fresh:
         return PlanTarget(Aim.ESTIMATE, estimate.position, "")

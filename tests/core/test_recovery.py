@@ -65,3 +65,13 @@ def test_an_estimate_older_than_the_horizon_is_never_planned_for():
     assert fresh.aim is Aim.ESTIMATE and fresh.target == (3.0, 2.0)
     stale = plan_target(GRID, BLOCK, estimate((3.0, 2.0), last_fix=1.0, stamp=5.0), None, mobile, (4.5, 1.0), 3.0)
     assert stale.aim is Aim.SEARCHING and "no fix within 3 s" in stale.reason
+
+
+def test_without_the_visibility_objective_the_estimate_on_the_stationary_ray_stays_the_target():
+    robot = (4.5, 1.1)
+    person = (3.0, 4.2)
+    lost = estimate(person, state=TargetState.LOST, last_fix=0.0, stamp=30.0)
+    kept = plan_target(GRID, BLOCK, lost, ray(person), None, robot, 3.0, seeks_sight=False)
+    assert kept.aim is Aim.ESTIMATE and kept.target == person
+    elsewhere = plan_target(GRID, BLOCK, lost, ray((1.5, 1.0)), None, robot, 3.0, seeks_sight=False)
+    assert elsewhere.aim is Aim.SEARCHING  # the ray no longer passes through the old estimate
