@@ -11,38 +11,48 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import cv2
 import numpy as np
 
 from core.grid import FREE, GOAL, LABEL_DTYPE, OBSTACLE, GridSpec
 
+#: The objectives (Sections 5 and 6): the names the planner, its caches and the displays key them by.
+ObjectiveName = Literal["visibility", "precision"]
+
 
 @dataclass(frozen=True, slots=True)
 class Objective:
     """One objective's boundary conditions: ``labels`` int8 (ny, nx) with FREE / OBSTACLE / GOAL."""
 
-    name: str
+    name: ObjectiveName
     labels: np.ndarray
 
     @property
     def goals(self) -> np.ndarray:
-        return self.labels == GOAL
+        """bool (ny, nx): the goal cells."""
+        goals: np.ndarray = self.labels == GOAL
+        return goals
 
     @property
     def obstacles(self) -> np.ndarray:
-        return self.labels == OBSTACLE
+        """bool (ny, nx): the obstacle cells."""
+        obstacles: np.ndarray = self.labels == OBSTACLE
+        return obstacles
 
 
 def distances_from(grid: GridSpec, center: tuple[float, float] | np.ndarray) -> np.ndarray:
     """float64 (ny, nx): distance (m) from every cell centre to ``center`` (world m)."""
     xs, ys = grid.cell_centers()
-    return np.hypot(xs - center[0], ys - center[1])
+    distances: np.ndarray = np.hypot(xs - center[0], ys - center[1])
+    return distances
 
 
 def disc_mask(grid: GridSpec, center: tuple[float, float] | np.ndarray, radius: float) -> np.ndarray:
     """bool (ny, nx): cells whose centre lies within ``radius`` (m) of ``center`` (world m)."""
-    return distances_from(grid, center) < radius
+    inside: np.ndarray = distances_from(grid, center) < radius
+    return inside
 
 
 def line_band_mask(
@@ -58,7 +68,8 @@ def line_band_mask(
     if norm == 0.0:
         return np.zeros(grid.shape, dtype=bool)
     dist = np.abs((xs - a[0]) * dy - (ys - a[1]) * dx) / norm
-    return dist <= max(half_width, grid.resolution * math.sqrt(0.5))
+    band: np.ndarray = dist <= max(half_width, grid.resolution * math.sqrt(0.5))
+    return band
 
 
 def distance_to(mask: np.ndarray, resolution: float) -> np.ndarray:
@@ -66,12 +77,13 @@ def distance_to(mask: np.ndarray, resolution: float) -> np.ndarray:
     if not mask.any():
         return np.full(mask.shape, np.inf, dtype=np.float32)
     src = np.where(mask, 0, 255).astype(np.uint8)
-    return cv2.distanceTransform(src, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * np.float32(resolution)
+    distances: np.ndarray = cv2.distanceTransform(src, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * np.float32(resolution)
+    return distances
 
 
 def _inside(mask: np.ndarray, cell: tuple[int, int]) -> bool:
     """Whether ``cell = (ix, iy)`` indexes ``mask`` (ny, nx) without wrapping around."""
-    return 0 <= cell[1] < mask.shape[0] and 0 <= cell[0] < mask.shape[1]
+    return bool(0 <= cell[1] < mask.shape[0] and 0 <= cell[0] < mask.shape[1])
 
 
 def _obstacles_around_robot(
@@ -84,7 +96,7 @@ def _obstacles_around_robot(
     whole soft region becomes free, or the robot would sit at phi = 1 with no gradient to follow. If it stands in a
     ``hard`` one (configuration space, the person's disc), only its own cell is freed, so it can back out.
     """
-    blocked = hard | soft | fixed
+    blocked: np.ndarray = hard | soft | fixed
     if robot_cell is None:
         return blocked
     ix, iy = robot_cell
@@ -110,6 +122,10 @@ class VisibilityConstraints:
     goal_cells: np.ndarray
 
 
+#: Slack (m) on the margin comparison: float32 distances are exact to about 1e-7 of the map's size.
+_MARGIN_SLACK = 1e-6
+
+
 def visibility_constraints(
     cspace: np.ndarray, visible: np.ndarray, keepout: np.ndarray, margin: float, resolution: float
 ) -> VisibilityConstraints:
@@ -117,7 +133,10 @@ def visibility_constraints(
     ``visibility_objective``."""
     hard = cspace | keepout
     invisible = ~visible & ~hard
-    clear_of_shadow = distance_to(invisible, resolution) >= max(margin, 1e-9)
+    # The margin is measured to the shadow's boundary, half a cell before the nearest invisible cell's centre, so a
+    # one-cell margin excludes the cells next to shadow (measured centre to centre it excluded nothing: 0.30000001 m
+    # in float32 passes a 0.3 m margin). The slack absorbs the float32 distance transform.
+    clear_of_shadow = distance_to(invisible, resolution) - np.float32(0.5 * resolution) >= margin - _MARGIN_SLACK
     return VisibilityConstraints(hard, invisible, visible & clear_of_shadow)
 
 
@@ -248,4 +267,5 @@ def component_of(passable: np.ndarray, cell: tuple[int, int]) -> np.ndarray:
     if not _inside(passable, cell) or not passable[iy, ix]:
         return np.zeros(passable.shape, dtype=bool)
     _, comp = cv2.connectedComponents(passable.astype(np.uint8), connectivity=4)
-    return comp == comp[iy, ix]
+    component: np.ndarray = comp == comp[iy, ix]
+    return component

@@ -184,12 +184,13 @@ def _leaf_decision():
 
 
 def test_a_person_hidden_from_the_robot_is_looked_for_along_the_stationary_ray_not_at_the_stale_fix():
-    # Visibility only: the person walks behind the crate at about 9 s. Planning for the last fix, which the robot
-    # still sees, reports converged and the robot never looks again (visible 0 % from then on).
+    # Visibility only, without a margin (goals may touch the shadow, so the robot does not anticipate): the person
+    # walks behind the crate at about 9 s. Planning for the last fix, which the robot still sees, reports converged
+    # and the robot never looks again (visible 0 % from then on).
     from core.visibility import line_of_sight
 
     rig = Rig()
-    rig.pipeline.submit(ChangeSettings((("ordering", Ordering.VISIBILITY_ONLY),)))
+    rig.pipeline.submit(ChangeSettings((("ordering", Ordering.VISIBILITY_ONLY), ("visibility_margin", 0.0))))
     seen, aims = [], []
     for _ in range(300):
         rig.cycle()
