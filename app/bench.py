@@ -11,9 +11,11 @@ import importlib
 import pkgutil
 import sys
 
+import app.benchmarks as benchmarks
 from core.errors import ViewpointError
 
-import app.benchmarks as benchmarks
+#: The keys every benchmark row has, printed as columns; any others are printed as ``key=value`` after them.
+_COLUMNS = {"benchmark", "name", "value", "unit"}
 
 
 def available() -> list[str]:
@@ -39,6 +41,7 @@ def run_benchmarks(only: list[str] | None = None, quick: bool = False) -> list[d
         for row in rows:
             row = {"benchmark": name} | row
             results.append(row)
-            extras = "  ".join(f"{k}={_format(v)}" for k, v in row.items() if k not in {"benchmark", "name", "value", "unit"})
-            print(f"  {row['name']:<44} {_format(row['value']):>10} {row['unit']:<6} {extras}", file=sys.stderr, flush=True)
+            extras = "  ".join(f"{k}={_format(v)}" for k, v in row.items() if k not in _COLUMNS)
+            line = f"  {row['name']:<44} {_format(row['value']):>10} {row['unit']:<6} {extras}"
+            print(line, file=sys.stderr, flush=True)
     return results

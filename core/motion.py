@@ -112,9 +112,9 @@ class MotionDetector:
         """Open then close the (H, W) bool mask with the seam wrapped, so blobs on the seam are treated as whole."""
         p = self._pad
         padded = np.concatenate([foreground[:, -p:], foreground, foreground[:, :p]], axis=1).astype(np.uint8)
-        padded = cv2.morphologyEx(padded, cv2.MORPH_OPEN, self._element)
-        padded = cv2.morphologyEx(padded, cv2.MORPH_CLOSE, self._element)
-        return padded[:, p:-p].astype(bool)
+        opened = cv2.morphologyEx(padded, cv2.MORPH_OPEN, self._element)
+        closed = cv2.morphologyEx(opened, cv2.MORPH_CLOSE, self._element)
+        return np.asarray(closed[:, p:-p], dtype=bool)
 
     def _largest_blob(self, image: np.ndarray, mask: np.ndarray) -> Blob | None:
         """The largest component of the shrunk (h, w) bool ``mask`` as a blob of the (H, W, 3) frame ``image``."""

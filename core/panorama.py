@@ -23,15 +23,12 @@ is world azimuth whatever the mirror profile, so heading-only use needs no radia
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 
-from core.angles import wrap_angle
-
-TWO_PI = 2.0 * math.pi
+from core.angles import TAU, wrap_angle
 
 
 def world_bearing(camera_yaw: float, heading: float) -> float:
@@ -97,21 +94,21 @@ class PanoramaCalibration:
     @property
     def rad_per_column(self) -> float:
         """The angular width (rad) of one cylinder column."""
-        return TWO_PI / self.width
+        return TAU / self.width
 
     def column_to_heading(self, u: float | np.ndarray) -> float | np.ndarray:
         """The camera-frame heading (rad, (−π, π]) of column coordinate ``u`` (column index; may be fractional).
 
         Integer ``u`` gives the centre of that column; ``u = x + (w − 1)/2`` the centre of a w-wide window at x.
         """
-        return wrap_angle(self.theta0 + self.direction * TWO_PI * (np.asarray(u, dtype=np.float64) + 0.5) / self.width)
+        return wrap_angle(self.theta0 + self.direction * TAU * (np.asarray(u, dtype=np.float64) + 0.5) / self.width)
 
     def heading_to_column(self, heading: float | np.ndarray) -> float | np.ndarray:
         """The fractional column coordinate in [0, W) that looks along ``heading`` (rad, camera frame).
 
         The inverse of :meth:`column_to_heading` modulo W; ``round(u) % W`` is the nearest column index.
         """
-        turns = self.direction * (np.asarray(heading, dtype=np.float64) - self.theta0) / TWO_PI
+        turns = self.direction * (np.asarray(heading, dtype=np.float64) - self.theta0) / TAU
         u = np.mod(turns * self.width - 0.5, self.width)
         u = np.where(u >= self.width, 0.0, u)  # np.mod(-tiny, W) rounds to W itself
         return float(u) if np.ndim(u) == 0 else u
@@ -150,7 +147,7 @@ class Unwarper:
         if donut is None:
             raise ValueError("cannot unwarp: this panorama calibration has no donut geometry")
         W, H = calibration.width, calibration.height
-        azimuth = TWO_PI * (np.arange(W, dtype=np.float64) + 0.5) / W
+        azimuth = TAU * (np.arange(W, dtype=np.float64) + 0.5) / W
         radius = donut.r_outer - (donut.r_outer - donut.r_inner) * (np.arange(H, dtype=np.float64) + 0.5) / H
         map_x = (donut.cx + radius[:, None] * np.cos(azimuth)[None, :]).astype(np.float32)
         map_y = (donut.cy + radius[:, None] * np.sin(azimuth)[None, :]).astype(np.float32)

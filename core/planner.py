@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import cv2
 import numpy as np
@@ -31,6 +32,7 @@ from core.geometry import kappa_field
 from core.grid import GOAL, OBSTACLE, GridSpec
 from core.objectives import (
     Objective,
+    ObjectiveName,
     PrecisionConstraints,
     VisibilityConstraints,
     distances_from,
@@ -87,13 +89,17 @@ class Plan:
         return tuple(o for o in (self.dominant, self.subordinate, self.subordinate_within) if o is not None)
 
 
-def _names(ordering: Ordering) -> tuple[str, str | None]:
-    return {
-        Ordering.PRECISION_SUBJECT_TO_VISIBILITY: ("visibility", "precision"),
-        Ordering.VISIBILITY_SUBJECT_TO_PRECISION: ("precision", "visibility"),
-        Ordering.VISIBILITY_ONLY: ("visibility", None),
-        Ordering.PRECISION_ONLY: ("precision", None),
-    }[ordering]
+#: Per ordering: the dominant objective, and the one that runs in its null space (None for a single objective).
+_NAMES: dict[Ordering, tuple[ObjectiveName, ObjectiveName | None]] = {
+    Ordering.PRECISION_SUBJECT_TO_VISIBILITY: ("visibility", "precision"),
+    Ordering.VISIBILITY_SUBJECT_TO_PRECISION: ("precision", "visibility"),
+    Ordering.VISIBILITY_ONLY: ("visibility", None),
+    Ordering.PRECISION_ONLY: ("precision", None),
+}
+
+
+def _names(ordering: Ordering) -> tuple[ObjectiveName, ObjectiveName | None]:
+    return _NAMES[ordering]
 
 
 @dataclass(frozen=True, slots=True)
@@ -128,7 +134,7 @@ def _goal_connected_box(labels: np.ndarray) -> tuple[slice, slice] | None:
 class Planner:
     """Builds and solves the objectives for the scene's camera and robot; holds the caches (see the module doc)."""
 
-    def __init__(self, scene: Scene, solver_options: dict | None = None):
+    def __init__(self, scene: Scene, solver_options: dict[str, Any] | None = None):
         self.scene = scene
         self.grid: GridSpec = scene.grid
         self.solver_options = dict(solver_options or {})
@@ -209,7 +215,7 @@ class Planner:
         band = line_band_mask(grid, scene.camera.position, target, settings.singular_band)
         clearance = to_target < settings.clearance
 
-        def constraints(name: str) -> VisibilityConstraints | PrecisionConstraints:
+        def constraints(name: ObjectiveName) -> VisibilityConstraints | PrecisionConstraints:
             if name == "visibility":
                 return visibility_constraints(cspace, visible, keepout, settings.visibility_margin, grid.resolution)
             return precision_constraints(kappa, kappa_valid, cspace, keepout, band, clearance, settings.precision_goals)
@@ -218,9 +224,11 @@ class Planner:
         # Built once: the objective on its own and within the dominant one differ only in ``allowed``.
         shared = {name: constraints(name) for name in (dom_name, sub_name) if name is not None}
 
-        def build(name: str, allowed: np.ndarray | None) -> Objective:
-            labels_of = visibility_labels if name == "visibility" else precision_labels
-            return labels_of(shared[name], allowed, robot_cell)
+        def build(name: ObjectiveName, allowed: np.ndarray | None) -> Objective:
+            built = shared[name]
+            if isinstance(built, VisibilityConstraints):
+                return visibility_labels(built, allowed, robot_cell)
+            return precision_labels(built, allowed, robot_cell)
 
         sweeps: dict[str, int] = {}
         dominant_obj = build(dom_name, None)

@@ -190,3 +190,4 @@ def warmup() -> None:
     occ = np.zeros((3, 3), dtype=np.bool_)
     occ[1, 1] = True
     _visible_cells(occ, 0.5, 0.5)
+    _clear(occ, 0.5, 0.5, 2.5, 2.5)  # line_of_sight calls it from Python, with these types

@@ -85,7 +85,7 @@ class SearchResult:
 
 def full_area(width: int, height: int, window: tuple[int, int] = (50, 50)) -> SearchArea:
     """Every window position of a ``width`` × ``height`` panorama (acquisition): W x-positions around the ring."""
-    w, h = _check_window(width, height, window)
+    _, h = _check_window(width, height, window)
     return SearchArea(0, 0, width, height - h + 1)
 
 
@@ -132,7 +132,7 @@ def naive_search(
     Same arguments and result; the score maps are bit-for-bit equal.
     """
     bins, lut, q, total, area = _prepare(bins, model, window, area)
-    H, W = bins.shape[:2]
+    W = bins.shape[1]
     w, h = window
     model_bins = np.flatnonzero(lut >= 0)
     scores = np.empty((area.ny, area.nx), dtype=np.float64)
@@ -175,7 +175,7 @@ def _prepare(
     H, W = bins.shape[:2]
     w, h = _check_window(W, H, window)
     area = full_area(W, H, window) if area is None else area
-    fits = 0 <= area.x0 < W and 1 <= area.nx <= W and 0 <= area.y0 and area.ny >= 1 and area.y0 + area.ny + h - 1 <= H
+    fits = 0 <= area.x0 < W and 1 <= area.nx <= W and area.y0 >= 0 and area.ny >= 1 and area.y0 + area.ny + h - 1 <= H
     if not fits:
         raise ValueError(f"search area {area} does not fit a {W}×{H} panorama with {w}×{h} windows")
     model = np.ravel(model)
@@ -216,7 +216,7 @@ def _score(window_counts: np.ndarray, q: np.ndarray, total: int) -> float:
     acc = np.int64(0)
     for k in range(K):
         acc += min(window_counts[k] * total, q[k] * n)
-    return acc / (n * np.int64(total))
+    return float(acc / (n * np.int64(total)))
 
 
 #: In a compact pixel image, marks a dark pixel (−1 marks a usable pixel whose bin is not in the model).
@@ -295,13 +295,12 @@ def _search_kernel(
                 window_counts[k] += columns[c % n_columns, k]
         out[i, 0] = _score(window_counts, q, total)
         # column c % n_columns: only a full ring (n_columns == W) wraps, and then area column c is image column x0 + c
-        leaving = 0
         entering = w % n_columns
         for j in range(1, nx):
+            leaving = j - 1  # the column the window just left
             for k in range(K + 1):
                 window_counts[k] += columns[entering, k] - columns[leaving, k]
             out[i, j] = _score(window_counts, q, total)
-            leaving += 1
             entering += 1
             if entering == n_columns:
                 entering = 0

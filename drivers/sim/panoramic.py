@@ -44,8 +44,9 @@ import cv2
 import numpy as np
 from numba import njit
 
+from core.angles import TAU
 from core.frames import Frame
-from core.panorama import TWO_PI, PanoramaCalibration
+from core.panorama import PanoramaCalibration
 from core.scene import Scene
 from drivers.sim.world import SimWorld
 
@@ -92,11 +93,11 @@ class Lighting:
     def gain(self, t: float) -> float:
         """The global gain at time ``t`` (s)."""
         mid, half = 0.5 * (self.gain_max + self.gain_min), 0.5 * (self.gain_max - self.gain_min)
-        return mid + half * math.sin(TWO_PI * t / self.period + self.phase)
+        return mid + half * math.sin(TAU * t / self.period + self.phase)
 
     def gradient_direction(self, t: float) -> float:
         """The world direction (rad) in which the gradient brightens, at time ``t`` (s)."""
-        return TWO_PI * t / self.gradient_period
+        return TAU * t / self.gradient_period
 
 
 #: Constant light: gain 1, no gradient.
@@ -254,7 +255,7 @@ def _compose(
         cx, sy = cos_az[u], sin_az[u]
         d = dist[u]
         sid = surface[u]
-        shade = (0.8 if across_x[u] else 1.0) * (1.0 + 0.08 * math.sin(TWO_PI * along[u] / stripe_wavelengths[sid]))
+        shade = (0.8 if across_x[u] else 1.0) * (1.0 + 0.08 * math.sin(TAU * along[u] / stripe_wavelengths[sid]))
         wall_rgb[u, 0] = surface_colors[sid, 0] * shade
         wall_rgb[u, 1] = surface_colors[sid, 1] * shade
         wall_rgb[u, 2] = surface_colors[sid, 2] * shade
@@ -393,7 +394,7 @@ def _compose_reference(
         nu = (u + noise_dx) % W
         d = dist[u]
         sid = surface[u]
-        shade = (0.8 if across_x[u] else 1.0) * (1.0 + 0.08 * math.sin(TWO_PI * along[u] / stripe_wavelengths[sid]))
+        shade = (0.8 if across_x[u] else 1.0) * (1.0 + 0.08 * math.sin(TAU * along[u] / stripe_wavelengths[sid]))
         wr = surface_colors[sid, 0] * shade
         wg = surface_colors[sid, 1] * shade
         wb = surface_colors[sid, 2] * shade
@@ -503,7 +504,7 @@ class PanoramaRenderer:
         self._shade = shade
         W, H = calibration.width, calibration.height
         self._headings = np.asarray(calibration.column_to_heading(np.arange(W)), dtype=np.float64)
-        focal = W / TWO_PI
+        focal = W / TAU
         self._tan_elev = (horizon * H - (np.arange(H) + 0.5)) / focal
         # Surface 0 is the map border (and the floor's texture), 1 … n the scene's obstacles, n + 1 edited cells.
         obstacles = scene.obstacles
@@ -595,12 +596,14 @@ def _donut_maps(calibration: PanoramaCalibration) -> tuple[np.ndarray, np.ndarra
     u = a·W/2π − 0.5 and row v = (r_out − r)·H/(r_out − r_in) − 0.5; pixels off the ring read black.
     """
     donut = calibration.donut
+    if donut is None:
+        raise ValueError("donut maps need a donut calibration (calibration.donut is None)")
     W, H = calibration.width, calibration.height
     ys, xs = np.mgrid[0 : donut.image_height, 0 : donut.image_width].astype(np.float64)
     dx, dy = xs - donut.cx, ys - donut.cy
-    azimuth = np.mod(np.arctan2(dy, dx), TWO_PI)
+    azimuth = np.mod(np.arctan2(dy, dx), TAU)
     radius = np.hypot(dx, dy)
-    u = azimuth * W / TWO_PI - 0.5 + 1.0  # + 1 for the padding column
+    u = azimuth * W / TAU - 0.5 + 1.0  # + 1 for the padding column
     v = (donut.r_outer - radius) * H / (donut.r_outer - donut.r_inner) - 0.5
     outside = (radius > donut.r_outer) | (radius < donut.r_inner)
     u[outside] = -10.0
@@ -637,13 +640,13 @@ class SimPanoramicCamera:
         self.subject_visible = True  # tests and background learning render the empty room
 
     @staticmethod
-    def stationary(world: SimWorld, renderer: PanoramaRenderer, rng: np.random.Generator) -> "SimPanoramicCamera":
+    def stationary(world: SimWorld, renderer: PanoramaRenderer, rng: np.random.Generator) -> SimPanoramicCamera:
         """The scene's fixed camera at ``scene.camera`` (position, mount yaw, height)."""
         cam = world.scene.camera
         return SimPanoramicCamera(world, renderer, "stationary", lambda: (*cam.position, cam.yaw), cam.height, rng)
 
     @staticmethod
-    def mobile(world: SimWorld, renderer: PanoramaRenderer, rng: np.random.Generator) -> "SimPanoramicCamera":
+    def mobile(world: SimWorld, renderer: PanoramaRenderer, rng: np.random.Generator) -> SimPanoramicCamera:
         """The robot's camera at the world's true robot pose (its heading zero turns with the robot)."""
         return SimPanoramicCamera(
             world, renderer, "mobile", lambda: (world.pose.x, world.pose.y, world.pose.yaw),

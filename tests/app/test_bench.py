@@ -23,7 +23,7 @@ def test_quick_pipeline_benchmark_reports_figures(capsys):
     assert "plan warm p95 paper_room" in capsys.readouterr().err
     # Every warm plan figure comes with its ratio to the cold anchor measured in the same run.
     warm = [r for r in rows if r["name"].startswith("plan warm")]
-    assert warm and all(0 < r["ratio_vs_cold"] for r in warm)
+    assert warm and all(r["ratio_vs_cold"] > 0 for r in warm)
 
 
 def test_unknown_benchmark_is_one_line_error():

@@ -27,7 +27,7 @@ FIELD_RTOL = 1e-6
 def assert_same_plan(a: Plan, b: Plan) -> None:
     """Equal label maps, masks and sweeps-independent content; fields equal to the solver's tolerance."""
     assert [o.name for o in a.objectives] == [o.name for o in b.objectives]
-    for oa, ob in zip(a.objectives, b.objectives):
+    for oa, ob in zip(a.objectives, b.objectives, strict=True):
         np.testing.assert_array_equal(oa.labels, ob.labels, err_msg=oa.name)
         np.testing.assert_allclose(oa.v, ob.v, rtol=FIELD_RTOL, atol=0.0, err_msg=oa.name)
     for field in ("visible", "cspace", "kappa", "kappa_valid"):
@@ -125,7 +125,7 @@ def test_identical_inputs_reuse_every_field_without_solving():
     assert all(s > 0 for s in first.sweeps.values())
     again = planner.step(*args)
     assert set(again.sweeps.values()) == {0}
-    for a, b in zip(first.objectives, again.objectives):
+    for a, b in zip(first.objectives, again.objectives, strict=True):
         assert a.v is b.v
 
 
