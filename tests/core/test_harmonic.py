@@ -8,6 +8,7 @@ import scipy.ndimage as ndi
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
+from support import signatures_beyond_warmup
 
 from app.benchmarks.harmonic import decades_error, goal_connected, move_goal, rects_map, reference_v, rooms_map
 from core import harmonic, harmonic_mg, harmonic_sor
@@ -472,5 +473,18 @@ def test_deterministic():
     assert np.array_equal(harmonic.solve(labels).v, harmonic.solve(labels).v)
 
 
-def test_warmup_runs():
-    harmonic.warmup()
+def test_warmup_compiles_what_a_real_solve_uses():
+    """After ``warmup`` on its tiny grid, cold and warm solves of a walled room with both methods compile nothing
+    more."""
+    warm, new = signatures_beyond_warmup("from core import harmonic\nharmonic.warmup()", """
+import numpy as np
+from core.grid import GOAL, OBSTACLE
+from core.harmonic import LABEL_DTYPE, METHODS, solve
+labels = np.zeros((96, 130), dtype=LABEL_DTYPE)
+labels[:, 0] = labels[:, -1] = labels[0] = labels[-1] = OBSTACLE
+labels[30:60, 50:55] = OBSTACLE
+labels[80, 100] = GOAL
+for method in METHODS:
+    solve(labels, init=solve(labels, method=method), method=method)
+""")
+    assert warm > 0 and new == {}

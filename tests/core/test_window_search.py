@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from support import signatures_beyond_warmup
 
 from core.histogram import RgSpec, intersection, normalise, rg_bins, rg_counts, rg_histogram
-from core.window_search import SearchArea, full_area, naive_search, search, tracking_area, warmup
+from core.window_search import SearchArea, full_area, naive_search, search, tracking_area
 
 PALETTE = np.array(
     [(0, 0, 0), (10, 12, 8), (200, 40, 40), (40, 180, 60), (50, 60, 190), (128, 128, 128), (220, 200, 30)],
@@ -163,5 +164,16 @@ def test_bad_arguments_are_rejected() -> None:
         search(bins, model, (10, 10), SearchArea(0, 30, 5, 5))
 
 
-def test_warmup_runs() -> None:
-    warmup()
+def test_warmup_compiles_what_a_real_search_uses() -> None:
+    """After ``warmup`` on its tiny image, searches of a full-size panorama (count and float models, the whole ring
+    and a tracking area) compile nothing more."""
+    warm, new = signatures_beyond_warmup("from core.window_search import warmup\nwarmup()", """
+import numpy as np
+from core.histogram import RgSpec, rg_bins, rg_counts, rg_histogram
+from core.window_search import search, tracking_area
+image = np.random.default_rng(0).integers(0, 256, (180, 720, 3), dtype=np.uint8)
+bins = rg_bins(image, RgSpec())
+search(bins, rg_counts(image[60:110, 300:350]), (50, 50))
+search(bins, rg_histogram(image[60:140, 300:340]), (40, 80), tracking_area(720, 180, (300, 60), (40, 80)))
+""")
+    assert warm > 0 and new == {}
