@@ -213,4 +213,5 @@ def _loop(
         (world.pose.x, world.pose.y),
         world.subject_position(),
         pipeline.settings.clearance,
-    ) | {"seed": seed, "ordering": pipeline.settings.ordering.value, "subject_stops_at_s": round(world.walk.end_time, 2)}
+    ) | {"seed": seed, "ordering": pipeline.settings.ordering.value,
+         "subject_stops_at_s": round(world.walk.end_time, 2)}

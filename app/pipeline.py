@@ -275,7 +275,8 @@ class Pipeline:
 
     # ---- stages
 
-    def sense(self, now: float) -> TargetEstimate:
+    def sense(self, now: float) -> TargetEstimate | None:
+        """This cycle's target estimate (also kept as ``estimate``); None until the robot has reported a pose."""
         t0 = time.perf_counter()
         pose = self.robot.pose()
         if pose is not None:
@@ -306,7 +307,8 @@ class Pipeline:
         return plan
 
     def _watch_robot(self, status: RobotStatus) -> None:
-        """Link loss ends autonomy and hand drive; a fault the robot latched (bumper, refused command) engages E-STOP."""
+        """Link loss ends autonomy and hand drive; a fault the robot latched (bumper, refused command) engages
+        E-STOP."""
         if status.link_ok != self._link_ok:
             self._link_ok = status.link_ok
             self.events.record(EventKind.LINK, "link back" if status.link_ok else f"LINK LOST: {status.message}",

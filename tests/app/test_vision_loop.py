@@ -7,12 +7,10 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-
 from support import control_cycles
 
 from app.headless import run_headless
-from app.vision import simulated_vision
-from app.vision import FrameSource, VisionBearings
+from app.vision import FrameSource, VisionBearings, simulated_vision
 from core.correspondence import TrackState, refine_column
 from core.frames import Frame
 from core.geometry import bearing
@@ -120,8 +118,9 @@ def _run_with_faults(name: str, start: float, end: float, kinds: tuple[str, ...]
     def on_cycle(pipeline, world) -> None:
         status = pipeline.bearings.inner.status
         records.append(
-            dict(t=world.t, v=world.v, xy=(world.pose.x, world.pose.y), yaw=world.pose.yaw, status=status,
-                 holding=pipeline.holding, ok=pipeline.estimate.ok, command=pipeline.output.command)
+            {"t": world.t, "v": world.v, "xy": (world.pose.x, world.pose.y), "yaw": world.pose.yaw,
+             "status": status, "holding": pipeline.holding, "ok": pipeline.estimate.ok,
+             "command": pipeline.output.command}
         )  # fmt: skip
 
     run_headless(PAPER, duration=duration, progress=False, observations="vision", cameras=cameras, on_cycle=on_cycle)
@@ -191,7 +190,7 @@ def test_status_holds_what_the_console_draws() -> None:
     assert status.stationary is stationary and status.mobile is mobile and status.acquisitions == 1
     assert status.stationary_frame.image.shape == status.mobile_frame.image.shape == (360, 1440, 3)
     assert status.stationary_source == "motion" and len(status.detection) == 4
-    x, y, w, h = status.search_area
+    _, _, w, h = status.search_area
     # The 200x150 tracking area, cut to the columns where the person on the stationary ray can appear.
     assert w <= 200 and h == 150 and status.best_window[2:] == (50, 50) and "along the stationary ray" in status.reason
     assert status.score_map.shape == (101, w - 49) and status.score_map.max() == pytest.approx(status.best_score)
