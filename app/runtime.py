@@ -29,7 +29,8 @@ from app.estop import EStopLatch
 from app.events import EventLog
 from app.pipeline import BearingSource, OperatorCommand, Pipeline, Snapshot, Teleop
 from app.robots import ROBOT_KINDS, make_robot, make_world, robot_from_rig
-from app.vision import simulated_vision
+from app.scenario import ScenarioPlayer
+from app.vision import VisionBearings, simulated_vision
 from app.warmup import warmup
 from core.errors import ViewpointError
 from core.messages import Command, Pose2D
@@ -185,7 +186,7 @@ class Setup:
     world: SimWorld | None
     observations: str
     notes: tuple[str, ...] = ()
-    vision: object | None = None
+    vision: VisionBearings | None = None
     #: Called after the robot is closed (cameras of a rig).
     closers: tuple[Callable[[], None], ...] = ()
 
@@ -200,9 +201,12 @@ class Setup:
         return (lambda: abs(world.v)) if world is not None else None
 
     def map_changed(self, occupied: np.ndarray) -> None:
-        """Operator map edits reach the simulated world too (walls the robot can bump into, lines of sight)."""
+        """Operator map edits reach the simulated world (walls the robot can bump into, lines of sight) and the vision
+        stage (the stationary ray is cut on the map the planner uses)."""
         if self.world is not None:
             self.world.occupied = occupied.copy()
+        if isinstance(self.vision, VisionBearings):
+            self.vision.occupied = occupied
 
 
 def build_setup(
@@ -237,7 +241,6 @@ def build_setup(
 
 def _rig_setup(path: str) -> Setup:
     """The real robot and cameras a rig file names, with the vision stage on the cameras."""
-    from app.vision import VisionBearings
     from drivers.camera_opencv import OpenCVCamera
 
     rig = load_rig(path)
@@ -294,6 +297,7 @@ class Runtime:
             setup.scene, setup.robot, setup.bearings, truth=setup.truth, on_map_changed=setup.map_changed,
             tracking=tracking, latch=latch, events=events, true_speed=setup.true_speed,
         )
+        self.player = ScenarioPlayer(setup.scene)
         # Written only by ``teleop`` (the console side); read by the control thread's deadman.
         self._teleop_refreshed = -math.inf
         self.threads: list[StageThread] = []
@@ -337,6 +341,8 @@ class Runtime:
         self.pipeline.plan(now)
 
     def _control(self, now: float, dt: float) -> None:
+        # The scene's scripted events, as operator commands, on the runtime's clock (as the headless runner does).
+        self.player.play(self.pipeline, now)
         if self.pipeline.teleop is not None and now - self._teleop_refreshed > TELEOP_DEADMAN_S:
             # Queued before control() drains, so the stop lands in this very cycle.
             self.pipeline.submit(Teleop(0.0, 0.0))

@@ -250,3 +250,24 @@ def test_stop_ends_every_thread_and_stops_the_base(scene, clock):
     rt.stop()
     assert all(not t.alive for t in rt.threads)
     assert (rt.setup.world.command.v, rt.setup.world.command.omega) == (0.0, 0.0)
+
+
+def test_the_runtime_plays_the_scenes_scripted_events(scene, clock):
+    """The console's runtime plays ``[[events]]`` on its clock, as the headless runner does."""
+    from dataclasses import replace
+
+    from core.scenario import Action, ScenarioEvent
+
+    events = (ScenarioEvent(at_s=0.5, action=Action.START_TRACKING), ScenarioEvent(at_s=1.5, action=Action.ESTOP))
+    rt = Runtime(build_setup(replace(scene, events=events), observations="ideal"), clock=clock, wait=clock.wait)
+    rt.start()
+    try:
+        clock.settle(threads=4)
+        clock.advance(0.4)
+        assert not rt.snapshot.tracking
+        clock.advance(0.3)
+        assert rt.snapshot.tracking
+        clock.advance(1.0)
+        assert rt.snapshot.estopped and not rt.snapshot.tracking
+    finally:
+        rt.stop()
