@@ -42,6 +42,17 @@ def sampled_clear(occupied, g, a, b, n=4000) -> bool:
     return not occupied[cells[:, 1], cells[:, 0]].any()
 
 
+def grazes_a_corner(g: GridSpec, a: np.ndarray, b: np.ndarray, tol: float = 1e-3) -> bool:
+    """Whether the segment a -> b (world m) passes within ``tol`` grid units of a cell corner (exact distance to every
+    corner; sampling the segment missed a pass at 3e-4 cells, seed 4314)."""
+    ua, ub = g.to_grid_units(a), g.to_grid_units(b)
+    corners = np.stack(np.meshgrid(np.arange(g.nx + 1), np.arange(g.ny + 1)), axis=-1).reshape(-1, 2).astype(float)
+    d = ub - ua
+    t = np.clip(((corners - ua) @ d) / float(d @ d), 0.0, 1.0)
+    nearest = ua + t[:, None] * d
+    return bool((np.abs(nearest - corners).max(axis=1) < tol).any())
+
+
 @given(st.integers(0, 10_000))
 @settings(max_examples=25, deadline=None)
 def test_visible_from_matches_sampling(seed):
@@ -60,13 +71,7 @@ def test_visible_from_matches_sampling(seed):
             ref = sampled_clear(occupied, g, target, g.cell_center(jx, jy))
             # Rays that graze a cell corner are ambiguous; the exact traversal and sampling may differ only there.
             if vis[jy, jx] != ref:
-                d = g.cell_center(jx, jy) - target
-                corner_hits = 0
-                for t in np.linspace(0, 1, 2001):
-                    u = g.to_grid_units(target + t * d)
-                    if np.all(np.abs(u - np.round(u)) < 1e-3):
-                        corner_hits += 1
-                assert corner_hits > 0, (jx, jy)
+                assert grazes_a_corner(g, target, g.cell_center(jx, jy)), (jx, jy)
 
 
 def test_wall_blocks_and_gap_sees():
@@ -146,3 +151,10 @@ def test_map_of_another_shape_is_refused():
     g = GridSpec(shape=(4, 5), resolution=1.0)
     with pytest.raises(ValueError, match="occupied has shape"):
         visible_from(np.zeros((5, 4), bool), g, (1.5, 1.5))
+
+
+def test_the_corner_graze_check_sees_a_pass_sampling_missed():
+    g = GridSpec(shape=(9, 12), resolution=0.5)
+    target = np.array([1.84510448, 3.14187419])
+    assert grazes_a_corner(g, target, g.cell_center(10, 2))
+    assert not grazes_a_corner(g, g.cell_center(1, 1), g.cell_center(1, 5))  # along a column of centres
