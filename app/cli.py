@@ -18,6 +18,7 @@ from typing import NoReturn
 from urllib.parse import urlsplit
 
 from app.log import configure as configure_logging
+from app.observations import Observations
 from app.robots import ROBOT_KINDS
 from core.errors import ViewpointError
 from core.limits import CLI_LIMITS, Limit
@@ -63,18 +64,16 @@ def _ordering(text: str) -> Ordering:
         raise argparse.ArgumentTypeError(f"unknown ordering {_quoted(text)} (one of: {_ordering_choices()})") from None
 
 
-#: ``--observations`` names to the bearing source the runtime builds. "simulated" is the true bearing from each
-#: camera plus Gaussian noise (``[simulation] bearing_noise_deg``); it was called "ideal", which stays as a
-#: deprecated alias. app/runtime.py and app/headless.py still spell the source "ideal".
-_OBSERVATIONS = {"vision": "vision", "simulated": "ideal", "ideal": "ideal"}
 
 
-def _observations(text: str) -> str:
-    """An argparse type: an ``--observations`` name, as the runtime's name for that bearing source."""
-    if text not in _OBSERVATIONS:
-        # argparse's own wording for a bad choice (the deprecated alias is accepted but not offered)
-        raise argparse.ArgumentTypeError(f"invalid choice: {_quoted(text)} (choose from 'vision', 'simulated')")
-    return _OBSERVATIONS[text]
+def _observations(text: str) -> Observations:
+    """An argparse type: an ``--observations`` name ("ideal", the old name of "simulated", still accepted)."""
+    try:
+        return Observations.parse(text)
+    except ViewpointError:
+        # argparse's own wording for a bad choice (the old name is accepted but not offered)
+        choices = ", ".join(repr(o.value) for o in Observations)
+        raise argparse.ArgumentTypeError(f"invalid choice: {_quoted(text)} (choose from {choices})") from None
 
 
 def _bounded(limit: Limit) -> Callable[[str], float]:

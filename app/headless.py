@@ -10,6 +10,7 @@ from typing import TextIO
 import numpy as np
 
 from app.metrics import RunMetrics
+from app.observations import Observations
 from app.pipeline import BearingSource, Pipeline
 from app.robots import make_robot, make_world, pacer
 from app.scenario import ScenarioPlayer
@@ -72,7 +73,7 @@ def run_headless(
     ordering: Ordering | None = None,
     progress: bool = True,
     on_cycle: Callable[[Pipeline, SimWorld], None] | None = None,
-    observations: str = "ideal",
+    observations: Observations | str = Observations.SIMULATED,
     robot: str = "sim",
     cameras: Callable[[str, FrameSource], FrameSource] | None = None,
     start_tracking_at: float = 0.0,
@@ -87,13 +88,15 @@ def run_headless(
     control at ``planner.control_rate_hz``, planning at ``planner.plan_rate_hz``. ``on_cycle`` is called after every
     control cycle (tests use it to observe the run).
 
-    ``observations``: "vision" renders both cameras' images and runs the correspondence on them (the bearings come
-    from real pixels, under drifting light); "ideal" takes the true bearings plus Gaussian noise. The summary adds
+    ``observations`` (``app.observations.Observations`` or its name): "vision" renders both cameras' images and runs
+    the correspondence on them (the bearings come from real pixels, under drifting light); "simulated" takes the true
+    bearings plus Gaussian noise. The summary adds
     heading errors against the true bearings, and for vision the fraction of cycles LOST and the acquisitions.
     ``cameras``, if given, wraps each rendered camera (called with its name and the camera) before the vision stage
     sees it: tests use it to feed bad frames or make a camera vanish.
     """
     _check_arguments(duration, seed, observations, start_tracking_at)
+    observations = Observations.parse(observations)
     if ordering is not None:
         scene = scene.with_planner(ordering=ordering)
     warmup()
@@ -120,8 +123,7 @@ def _check_arguments(duration: float, seed: int, observations: str, start_tracki
         problem = CLI_LIMITS[name].problem(value)
         if problem is not None:
             raise ViewpointError(f"{name}: {problem}")
-    if observations not in ("vision", "ideal"):
-        raise ViewpointError(f"observations: unknown observations {observations!r} (vision or ideal)")
+    Observations.parse(observations)
 
 
 def _loop(
@@ -133,13 +135,13 @@ def _loop(
     seed: int,
     progress: bool,
     on_cycle: Callable[[Pipeline, SimWorld], None] | None,
-    observations: str,
+    observations: Observations,
     cameras: Callable[[str, FrameSource], FrameSource] | None,
     start_tracking_at: float,
 ) -> dict:
     """The body of :func:`run_headless` once the world and the robot exist (it closes the robot either way)."""
     vision = None
-    if observations == "vision":
+    if observations is Observations.VISION:
         vision, _, _ = simulated_vision(world, seed, cameras=cameras)
         bearings = BearingTap(vision)
     else:

@@ -49,7 +49,7 @@ INBOX_SIZE = 256
 
 
 class BearingSource(Protocol):
-    """Where bearings come from: simulated ideal observations, or cameras plus correspondence."""
+    """Where bearings come from: simulated noisy true bearings, or cameras plus correspondence."""
 
     def step(self, robot_pose: Pose2D, now: float) -> tuple[Bearing | None, Bearing | None]: ...
 

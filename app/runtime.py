@@ -27,6 +27,7 @@ import numpy as np
 from app.clock import wall_wait
 from app.estop import EStopLatch
 from app.events import EventLog
+from app.observations import Observations
 from app.pipeline import BearingSource, OperatorCommand, Pipeline, Snapshot, Teleop
 from app.robots import ROBOT_KINDS, make_robot, make_world, robot_from_rig
 from app.scenario import ScenarioPlayer
@@ -177,14 +178,14 @@ class Setup:
 
     ``observations`` says which bearing source is in use; ``notes`` are one-line remarks for the operator.
     ``vision`` is the vision bearing source (its ``status`` holds the camera views) when
-    ``observations == "vision"``.
+    ``observations is Observations.VISION``.
     """
 
     scene: Scene
     robot: Robot
     bearings: BearingSource
     world: SimWorld | None
-    observations: str
+    observations: Observations
     notes: tuple[str, ...] = ()
     vision: VisionBearings | None = None
     #: Called after the robot is closed (cameras of a rig).
@@ -213,7 +214,7 @@ def build_setup(
     scene: Scene,
     robot: str = "sim",
     rig: str | None = None,
-    observations: str = "ideal",
+    observations: Observations | str = Observations.SIMULATED,
     seed: int = 0,
 ) -> Setup:
     """Build the robot, bearing source and world for the options ``--robot``, ``--rig`` and ``--observations``.
@@ -224,19 +225,18 @@ def build_setup(
     on a pseudo-terminal ("sim-rflex"). Raises ``ViewpointError`` (one line) for a bad option or a rig that cannot be
     opened.
     """
-    if observations not in ("ideal", "vision"):
-        raise ViewpointError(f"--observations {observations}: unknown (one of: ideal, vision)")
+    source = Observations.parse(observations)
     if robot not in ROBOT_KINDS:
         raise ViewpointError(f"--robot {robot}: unknown (one of: {', '.join(ROBOT_KINDS)})")
     if rig is not None:
         return _rig_setup(rig)
     world = make_world(robot, scene)
     base, _ = make_robot(robot, world, seed=seed)
-    if observations == "vision":
+    if source is Observations.VISION:
         vision, _, _ = simulated_vision(world, seed)
-        return Setup(scene, base, vision, world, "vision", (), vision)
+        return Setup(scene, base, vision, world, Observations.VISION, (), vision)
     bearings = SimulatedBearings(world, scene.simulation.bearing_noise, np.random.default_rng(seed))
-    return Setup(scene, base, bearings, world, "ideal")
+    return Setup(scene, base, bearings, world, Observations.SIMULATED)
 
 
 def _rig_setup(path: str) -> Setup:
@@ -266,7 +266,8 @@ def _rig_setup(path: str) -> Setup:
         mobile_calibration=rig.mobile.calibration,
     )
     note = f"rig {rig.name}: serial {rig.port}"
-    return Setup(scene, base, vision, None, "vision", (note,), vision, closers=tuple(c.close for c in cameras))
+    return Setup(scene, base, vision, None, Observations.VISION, (note,), vision,
+                 closers=tuple(c.close for c in cameras))
 
 
 # ---------------------------------------------------------------------------------------------------------------------

@@ -634,7 +634,7 @@ class Console:
     def _push_cameras(self) -> None:
         vision = self.session.vision
         if vision is None:
-            text = "_No camera views: the console is using ideal bearings (no images)._"
+            text = "_No camera views: the console is using simulated bearings (no images)._"
             if self.camera_note.content != text:
                 self.camera_note.content = text
             return

@@ -96,7 +96,7 @@ class Session:
 
     @property
     def vision(self) -> Any:
-        """The vision bearing source (its ``status`` holds the camera views), or None on ideal bearings."""
+        """The vision bearing source (its ``status`` holds the camera views), or None on simulated bearings."""
         return self._runtime.setup.vision
 
     # ---- what panels do (any thread)

@@ -11,6 +11,7 @@ import pytest
 from app.bench import available
 from app.cli import build_parser, main
 from app.log import LOGGER_NAME, configure
+from app.observations import Observations
 from core.scene import Ordering
 
 
@@ -39,10 +40,11 @@ def test_bench_help_names_every_benchmark() -> None:
     assert available() and all(name in text for name in available())
 
 
-@pytest.mark.parametrize(("given", "runtime"), [("vision", "vision"), ("simulated", "ideal"), ("ideal", "ideal")])
-def test_observations_parse_to_the_runtime_name(given: str, runtime: str) -> None:
+@pytest.mark.parametrize(("given", "source"), [("vision", Observations.VISION), ("simulated", Observations.SIMULATED),
+                                              ("ideal", Observations.SIMULATED)])
+def test_observations_parse_to_one_source(given: str, source: Observations) -> None:
     args = build_parser().parse_args(["headless", "--observations", given])
-    assert args.observations == runtime
+    assert args.observations is source
 
 
 @pytest.mark.parametrize(("text", "ordering"), [("p<|v", Ordering.PRECISION_SUBJECT_TO_VISIBILITY),

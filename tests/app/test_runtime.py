@@ -17,6 +17,7 @@ import pytest
 from support import wait_for
 
 from app.clock import ManualClock
+from app.observations import Observations
 from app.pipeline import EStop, Pipeline, ResetEStop, SetTracking
 from app.runtime import TELEOP_DEADMAN_S, LoopMeter, Runtime, Setup, StageThread, build_setup
 from core.errors import ViewpointError
@@ -122,13 +123,13 @@ def test_build_setup_sim_with_ideal_bearings(scene):
     assert isinstance(setup, Setup)
     assert isinstance(setup.bearings, SimulatedBearings)
     assert setup.world is not None and setup.truth is not None
-    assert setup.observations == "ideal" and setup.notes == ()
+    assert setup.observations is Observations.SIMULATED and setup.notes == ()
 
 
 @pytest.mark.parametrize(
     "kwargs, words",
     [({"robot": "roomba"}, "--robot roomba: unknown"), ({"rig": "lab.toml"}, "lab.toml: file not found"),
-     ({"observations": "sonar"}, "--observations sonar")],
+     ({"observations": "sonar"}, "unknown observations 'sonar'")],
 )
 def test_build_setup_refuses_options_not_available_in_one_line(scene, kwargs, words):
     with pytest.raises(ViewpointError) as err:
@@ -140,7 +141,7 @@ def test_build_setup_vision_uses_the_vision_source(scene):
     from app.vision import VisionBearings
 
     setup = build_setup(scene, observations="vision")
-    assert setup.observations == "vision"
+    assert setup.observations is Observations.VISION
     assert isinstance(setup.bearings, VisionBearings) and setup.vision is setup.bearings
 
 
