@@ -9,15 +9,15 @@ from __future__ import annotations
 
 import math
 import numbers
-import sys
 from dataclasses import dataclass
 from typing import Protocol
 
+from core.limits import VELOCITY_TOLERANCE, as_float
 from core.messages import Command, Pose2D
 
-#: Relative slack on the limits in :func:`command_fault`: a command computed exactly at the limit may round a few
-#: ulps above it (e.g. c·√φ·ê at φ = 1), which is not a fault.
-LIMIT_TOLERANCE = 1e-9
+#: Relative slack on the limits in :func:`command_fault`: the controller's (``core.limits``), one value for both
+#: checks, since a command computed exactly at a limit may round a few ulps above it.
+LIMIT_TOLERANCE = VELOCITY_TOLERANCE
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,9 +72,10 @@ def command_fault(command: Command, max_v: float, max_omega: float) -> str | Non
     """
     values = []
     for name, value in (("v", getattr(command, "v", None)), ("omega", getattr(command, "omega", None))):
-        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        number = as_float(value)
+        if number is None:
             return f"refused command: {name} is not a number ({type(value).__name__})"
-        values.append(_as_float(value))
+        values.append(number)
     v, omega = values
     text = f"refused command v={v:.6g} omega={omega:.6g}"
     if not (math.isfinite(v) and math.isfinite(omega)):
@@ -87,10 +88,3 @@ def command_fault(command: Command, max_v: float, max_omega: float) -> str | Non
     if abs(omega) > max_omega * (1.0 + LIMIT_TOLERANCE):
         return f"{text}: |omega| above {max_omega:g} rad/s"
     return None
-
-
-def _as_float(value: numbers.Real) -> float:
-    """``value`` as a float; an int beyond the float range (``float()`` would raise) as the infinity of its sign."""
-    if isinstance(value, int) and abs(value) > sys.float_info.max:
-        return math.inf if value > 0 else -math.inf
-    return float(value)
