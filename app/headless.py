@@ -214,6 +214,6 @@ def _loop(
         world.occupied,
         (world.pose.x, world.pose.y),
         world.subject_position(),
-        pipeline.settings.clearance,
+        pipeline.settings,
     ) | {"seed": seed, "ordering": pipeline.settings.ordering.value,
          "subject_stops_at_s": round(world.walk.end_time, 2)}

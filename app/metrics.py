@@ -8,21 +8,29 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from core.geometry import NoFix, kappa, kappa_field
+from core.angles import wrap_angle
+from core.geometry import NoFix, kappa
 from core.messages import TargetEstimate, TargetState
-from core.objectives import component_of, disc_mask
-from core.scene import Scene
+from core.objectives import component_of
+from core.planner import allowed_cells, task_masks
+from core.scene import PlannerSpec, Scene
 from core.visibility import line_of_sight, visible_from
 
 
 def kappa_percentile(
-    scene: Scene, occupied: np.ndarray, robot_xy: tuple[float, float], target: tuple[float, float], clearance: float
+    scene: Scene,
+    settings: PlannerSpec,
+    occupied: np.ndarray,
+    robot_xy: tuple[float, float],
+    target: tuple[float, float],
 ) -> tuple[float, int]:
-    """Rank of the robot cell's kappa among the cells that satisfy the dominant constraints, as a fraction.
+    """Rank of the robot cell's kappa among the planner's allowed cells reachable from it, as a fraction.
 
-    Those cells are: free in configuration space, reachable from the robot's cell, visible from the target and
-    outside the clearance disc (and the person's keep-out disc). 0 is the best cell; a robot whose own cell is not
-    among them gets 1, the worst. Returns the fraction and the number of such cells.
+    The allowed cells are ``core.planner.allowed_cells`` for ``target`` (world m) on map ``occupied`` (bool
+    (ny, nx)) with ``settings``: free in configuration space, outside the keep-out and clearance discs, off the
+    singular band, seeing the target, with a fix. Of these, the ones 4-connected to the robot's cell through free
+    configuration space count (all of them if the robot's cell is blocked). 0 is the best cell; a robot whose own cell
+    is not among them gets 1, the worst. Returns the fraction and the number of counted cells.
     """
     grid = scene.grid
     cspace = scene.cspace_mask(occupied)
@@ -30,13 +38,12 @@ def kappa_percentile(
     reach = component_of(~cspace, cell)
     if not reach.any():
         reach = ~cspace
-    keep = disc_mask(grid, target, max(clearance, scene.subject.radius + scene.robot.radius))
-    allowed = reach & visible_from(occupied, grid, target) & ~keep
-    k, valid = kappa_field(grid, scene.camera.position, target)
-    allowed &= valid
+    masks = task_masks(scene, settings, target, cell)
+    allowed = reach & allowed_cells(cspace, visible_from(occupied, grid, target), masks)
     n = int(allowed.sum())
     if n == 0 or not grid.contains_cell(*cell) or not allowed[cell[1], cell[0]]:
         return 1.0, n
+    k = masks.kappa
     return float(np.count_nonzero(k[allowed] < k[cell[1], cell[0]])) / n, n
 
 
@@ -139,7 +146,7 @@ class RunMetrics:
         """Record one sensing cycle's world bearings (rad) per camera against the true ones (rad); None = no bearing."""
         for name, value in measured.items():
             if value is not None:
-                error = math.remainder(value - truth[name], 2.0 * math.pi)
+                error = wrap_angle(value - truth[name])
                 self.heading_errors[name].append(abs(math.degrees(error)))
 
     def tracking(self, lost: bool, acquisitions: int) -> None:
@@ -172,9 +179,11 @@ class RunMetrics:
         occupied: np.ndarray,
         robot_xy: tuple[float, float],
         subject_xy: tuple[float, float],
-        clearance: float,
+        settings: PlannerSpec,
     ) -> dict:
-        pct, n_allowed = kappa_percentile(self.scene, occupied, robot_xy, subject_xy, clearance)
+        """The run's figures as JSON-ready values; the final position's kappa rank is taken with ``settings`` (the
+        planner's at the end of the run) on map ``occupied``, positions world m."""
+        pct, n_allowed = kappa_percentile(self.scene, settings, occupied, robot_xy, subject_xy)
         measured = self.counted_cycles > 0  # the run went on past tracking start + warmup
         cyc = np.asarray(self.cycle_ms) if self.cycle_ms else np.zeros(1)
         err = np.asarray(self.estimate_errors) if self.estimate_errors else np.zeros(0)

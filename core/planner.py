@@ -131,6 +131,55 @@ def _goal_connected_box(labels: np.ndarray) -> tuple[slice, slice] | None:
     return slice(int(y0), int(y1)), slice(int(x0), int(x1))
 
 
+@dataclass(frozen=True, slots=True)
+class TaskMasks:
+    """What one plan's objectives are built from besides the map, on the scene's grid (ny, nx).
+
+    ``keepout``: the person's keep-out disc (bool); ``clearance``: the clearance disc around the target (bool);
+    ``band``: the singular band along the stationary camera's line to the target (bool); ``kappa`` (float64) and
+    ``kappa_valid`` (bool): the condition number of a fix from each cell and whether there is one.
+    """
+
+    keepout: np.ndarray
+    clearance: np.ndarray
+    band: np.ndarray
+    kappa: np.ndarray
+    kappa_valid: np.ndarray
+
+
+def task_masks(
+    scene: Scene, settings: PlannerSpec, target: tuple[float, float], robot_cell: tuple[int, int]
+) -> TaskMasks:
+    """The masks of one plan for ``target`` (world m) with the robot in ``robot_cell = (ix, iy)``; pure."""
+    grid = scene.grid
+    # The person's keep-out disc shrinks to leave the robot's own cell outside it: when the person walks up to
+    # the robot, the robot stays in free space and is pushed away instead of being trapped inside an obstacle.
+    robot_center = grid.cell_center(*robot_cell)
+    keep_radius = min(scene.subject.radius + scene.robot.radius, math.dist(robot_center, target))
+    to_target = distances_from(grid, target)
+    kappa, kappa_valid = kappa_field(grid, scene.camera.position, target)
+    return TaskMasks(
+        keepout=to_target < keep_radius,
+        clearance=to_target < settings.clearance,
+        band=line_band_mask(grid, scene.camera.position, target, settings.singular_band),
+        kappa=kappa,
+        kappa_valid=kappa_valid,
+    )
+
+
+def allowed_cells(cspace: np.ndarray, visible: np.ndarray, masks: TaskMasks) -> np.ndarray:
+    """bool (ny, nx): the cells that no objective's constraints block, whatever the ordering.
+
+    That is every cell that is neither a hard obstacle (``cspace``, the keep-out disc) nor a soft one of either
+    objective (not ``visible``, the clearance disc, the singular band, no fix): the complement of the union of
+    ``visibility_constraints`` and ``precision_constraints`` built from the same ``masks``. The run metrics rank the
+    robot's cell by kappa among these.
+    """
+    blocked = cspace | masks.keepout | masks.clearance | masks.band | ~masks.kappa_valid | ~visible
+    allowed: np.ndarray = ~blocked
+    return allowed
+
+
 class Planner:
     """Builds and solves the objectives for the scene's camera and robot; holds the caches (see the module doc)."""
 
@@ -205,20 +254,17 @@ class Planner:
             )
         cspace, visible = self._map_derived(occupied, target)
         robot_cell = grid.world_to_cell(robot_xy)
-        # The person's keep-out disc shrinks to leave the robot's own cell outside it: when the person walks up to
-        # the robot, the robot stays in free space and is pushed away instead of being trapped inside an obstacle.
-        robot_center = grid.cell_center(*robot_cell)
-        keep_radius = min(scene.subject.radius + scene.robot.radius, math.dist(robot_center, target))
-        to_target = distances_from(grid, target)
-        keepout = to_target < keep_radius
-        kappa, kappa_valid = kappa_field(grid, scene.camera.position, target)
-        band = line_band_mask(grid, scene.camera.position, target, settings.singular_band)
-        clearance = to_target < settings.clearance
+        masks = task_masks(scene, settings, target, robot_cell)
+        kappa, kappa_valid = masks.kappa, masks.kappa_valid
 
         def constraints(name: ObjectiveName) -> VisibilityConstraints | PrecisionConstraints:
             if name == "visibility":
-                return visibility_constraints(cspace, visible, keepout, settings.visibility_margin, grid.resolution)
-            return precision_constraints(kappa, kappa_valid, cspace, keepout, band, clearance, settings.precision_goals)
+                return visibility_constraints(
+                    cspace, visible, masks.keepout, settings.visibility_margin, grid.resolution
+                )
+            return precision_constraints(
+                kappa, kappa_valid, cspace, masks.keepout, masks.band, masks.clearance, settings.precision_goals
+            )
 
         dom_name, sub_name = _names(settings.ordering)
         # Built once: the objective on its own and within the dominant one differ only in ``allowed``.
