@@ -7,37 +7,20 @@ import time
 from collections.abc import Callable
 from typing import TextIO
 
-import numpy as np
-
 from app.metrics import RunMetrics
 from app.observations import Observations
-from app.pipeline import BearingSource, Pipeline
-from app.robots import make_robot, make_world, pacer
+from app.pipeline import Pipeline
+from app.robots import RobotKind, pacer
 from app.scenario import ScenarioPlayer
-from app.vision import FrameSource, simulated_vision
+from app.setup import CameraWrap, Setup, SetupOptions, build_setup
 from app.warmup import warmup
 from core.correspondence import TrackState
 from core.errors import ViewpointError
 from core.geometry import bearing
 from core.limits import CLI_LIMITS
-from core.messages import Bearing, Pose2D
 from core.scenario import Action, ScenarioEvent
 from core.scene import Ordering, Scene
-from drivers.robot import Robot
-from drivers.sim.observations import SimulatedBearings
 from drivers.sim.world import SimWorld
-
-
-class BearingTap:
-    """A BearingSource that passes another's bearings through and keeps the last pair (for the metrics)."""
-
-    def __init__(self, inner: BearingSource):
-        self.inner = inner
-        self.last: tuple[Bearing | None, Bearing | None] = (None, None)
-
-    def step(self, robot_pose: Pose2D, now: float) -> tuple[Bearing | None, Bearing | None]:
-        self.last = self.inner.step(robot_pose, now)
-        return self.last
 
 
 class ProgressBar:
@@ -74,8 +57,8 @@ def run_headless(
     progress: bool = True,
     on_cycle: Callable[[Pipeline, SimWorld], None] | None = None,
     observations: Observations | str = Observations.SIMULATED,
-    robot: str = "sim",
-    cameras: Callable[[str, FrameSource], FrameSource] | None = None,
+    robot: RobotKind | str = RobotKind.SIM,
+    cameras: CameraWrap | None = None,
     start_tracking_at: float = 0.0,
 ) -> dict:
     """Run ``scene`` for ``duration`` simulated seconds and return the summary metrics (see ``RunMetrics.summary``).
@@ -88,32 +71,30 @@ def run_headless(
     control at ``planner.control_rate_hz``, planning at ``planner.plan_rate_hz``. ``on_cycle`` is called after every
     control cycle (tests use it to observe the run).
 
-    ``observations`` (``app.observations.Observations`` or its name): "vision" renders both cameras' images and runs
-    the correspondence on them (the bearings come from real pixels, under drifting light); "simulated" takes the true
-    bearings plus Gaussian noise. The summary adds
-    heading errors against the true bearings, and for vision the fraction of cycles LOST and the acquisitions.
-    ``cameras``, if given, wraps each rendered camera (called with its name and the camera) before the vision stage
-    sees it: tests use it to feed bad frames or make a camera vanish.
+    ``observations`` and ``robot`` (enums or their names) choose the set-up (``app.setup``): "vision" renders both
+    cameras' images and runs the correspondence on them (the bearings come from real pixels, under drifting light);
+    "simulated" takes the true bearings plus Gaussian noise. The summary adds heading errors against the true
+    bearings, and for vision the fraction of cycles LOST and the acquisitions. ``cameras``, if given, wraps each
+    rendered camera (called with its name and the camera) before the vision stage sees it: tests use it to feed bad
+    frames or make a camera vanish.
     """
-    _check_arguments(duration, seed, observations, start_tracking_at)
-    observations = Observations.parse(observations)
+    _check_arguments(duration, seed, start_tracking_at)
+    options = SetupOptions.parse(robot, observations, seed=seed, cameras=cameras)
     if ordering is not None:
         scene = scene.with_planner(ordering=ordering)
     warmup()
-    world = make_world(robot, scene)
-    base, close_base = make_robot(robot, world, seed=seed)
+    setup = build_setup(scene, options)
     try:
-        return _loop(scene, world, base, pacer(robot), duration, seed, progress, on_cycle, observations, cameras,
-                     start_tracking_at)
+        return _loop(setup, pacer(options.robot), duration, progress, on_cycle, start_tracking_at)
     finally:
-        close_base()
+        setup.close()
 
 
 def _at(event: ScenarioEvent) -> float:
     return event.at_s
 
 
-def _check_arguments(duration: float, seed: int, observations: str, start_tracking_at: float) -> None:
+def _check_arguments(duration: float, seed: int, start_tracking_at: float) -> None:
     """Raise a one-line ViewpointError unless the run's arguments are inside ``CLI_LIMITS`` (a bounded run)."""
     if start_tracking_at != 0.0:
         problem = CLI_LIMITS["duration"].problem(start_tracking_at)
@@ -123,42 +104,26 @@ def _check_arguments(duration: float, seed: int, observations: str, start_tracki
         problem = CLI_LIMITS[name].problem(value)
         if problem is not None:
             raise ViewpointError(f"{name}: {problem}")
-    Observations.parse(observations)
 
 
 def _loop(
-    scene: Scene,
-    world: SimWorld,
-    robot: Robot,
+    setup: Setup,
     pace: Callable[[float], None],
     duration: float,
-    seed: int,
     progress: bool,
     on_cycle: Callable[[Pipeline, SimWorld], None] | None,
-    observations: Observations,
-    cameras: Callable[[str, FrameSource], FrameSource] | None,
     start_tracking_at: float,
 ) -> dict:
-    """The body of :func:`run_headless` once the world and the robot exist (it closes the robot either way)."""
-    vision = None
-    if observations is Observations.VISION:
-        vision, _, _ = simulated_vision(world, seed, cameras=cameras)
-        bearings = BearingTap(vision)
-    else:
-        bearings = BearingTap(SimulatedBearings(world, scene.simulation.bearing_noise, np.random.default_rng(seed)))
-
-    def map_changed(occupied: np.ndarray) -> None:
-        world.occupied = occupied.copy()
-        if vision is not None:
-            vision.occupied = occupied  # the stationary ray is cut on the map the planner uses
-
+    """The body of :func:`run_headless` once the set-up exists (the caller closes it)."""
+    scene, world, vision, bearings = setup.scene, setup.world, setup.vision, setup.bearings
+    assert world is not None, "headless runs are simulated"
     events = scene.events
     if start_tracking_at > 0.0:  # the start is one more scripted event, played like the scene's own
         events = tuple(sorted(events + (ScenarioEvent(start_tracking_at, Action.START_TRACKING),), key=_at))
     switches = [e.action for e in events if e.action in (Action.START_TRACKING, Action.STOP_TRACKING)]
     # A run whose first tracking event starts tracking is idle until then.
     starts_idle = bool(switches) and switches[0] is Action.START_TRACKING
-    pipeline = Pipeline(scene, robot, bearings, truth=world.subject_position, on_map_changed=map_changed,
+    pipeline = Pipeline(scene, setup.robot, bearings, truth=setup.truth, on_map_changed=setup.map_changed,
                         tracking=not starts_idle)
     player = ScenarioPlayer(scene, events)
     metrics = RunMetrics(scene)
@@ -215,5 +180,5 @@ def _loop(
         (world.pose.x, world.pose.y),
         world.subject_position(),
         pipeline.settings,
-    ) | {"seed": seed, "ordering": pipeline.settings.ordering.value,
+    ) | {"seed": setup.options.seed, "ordering": pipeline.settings.ordering.value,
          "subject_stops_at_s": round(world.walk.end_time, 2)}

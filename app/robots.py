@@ -25,13 +25,14 @@ Wiring: ``world = make_world(kind, scene)``, ``robot, close = make_robot(kind, w
 
 from __future__ import annotations
 
+import enum
 import math
 import time
 from collections.abc import Callable
 from dataclasses import replace
-from typing import Any, Literal, get_args
+from typing import Any
 
-from core.errors import LinkError
+from core.errors import LinkError, ViewpointError
 from core.messages import Command, Pose2D
 from core.rflex_config import ATRV_MINI, RflexConfig
 from core.rig import Rig
@@ -42,9 +43,28 @@ from drivers.robot import Robot, RobotStatus
 from drivers.sim.robot import SimRobot
 from drivers.sim.world import SimWorld
 
-#: The robot kinds, as ``--robot`` spells them.
-RobotKind = Literal["sim", "sim-rflex"]
-ROBOT_KINDS: tuple[RobotKind, ...] = get_args(RobotKind)
+
+class RobotKind(enum.StrEnum):
+    """The simulated robots, as ``--robot`` spells them (the real base comes from a rig file, ``--rig``)."""
+
+    SIM = "sim"
+    SIM_RFLEX = "sim-rflex"
+
+    @classmethod
+    def parse(cls, value: str | RobotKind) -> RobotKind:
+        """The kind a name stands for; a one-line ViewpointError naming the kinds for anything else."""
+        if isinstance(value, cls):
+            return value
+        try:
+            return cls(value)
+        except ValueError:
+            raise ViewpointError(
+                f"--robot {str(value)[:40]}: unknown (one of: {', '.join(k.value for k in cls)})"
+            ) from None
+
+
+#: The robot kinds' names, for ``--robot`` choices.
+ROBOT_KINDS: tuple[str, ...] = tuple(k.value for k in RobotKind)
 
 #: How long ``make_robot("sim-rflex")`` waits for the driver's link and first odometry (s).
 STARTUP_TIMEOUT_S = 3.0
@@ -185,12 +205,12 @@ class SimRflexRobot:
             self.base.stop()
 
 
-def make_world(kind: str, scene: Scene) -> SimWorld:
+def make_world(kind: RobotKind | str, scene: Scene) -> SimWorld:
     """The simulated world for robot ``kind``: a :class:`SimRflexWorld` for ``"sim-rflex"``, else a SimWorld."""
-    return SimRflexWorld(scene) if _check_kind(kind) == "sim-rflex" else SimWorld(scene)
+    return SimRflexWorld(scene) if RobotKind.parse(kind) is RobotKind.SIM_RFLEX else SimWorld(scene)
 
 
-def make_robot(kind: str, world: SimWorld, *, seed: int, faults: FaultConfig | None = None,
+def make_robot(kind: RobotKind | str, world: SimWorld, *, seed: int, faults: FaultConfig | None = None,
                **driver_options: Any) -> tuple[Robot, Callable[[], None]]:
     """A robot of ``kind`` on ``world`` and the function that shuts it down (the same as ``robot.close``).
 
@@ -200,7 +220,7 @@ def make_robot(kind: str, world: SimWorld, *, seed: int, faults: FaultConfig | N
     odometry is in the world frame. Returns once the link is up and both axes have reported. ``driver_options`` go
     to :class:`RflexRobot`. Raises :class:`LinkError` if the link does not come up within ``STARTUP_TIMEOUT_S``.
     """
-    if _check_kind(kind) == "sim":
+    if RobotKind.parse(kind) is RobotKind.SIM:
         sim = SimRobot(world)
         return sim, sim.close
     if not isinstance(world, SimRflexWorld):
@@ -254,18 +274,10 @@ class RealTimePacer:
             self.max_lag_s = max(self.max_lag_s, -delay)
 
 
-def pacer(kind: str) -> Callable[[float], None]:
+def pacer(kind: RobotKind | str) -> Callable[[float], None]:
     """What the headless loop calls with its simulated time at each physics step: real time for ``"sim-rflex"``."""
-    return RealTimePacer() if _check_kind(kind) == "sim-rflex" else _no_pacing
+    return RealTimePacer() if RobotKind.parse(kind) is RobotKind.SIM_RFLEX else _no_pacing
 
 
 def _no_pacing(now: float) -> None:
     """The simulated robot runs on the simulated clock alone: as fast as the loop goes."""
-
-
-def _check_kind(kind: str) -> RobotKind:
-    """``kind`` as a :data:`RobotKind`, or a ValueError naming the kinds."""
-    for known in ROBOT_KINDS:
-        if kind == known:
-            return known
-    raise ValueError(f"unknown robot {kind!r} (one of: {', '.join(ROBOT_KINDS)})")

@@ -9,7 +9,7 @@ Threads (all daemonic, each the one writer of its state):
   and the snapshot). It also runs the teleoperation deadman.
 
 The console only reads ``Runtime.pipeline.snapshot`` and submits commands, so a slow or vanished browser can never
-stall a stage. The simulated set-up is built by ``build_setup``, the one place robot and observation options plug in.
+stall a stage. The set-up (robot, bearings, world) comes from ``app.setup.build_setup``, the one factory.
 """
 
 from __future__ import annotations
@@ -27,19 +27,11 @@ import numpy as np
 from app.clock import wall_wait
 from app.estop import EStopLatch
 from app.events import EventLog
-from app.observations import Observations
-from app.pipeline import BearingSource, OperatorCommand, Pipeline, Snapshot, Teleop
-from app.robots import ROBOT_KINDS, make_robot, make_world, robot_from_rig
+from app.pipeline import OperatorCommand, Pipeline, Snapshot, Teleop
 from app.scenario import ScenarioPlayer
-from app.vision import VisionBearings, simulated_vision
+from app.setup import Setup
 from app.warmup import warmup
-from core.errors import ViewpointError
-from core.messages import Command, Pose2D
-from core.rig import load_rig
-from core.scene import Scene
-from drivers.robot import Robot
-from drivers.sim.observations import SimulatedBearings
-from drivers.sim.world import SimWorld
+from core.messages import Command
 
 #: A hand-drive command that has not been refreshed for this long (s) is replaced by a stop (lost release, lost tab).
 TELEOP_DEADMAN_S = 0.5
@@ -168,111 +160,6 @@ class StageThread:
         )
 
 
-# ---------------------------------------------------------------------------------------------------------------------
-# The set-up: robot, bearing source and (in simulation) the world, from the command-line options.
-
-
-@dataclass
-class Setup:
-    """What a runtime drives: a robot and a bearing source, plus the simulated world when there is one.
-
-    ``observations`` says which bearing source is in use; ``notes`` are one-line remarks for the operator.
-    ``vision`` is the vision bearing source (its ``status`` holds the camera views) when
-    ``observations is Observations.VISION``.
-    """
-
-    scene: Scene
-    robot: Robot
-    bearings: BearingSource
-    world: SimWorld | None
-    observations: Observations
-    notes: tuple[str, ...] = ()
-    vision: VisionBearings | None = None
-    #: Called after the robot is closed (cameras of a rig).
-    closers: tuple[Callable[[], None], ...] = ()
-
-    @property
-    def truth(self) -> Callable[[], tuple[float, float]] | None:
-        return self.world.subject_position if self.world is not None else None
-
-    @property
-    def true_speed(self) -> Callable[[], float] | None:
-        """The simulated base's true speed (m/s), for the console's speed plot; None on hardware."""
-        world = self.world
-        return (lambda: abs(world.v)) if world is not None else None
-
-    def map_changed(self, occupied: np.ndarray) -> None:
-        """Operator map edits reach the simulated world (walls the robot can bump into, lines of sight) and the vision
-        stage (the stationary ray is cut on the map the planner uses)."""
-        if self.world is not None:
-            self.world.occupied = occupied.copy()
-        if isinstance(self.vision, VisionBearings):
-            self.vision.occupied = occupied
-
-
-def build_setup(
-    scene: Scene,
-    robot: str = "sim",
-    rig: str | None = None,
-    observations: Observations | str = Observations.SIMULATED,
-    seed: int = 0,
-) -> Setup:
-    """Build the robot, bearing source and world for the options ``--robot``, ``--rig`` and ``--observations``.
-
-    With ``rig`` (a rig file) the robot is the rFLEX base on the rig's serial port and the bearings come from its two
-    cameras through the vision stage; there is no simulated world, and ``scene`` is replaced by the rig's. Otherwise
-    the world is simulated and ``robot`` picks the simulated base ("sim") or the same base behind the rFLEX protocol
-    on a pseudo-terminal ("sim-rflex"). Raises ``ViewpointError`` (one line) for a bad option or a rig that cannot be
-    opened.
-    """
-    source = Observations.parse(observations)
-    if robot not in ROBOT_KINDS:
-        raise ViewpointError(f"--robot {robot}: unknown (one of: {', '.join(ROBOT_KINDS)})")
-    if rig is not None:
-        return _rig_setup(rig)
-    world = make_world(robot, scene)
-    base, _ = make_robot(robot, world, seed=seed)
-    if source is Observations.VISION:
-        vision, _, _ = simulated_vision(world, seed)
-        return Setup(scene, base, vision, world, Observations.VISION, (), vision)
-    bearings = SimulatedBearings(world, scene.simulation.bearing_noise, np.random.default_rng(seed))
-    return Setup(scene, base, bearings, world, Observations.SIMULATED)
-
-
-def _rig_setup(path: str) -> Setup:
-    """The real robot and cameras a rig file names, with the vision stage on the cameras."""
-    from drivers.camera_opencv import OpenCVCamera
-
-    rig = load_rig(path)
-    scene = rig.run_scene()
-    stationary = OpenCVCamera(rig.stationary.source, name="stationary")
-    try:
-        mobile = OpenCVCamera(rig.mobile.source, name="mobile")
-    except BaseException:
-        stationary.close()
-        raise
-    cameras = (stationary, mobile)
-    try:
-        base = robot_from_rig(rig, initial_pose=Pose2D(scene.robot.start[0], scene.robot.start[1], scene.robot.yaw))
-    except BaseException:
-        for camera in cameras:
-            camera.close()
-        raise
-    vision = VisionBearings(
-        scene,
-        stationary,
-        mobile,
-        stationary_calibration=rig.stationary.calibration,
-        mobile_calibration=rig.mobile.calibration,
-    )
-    note = f"rig {rig.name}: serial {rig.port}"
-    return Setup(scene, base, vision, None, Observations.VISION, (note,), vision,
-                 closers=tuple(c.close for c in cameras))
-
-
-# ---------------------------------------------------------------------------------------------------------------------
-
-
 class Runtime:
     """Runs one ``Setup`` through one ``Pipeline`` on the wall clock, a thread per stage.
 
@@ -390,9 +277,7 @@ class Runtime:
         try:
             self.setup.robot.send(Command.stop(self.now()))
         finally:
-            self.setup.robot.close()
-            for close in self.setup.closers:
-                close()
+            self.setup.close()
 
     def stats(self) -> dict[str, LoopStats]:
         return {t.name: t.stats() for t in self.threads}

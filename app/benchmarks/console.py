@@ -167,14 +167,14 @@ def flood_messages(console: Any) -> list[dict[str, Any]]:
 
 def run(quick: bool = False) -> list[dict]:
     from app.console import Console
-    from app.runtime import build_setup
+    from app.setup import build_setup
     from core.scene import load_scene
 
     seconds = 5.5 if quick else 12.0
     scene = load_scene()
     results: list[dict] = []
     with tempfile.TemporaryDirectory() as tmp:
-        console = Console(scene, lambda s: build_setup(s, observations="ideal"), port=0, runs_dir=Path(tmp),
+        console = Console(scene, build_setup, port=0, runs_dir=Path(tmp),
                           save_dir=Path(tmp))
         console.start()
         clients: list[WireClient] = []

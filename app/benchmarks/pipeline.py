@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.headless import run_headless
+from app.observations import Observations
 from app.pipeline import Pipeline
 from app.warmup import warmup
 from core.controller import Controller
@@ -58,7 +59,8 @@ def record_plans(scene: Scene, duration: float) -> list[PlanInput]:
         if plan is not None and pose is not None and (not trace or plan.stamp > trace[-1].stamp):
             trace.append(PlanInput(plan.stamp, plan.target, (pose.x, pose.y), pipeline.occupied, pipeline.settings))
 
-    run_headless(scene, duration=duration, seed=0, progress=False, on_cycle=on_cycle, observations="ideal")
+    run_headless(scene, duration=duration, seed=0, progress=False, on_cycle=on_cycle,
+                 observations=Observations.SIMULATED)
     return trace
 
 

@@ -54,7 +54,9 @@ from app.console.security import Access, refuse_share_tunnel
 from app.console.session import Session
 from app.console.status import events_html, status_html
 from app.pipeline import EditCells, Snapshot
-from app.runtime import Runtime, Setup
+from app.runtime import Runtime
+from app.setup import Setup
+from app.vision import VisionBearings
 from core.errors import ViewpointError
 from core.scene import Scene
 from core.scene import load_scene as read_scene
@@ -651,13 +653,11 @@ class Console:
             self.camera_note.content = ""
 
 
-def camera_views(vision: object) -> dict[str, dict[str, Any]]:
+def camera_views(vision: VisionBearings) -> dict[str, dict[str, Any]]:
     """Per-camera frames and overlays from ``vision.status`` (an ``app.vision.VisionStatus``): name -> keyword
     arguments of ``draw_camera_view``. The detection box is drawn on the stationary view, the search area, best
     window and score map on the mobile one; cameras without a frame yet are left out."""
-    status = getattr(vision, "status", None)
-    if status is None:
-        return {}
+    status = vision.status
     out: dict[str, dict[str, Any]] = {}
     if status.stationary_frame is not None:
         out["stationary camera"] = {"frame": status.stationary_frame.image, "detection": status.detection}
@@ -673,15 +673,15 @@ def camera_views(vision: object) -> dict[str, dict[str, Any]]:
 
 def serve(args: Any) -> int:
     """``viewpoint console``: serve the console for ``args.scene`` until interrupted."""
-    from app.runtime import build_setup
+    from app.setup import SetupOptions, build_setup
     from core.rig import load_rig
 
     # A rig names the map it runs in; the console draws that one.
     scene = load_rig(args.rig).run_scene() if args.rig else read_scene(args.scene)
-    options = {"robot": args.robot, "rig": args.rig, "observations": args.observations}
+    options = SetupOptions.parse(args.robot, args.observations, rig=args.rig)
 
     def make_setup(s: Scene) -> Setup:
-        return build_setup(s, **options)
+        return build_setup(s, options)
 
     console = Console(scene, make_setup, host=args.host, port=args.port, allowed_hosts=tuple(args.allow_host),
                       allowed_origins=tuple(args.allow_origin))

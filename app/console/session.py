@@ -18,14 +18,15 @@ import logging
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
 
 from app.console.scenefile import save_path, scene_to_toml, write_atomically
 from app.console.walk import reroute
 from app.estop import EStopLatch
 from app.events import EventKind, EventLog, session_dir
 from app.pipeline import OperatorCommand, ResetEStop, Snapshot
-from app.runtime import LoopStats, Runtime, Setup
+from app.runtime import LoopStats, Runtime
+from app.setup import Setup
+from app.vision import VisionBearings
 from core.errors import ViewpointError
 from core.scene import SCENES_DIR, Scene, parse_scene
 from core.scene import load_scene as read_scene
@@ -95,7 +96,7 @@ class Session:
         return self._runtime.setup.world is not None
 
     @property
-    def vision(self) -> Any:
+    def vision(self) -> VisionBearings | None:
         """The vision bearing source (its ``status`` holds the camera views), or None on simulated bearings."""
         return self._runtime.setup.vision
 

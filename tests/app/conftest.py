@@ -6,7 +6,7 @@ import pytest
 from support import wait_for
 
 from app.console import Console
-from app.runtime import build_setup
+from app.setup import build_setup
 from core.scene import load_scene
 
 
@@ -16,8 +16,8 @@ def scene():
 
 
 def ideal_setup(s):
-    """A set-up factory for consoles: the simulated base on ideal bearings."""
-    return build_setup(s, observations="ideal")
+    """A set-up factory for consoles: the simulated base on simulated bearings."""
+    return build_setup(s)
 
 
 @pytest.fixture

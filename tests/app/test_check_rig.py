@@ -97,15 +97,16 @@ def test_console_runtime_on_a_rig_drives_the_rflex_link_and_reads_the_cameras(tm
     """``viewpoint console --rig``: the runtime talks rFLEX on the rig's port and reads frames from its cameras."""
     import time
 
-    from app.runtime import Runtime, build_setup
+    from app.runtime import Runtime
+    from app.setup import SetupOptions, build_setup
     from app.vision import VisionBearings
     from core.rig import load_rig
 
     rig_path = write_rig(tmp_path, base.path, str(video), str(video))
     scene = load_rig(rig_path).run_scene()
-    setup = build_setup(scene, rig=str(rig_path))
+    setup = build_setup(scene, SetupOptions(rig=rig_path))
     assert setup.world is None and setup.truth is None
-    assert isinstance(setup.bearings, VisionBearings)
+    assert isinstance(setup.vision, VisionBearings) and setup.bearings.inner is setup.vision
     runtime = Runtime(setup)
     runtime.start()
     try:

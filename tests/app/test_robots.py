@@ -6,6 +6,7 @@ from __future__ import annotations
 import pytest
 
 from app.robots import ROBOT_KINDS, RealTimePacer, WorldContact, make_world, pacer
+from core.errors import ViewpointError
 from core.messages import Pose2D
 from core.scene import load_scene
 from drivers.sim.world import SimWorld
@@ -48,7 +49,7 @@ def test_a_late_caller_is_not_slept_and_its_lag_is_kept() -> None:
 
 def test_only_sim_rflex_is_paced_to_the_wall_clock() -> None:
     assert isinstance(pacer("sim-rflex"), RealTimePacer) and not isinstance(pacer("sim"), RealTimePacer)
-    with pytest.raises(ValueError, match="unknown robot 'rflex'"):
+    with pytest.raises(ViewpointError, match="--robot rflex: unknown"):
         pacer("rflex")
     assert ROBOT_KINDS == ("sim", "sim-rflex")
 

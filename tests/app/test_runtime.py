@@ -1,4 +1,4 @@
-"""The runtime: stage threads at their rates; the simulated set-up factory; E-STOP and the teleop deadman.
+"""The runtime: stage threads at their rates; E-STOP and the teleop deadman.
 
 The threads are real, but they run on a manual clock (``app.clock.ManualClock``): the test advances simulated time
 and every stage runs each cycle it is due, deterministically, with no sleeps. Two end-to-end tests, marked
@@ -17,11 +17,9 @@ import pytest
 from support import wait_for
 
 from app.clock import ManualClock
-from app.observations import Observations
 from app.pipeline import EStop, Pipeline, ResetEStop, SetTracking
-from app.runtime import TELEOP_DEADMAN_S, LoopMeter, Runtime, Setup, StageThread, build_setup
-from core.errors import ViewpointError
-from drivers.sim.observations import SimulatedBearings
+from app.runtime import TELEOP_DEADMAN_S, LoopMeter, Runtime, StageThread
+from app.setup import SetupOptions, build_setup
 
 
 @pytest.fixture
@@ -32,7 +30,7 @@ def clock():
 @pytest.fixture
 def runtime(scene, clock):
     """A runtime on the manual clock, started, its four stages asleep between cycles."""
-    rt = Runtime(build_setup(scene, observations="ideal"), clock=clock, wait=clock.wait)
+    rt = Runtime(build_setup(scene), clock=clock, wait=clock.wait)
     rt.start()
     clock.settle(threads=4)
     clock.advance(0.2)
@@ -43,7 +41,7 @@ def runtime(scene, clock):
 
 @pytest.fixture
 def wall_runtime(scene):
-    rt = Runtime(build_setup(scene, observations="ideal"))
+    rt = Runtime(build_setup(scene))
     rt.start()
     assert wait_for(lambda: rt.snapshot is not None, 2.0)
     yield rt
@@ -118,38 +116,11 @@ def test_stage_thread_skips_missed_deadlines_instead_of_bursting(clock):
     assert t.stats().overruns == 1
 
 
-def test_build_setup_sim_with_ideal_bearings(scene):
-    setup = build_setup(scene, robot="sim", observations="ideal")
-    assert isinstance(setup, Setup)
-    assert isinstance(setup.bearings, SimulatedBearings)
-    assert setup.world is not None and setup.truth is not None
-    assert setup.observations is Observations.SIMULATED and setup.notes == ()
-
-
-@pytest.mark.parametrize(
-    "kwargs, words",
-    [({"robot": "roomba"}, "--robot roomba: unknown"), ({"rig": "lab.toml"}, "lab.toml: file not found"),
-     ({"observations": "sonar"}, "unknown observations 'sonar'")],
-)
-def test_build_setup_refuses_options_not_available_in_one_line(scene, kwargs, words):
-    with pytest.raises(ViewpointError) as err:
-        build_setup(scene, **kwargs)
-    assert words in str(err.value) and "\n" not in str(err.value)
-
-
-def test_build_setup_vision_uses_the_vision_source(scene):
-    from app.vision import VisionBearings
-
-    setup = build_setup(scene, observations="vision")
-    assert setup.observations is Observations.VISION
-    assert isinstance(setup.bearings, VisionBearings) and setup.vision is setup.bearings
-
-
 @pytest.mark.wallclock
 def test_build_setup_sim_rflex_drives_the_world_through_the_serial_link(scene):
     from app.robots import SimRflexRobot
 
-    rt = Runtime(build_setup(scene, robot="sim-rflex", observations="ideal"))
+    rt = Runtime(build_setup(scene, SetupOptions.parse(robot="sim-rflex")))
     assert isinstance(rt.setup.robot, SimRflexRobot)
     rt.start()
     try:
@@ -241,7 +212,7 @@ def test_teleop_drives_while_refreshed_and_the_deadman_stops_it(runtime, clock):
 
 
 def test_stop_ends_every_thread_and_stops_the_base(scene, clock):
-    rt = Runtime(build_setup(scene, observations="ideal"), clock=clock, wait=clock.wait)
+    rt = Runtime(build_setup(scene), clock=clock, wait=clock.wait)
     before = threading.active_count()
     rt.start()
     assert threading.active_count() == before + 4
@@ -260,7 +231,7 @@ def test_the_runtime_plays_the_scenes_scripted_events(scene, clock):
     from core.scenario import Action, ScenarioEvent
 
     events = (ScenarioEvent(at_s=0.5, action=Action.START_TRACKING), ScenarioEvent(at_s=1.5, action=Action.ESTOP))
-    rt = Runtime(build_setup(replace(scene, events=events), observations="ideal"), clock=clock, wait=clock.wait)
+    rt = Runtime(build_setup(replace(scene, events=events)), clock=clock, wait=clock.wait)
     rt.start()
     try:
         clock.settle(threads=4)

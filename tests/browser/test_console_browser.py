@@ -24,7 +24,7 @@ if not Path(CHROMIUM).exists():
 
 from app.console import Console  # noqa: E402
 from app.pipeline import ResetEStop, SetTracking  # noqa: E402
-from app.runtime import build_setup  # noqa: E402
+from app.setup import SetupOptions, build_setup  # noqa: E402
 from core.compose import Leaf  # noqa: E402
 from core.scene import Ordering, load_scene  # noqa: E402
 
@@ -56,7 +56,7 @@ def browser(tmp_path_factory):
 
 def _serve(observations: str, tmp_path: Path) -> Console:
     scene = load_scene("paper_room")
-    console = Console(scene, lambda s: build_setup(s, observations=observations), port=0,
+    console = Console(scene, lambda s: build_setup(s, SetupOptions.parse(observations=observations)), port=0,
                       save_dir=tmp_path, runs_dir=tmp_path / "runs")
     console.start()
     return console

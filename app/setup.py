@@ -1,0 +1,179 @@
+"""The one set-up factory: the robot, the bearing source and (in simulation) the world a pipeline runs on.
+
+Every way of running builds its set-up here, from the same typed options: ``viewpoint headless``, the console's
+runtime (and every scene it loads), the benchmarks and the tests. The choices are enums (``RobotKind``,
+``Observations``), parsed once from their names at the edge (``SetupOptions.parse``), with one error family
+(``ViewpointError``, one line).
+
+What a set-up is made of:
+
+* ``robot``: the simulated base (``RobotKind.SIM``), the same base behind the rFLEX protocol on a pseudo-terminal
+  (``SIM_RFLEX``), or, with a rig file, the real rFLEX base on the rig's serial port;
+* ``bearings``: a :class:`BearingTap` around the bearing source, which keeps the last pair it produced (for the
+  metrics and the recorder): simulated noisy true bearings, or the vision stage on two cameras (rendered in
+  simulation, the rig's on hardware; ``vision`` is then that stage, whose ``status`` holds the camera views);
+* ``world``: the simulated world, or None on hardware;
+* ``map_changed``: the hook the pipeline calls with the operator's edited map, so edits reach the world (walls the
+  robot can bump into, lines of sight) and the vision stage (the stationary ray is cut on the planner's map).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from app.observations import Observations
+from app.pipeline import BearingSource
+from app.robots import RobotKind, make_robot, make_world, robot_from_rig
+from app.vision import FrameSource, VisionBearings, simulated_vision
+from core.messages import Bearing, Pose2D
+from core.rig import load_rig
+from core.scene import Scene
+from drivers.robot import Robot
+from drivers.sim.observations import SimulatedBearings
+from drivers.sim.world import SimWorld
+
+#: Wraps a rendered camera (called with its name and the camera) before the vision stage sees it (tests).
+CameraWrap = Callable[[str, FrameSource], FrameSource]
+
+
+class BearingTap:
+    """A BearingSource that passes another's bearings through and keeps the last (stationary, mobile) pair."""
+
+    def __init__(self, inner: BearingSource):
+        self.inner = inner
+        self.last: tuple[Bearing | None, Bearing | None] = (None, None)
+
+    def step(self, robot_pose: Pose2D, now: float) -> tuple[Bearing | None, Bearing | None]:
+        self.last = self.inner.step(robot_pose, now)
+        return self.last
+
+
+@dataclass(frozen=True, slots=True)
+class SetupOptions:
+    """What to build: the robot kind, the bearing source, an optional rig file and the seed of the simulation.
+
+    ``rig`` (a rig file) replaces the simulated robot and world by the rig's base and cameras (``robot`` is then
+    ignored and the observations are always vision). ``cameras`` wraps each rendered camera (tests feed bad frames).
+    """
+
+    robot: RobotKind = RobotKind.SIM
+    observations: Observations = Observations.SIMULATED
+    rig: Path | None = None
+    seed: int = 0
+    cameras: CameraWrap | None = None
+
+    @classmethod
+    def parse(
+        cls,
+        robot: RobotKind | str = RobotKind.SIM,
+        observations: Observations | str = Observations.SIMULATED,
+        rig: str | Path | None = None,
+        seed: int = 0,
+        cameras: CameraWrap | None = None,
+    ) -> SetupOptions:
+        """Options from names (``--robot``, ``--observations``, ``--rig``); a one-line ViewpointError for a bad one."""
+        return cls(RobotKind.parse(robot), Observations.parse(observations), None if rig is None else Path(rig),
+                   seed, cameras)
+
+
+@dataclass(frozen=True, slots=True)
+class Setup:
+    """What a pipeline drives: a robot and a bearing source, plus the simulated world when there is one.
+
+    ``scene`` is the scene run (a rig's replaces the one asked for); ``observations`` says which bearing source is
+    in use and ``vision`` is the vision stage when it is ``Observations.VISION``. ``notes`` are one-line remarks for
+    the operator; ``closers`` run after the robot is closed (a rig's cameras).
+    """
+
+    scene: Scene
+    options: SetupOptions
+    robot: Robot
+    bearings: BearingTap
+    world: SimWorld | None
+    observations: Observations
+    vision: VisionBearings | None = None
+    notes: tuple[str, ...] = ()
+    closers: tuple[Callable[[], None], ...] = ()
+
+    @property
+    def truth(self) -> Callable[[], tuple[float, float]] | None:
+        """The simulated person's true position (world m), None on hardware."""
+        return self.world.subject_position if self.world is not None else None
+
+    @property
+    def true_speed(self) -> Callable[[], float] | None:
+        """The simulated base's true speed (m/s), for the console's speed plot; None on hardware."""
+        world = self.world
+        return (lambda: abs(world.v)) if world is not None else None
+
+    def map_changed(self, occupied: np.ndarray) -> None:
+        """Operator map edits (bool (ny, nx)) reach the simulated world and the vision stage's ray cut."""
+        if self.world is not None:
+            self.world.occupied = occupied.copy()
+        if self.vision is not None:
+            self.vision.occupied = occupied
+
+    def close(self) -> None:
+        """Close the robot (it stops itself), then whatever else the set-up opened. Idempotent as the robot is."""
+        try:
+            self.robot.close()
+        finally:
+            for close in self.closers:
+                close()
+
+
+def build_setup(scene: Scene, options: SetupOptions | None = None) -> Setup:
+    """Build the robot, bearing source and world ``options`` ask for (default: the simulated base on simulated
+    bearings). Raises ``ViewpointError`` (one line) for a rig that cannot be opened or a robot link that does not
+    come up."""
+    options = options if options is not None else SetupOptions()
+    if options.rig is not None:
+        return _rig_setup(options)
+    world = make_world(options.robot, scene)
+    base, _ = make_robot(options.robot, world, seed=options.seed)
+    try:
+        if options.observations is Observations.VISION:
+            vision, _, _ = simulated_vision(world, options.seed, cameras=options.cameras)
+            return Setup(scene, options, base, BearingTap(vision), world, Observations.VISION, vision)
+        rng = np.random.default_rng(options.seed)
+        bearings = SimulatedBearings(world, scene.simulation.bearing_noise, rng)
+        return Setup(scene, options, base, BearingTap(bearings), world, Observations.SIMULATED)
+    except BaseException:
+        base.close()
+        raise
+
+
+def _rig_setup(options: SetupOptions) -> Setup:
+    """The real robot and cameras a rig file names, with the vision stage on the cameras."""
+    from drivers.camera_opencv import OpenCVCamera
+
+    assert options.rig is not None
+    rig = load_rig(str(options.rig))
+    scene = rig.run_scene()
+    stationary = OpenCVCamera(rig.stationary.source, name="stationary")
+    try:
+        mobile = OpenCVCamera(rig.mobile.source, name="mobile")
+    except BaseException:
+        stationary.close()
+        raise
+    cameras = (stationary, mobile)
+    try:
+        base = robot_from_rig(rig, initial_pose=Pose2D(scene.robot.start[0], scene.robot.start[1], scene.robot.yaw))
+    except BaseException:
+        for camera in cameras:
+            camera.close()
+        raise
+    vision = VisionBearings(
+        scene,
+        stationary,
+        mobile,
+        stationary_calibration=rig.stationary.calibration,
+        mobile_calibration=rig.mobile.calibration,
+    )
+    note = f"rig {rig.name}: serial {rig.port}"
+    return Setup(scene, options, base, BearingTap(vision), None, Observations.VISION, vision, (note,),
+                 closers=tuple(c.close for c in cameras))
