@@ -72,6 +72,8 @@ STATUS_EVERY = 2
 FIELD_EVERY = 3
 #: Obstacles are drawn as boxes this tall (m); clicks first try their tops so editing from an angle hits the cell seen.
 OBSTACLE_HEIGHT = 0.3
+#: The colour of the robot's commanded-velocity arrow.
+VELOCITY = (24, 150, 60)
 #: Esc anywhere, or Space outside a text field, presses E-STOP in every tab. viser has no keyboard API, so this is a
 #: script in the console's own HTML (run once per tab through an image's onerror): it clicks the E-STOP button, so
 #: the press takes the button's own path (the gate, the latch) and nothing new is exposed to other pages.
@@ -304,6 +306,25 @@ class Console:
             "/target/truth", circle_segments((0.0, 0.0), scene.subject.radius, 0.02), TRUTH, thickness=3.0,
             thickness_units="screen", visible=self.session.simulated,
         )
+        # The nodes that change every tick are added once, here, and then updated through their handles: viser
+        # sends only the changed property (nothing when it is unchanged) instead of a whole new node per tick.
+        self.ray_node = sc.add_line_segments(
+            "/target/rays", np.zeros((2, 2, 3), np.float32), np.array([[CAMERA, CAMERA], [ROBOT, ROBOT]], np.uint8),
+            thickness=1.5, thickness_units="screen", visible=False,
+        )
+        self.covariance_node = sc.add_line_segments(
+            "/target/covariance", ellipse_segments((0.0, 0.0), ((0.0, 0.0), (0.0, 0.0)), 2.0, 0.02), TARGET,
+            thickness=1.5, thickness_units="screen", visible=False,
+        )
+        self.velocity_node = sc.add_line_segments(
+            "/robot_velocity", np.zeros((1, 2, 3), np.float32), VELOCITY, thickness=4.0, thickness_units="screen",
+            visible=False,
+        )
+        self.trail_nodes = {
+            name: sc.add_line_segments(f"/trails/{name}", np.zeros((0, 2, 3), np.float32), colour,
+                                       thickness=1.5 if name == "truth" else 2.0, thickness_units="screen")
+            for name, colour in (("robot", ROBOT), ("estimate", TARGET), ("truth", TRUTH))
+        }
         self._redraw = True
 
     # ---- client lifecycle (viser threads: queue only)
@@ -541,28 +562,28 @@ class Console:
         if snap.truth_subject is not None:
             self.truth_node.position = (snap.truth_subject[0], snap.truth_subject[1], 0.0)
             self.trails["truth"].add(snap.truth_subject)
-        rays = []
-        if has_fix and est is not None and est.ok and est.position is not None and snap.pose is not None:
+        rays_shown = has_fix and est is not None and est.ok and snap.pose is not None
+        if rays_shown:
+            assert est is not None and est.position is not None and snap.pose is not None
             tx, ty = est.position
             cam = self.scene.camera.position
-            rays = [[[cam[0], cam[1], 0.6], [tx, ty, 0.3]], [[snap.pose.x, snap.pose.y, 0.3], [tx, ty, 0.3]]]
-        colours = np.array([[CAMERA, CAMERA], [ROBOT, ROBOT]], np.uint8)[: len(rays)]
-        self.server.scene.add_line_segments(
-            "/target/rays", np.asarray(rays, np.float32).reshape(-1, 2, 3), colours.reshape(-1, 2, 3),
-            thickness=1.5, thickness_units="screen",
-        )
+            self.ray_node.points = np.array(
+                [[[cam[0], cam[1], 0.6], [tx, ty, 0.3]], [[snap.pose.x, snap.pose.y, 0.3], [tx, ty, 0.3]]], np.float32
+            )
+        self.ray_node.visible = rays_shown
         # The tracking filter's 2-sigma position ellipse: how far to trust the estimate (it grows while coasting).
-        ellipse = np.zeros((0, 2, 3), np.float32)
-        if est is not None and est.position is not None and est.covariance is not None:
-            ellipse = ellipse_segments(est.position, est.covariance, 2.0, 0.02)
-        self.server.scene.add_line_segments("/target/covariance", ellipse, TARGET, thickness=1.5,
-                                            thickness_units="screen")
-        if snap.pose is not None and snap.decision is not None:
+        ellipse_shown = est is not None and est.position is not None and est.covariance is not None
+        if ellipse_shown:
+            assert est is not None and est.position is not None and est.covariance is not None
+            self.covariance_node.points = ellipse_segments(est.position, est.covariance, 2.0, 0.02)
+        self.covariance_node.visible = ellipse_shown
+        arrow_shown = snap.pose is not None and snap.decision is not None
+        if arrow_shown:
+            assert snap.pose is not None and snap.decision is not None
             vx, vy = snap.decision.velocity
             p = (snap.pose.x, snap.pose.y, 0.32)
-            arrow = np.array([[p, (p[0] + 1.5 * vx, p[1] + 1.5 * vy, 0.32)]], np.float32)
-            self.server.scene.add_line_segments("/robot_velocity", arrow, (24, 150, 60), thickness=4.0,
-                                                thickness_units="screen")
+            self.velocity_node.points = np.array([[p, (p[0] + 1.5 * vx, p[1] + 1.5 * vy, 0.32)]], np.float32)
+        self.velocity_node.visible = arrow_shown
 
     def _push_status(self, snap: Snapshot) -> None:
         stats = self.session.stats()
@@ -605,9 +626,7 @@ class Console:
             else:
                 self.server.scene.remove_by_name("/world/obstacles")
         for name, trail in self.trails.items():
-            colour = {"robot": ROBOT, "estimate": TARGET, "truth": TRUTH}[name]
-            self.server.scene.add_line_segments(f"/trails/{name}", polyline_segments(trail.array(), 0.015), colour,
-                                                thickness=1.5 if name == "truth" else 2.0, thickness_units="screen")
+            self.trail_nodes[name].points = polyline_segments(trail.array(), 0.015)
         self._push_ground(snap, occupied)
         self._push_cameras()
 

@@ -11,6 +11,7 @@ from support import control_cycles
 
 from app.headless import run_headless
 from app.vision import FrameSource, VisionBearings, simulated_vision
+from core.angles import wrap_angle
 from core.correspondence import TrackState, refine_column
 from core.frames import Frame
 from core.geometry import bearing
@@ -197,7 +198,7 @@ def test_status_holds_what_the_console_draws() -> None:
     assert mobile.origin == (world.pose.x, world.pose.y) and stationary.origin == PAPER.camera.position
     subject = world.subject_position()
     for b in (stationary, mobile):
-        assert abs(math.remainder(b.bearing - bearing(b.origin, subject), 2 * math.pi)) < math.radians(0.5)
+        assert abs(wrap_angle(b.bearing - bearing(b.origin, subject))) < math.radians(0.5)
 
 
 def test_donut_cameras_give_the_same_bearings() -> None:
@@ -212,7 +213,7 @@ def test_donut_cameras_give_the_same_bearings() -> None:
         stationary, mobile = vision.step(world.pose, world.t)
         subject = world.subject_position()
         for b in (stationary, mobile):
-            errors.append(abs(math.degrees(math.remainder(b.bearing - bearing(b.origin, subject), 2 * math.pi))))
+            errors.append(abs(math.degrees(wrap_angle(b.bearing - bearing(b.origin, subject)))))
         for _ in range(5):
             world.step(0.02)
     assert max(errors) < 0.5

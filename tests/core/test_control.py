@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from core.angles import wrap_angle
 from core.control import BaseLimits, null_space_direction, sample_field, speed, to_unicycle
 from core.grid import FREE, GOAL, GridSpec
 from core.messages import Command
@@ -65,7 +66,7 @@ def test_null_space_direction_stays_in_the_cone_and_is_optimal(a_d, a_s, cone):
     d = (math.cos(a_d), math.sin(a_d))
     s = (math.cos(a_s), math.sin(a_s))
     e = null_space_direction(d, s, cone)
-    gap = abs(math.remainder(a_s - a_d, 2 * math.pi))
+    gap = abs(wrap_angle(a_s - a_d))
     if e is None:
         # No direction of the cone descends the subordinate: it is more than cone + 90 degrees away.
         assert gap >= cone + math.pi / 2 - 1e-9

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from core.angles import wrap_angle
 from core.geometry import bearing
 from core.grid import GridSpec
 from core.messages import Bearing, TargetEstimate, TargetState
@@ -43,7 +44,7 @@ def test_the_target_is_the_hidden_ray_point_nearest_the_estimate():
     assert line_of_sight(BLOCK, GRID, robot, stale)
     target = hidden_ray_target(GRID, BLOCK, ray(person), robot, stale)
     assert target is not None and not line_of_sight(BLOCK, GRID, robot, target)
-    on_ray = abs(math.remainder(bearing(CAMERA, target) - bearing(CAMERA, person), 2 * math.pi))
+    on_ray = abs(wrap_angle(bearing(CAMERA, target) - bearing(CAMERA, person)))
     assert on_ray < 1e-9
     # A robot that sees the whole ray has no hidden point to go to.
     assert hidden_ray_target(GRID, BLOCK, ray((1.5, 1.0)), (3.0, 1.0), None) is None

@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from core.angles import wrap_angle
 from core.messages import Pose2D
 from core.rflex_config import ATRV_MINI
 from drivers.rflex.odometry import OdometryIntegrator, counter_delta
@@ -65,7 +66,7 @@ def test_rotation_across_the_int32_limit() -> None:
     odo = OdometryIntegrator(ATRV_MINI)
     start = INT32_MAX - 1000
     _feed(odo, [0] * 31, [start + i * 0.1 * TPR for i in range(31)])  # 3 rad
-    assert odo.pose().yaw == pytest.approx(math.remainder(3.0, math.tau), abs=1e-5)
+    assert odo.pose().yaw == pytest.approx(wrap_angle(3.0), abs=1e-5)
 
 
 def test_turning_integration_matches_the_analytic_arc() -> None:
@@ -79,7 +80,7 @@ def test_turning_integration_matches_the_analytic_arc() -> None:
     pose = odo.pose()
     # Only tick rounding separates the two: 1 tick is 5 µm.
     assert pose.x == pytest.approx(x, abs=1e-4) and pose.y == pytest.approx(y, abs=1e-4)
-    assert pose.yaw == pytest.approx(math.remainder(0.2 + w * t, math.tau), abs=1e-5)
+    assert pose.yaw == pytest.approx(wrap_angle(0.2 + w * t), abs=1e-5)
 
 
 def test_a_dropped_report_delays_motion_but_does_not_lose_it() -> None:

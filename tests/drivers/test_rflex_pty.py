@@ -13,6 +13,7 @@ from collections.abc import Callable
 import pytest
 import serial
 
+from core.angles import wrap_angle
 from core.errors import LinkError
 from core.messages import Command, Pose2D
 from core.rflex_config import ATRV_MINI
@@ -108,7 +109,7 @@ def forward_then_turn(robot: RflexRobot, base: SimRflexBase) -> None:
 
 def assert_pose_close(pose: Pose2D, truth: Pose2D, tol_m: float, tol_rad: float) -> None:
     assert math.hypot(pose.x - truth.x, pose.y - truth.y) < tol_m, (pose, truth)
-    assert abs(math.remainder(pose.yaw - truth.yaw, math.tau)) < tol_rad, (pose, truth)
+    assert abs(wrap_angle(pose.yaw - truth.yaw)) < tol_rad, (pose, truth)
 
 
 def ops(base: SimRflexBase) -> list[tuple[int, int]]:

@@ -7,6 +7,7 @@ import math
 
 import pytest
 
+from core.angles import wrap_angle
 from core.messages import Pose2D
 from core.rflex_config import ATRV_MINI
 from drivers.rflex.framing import FrameDecoder
@@ -69,7 +70,7 @@ def test_turning_in_place_uses_the_rotational_acceleration() -> None:
     model = _ready_model()
     _drive(model, 0.0, 1.0, 0.0, 3.0)
     ramp = 1.0 / ATRV_MINI.rot_acc_rps2
-    assert model.true_pose().yaw == pytest.approx(math.remainder(0.5 * ramp + (3.0 - ramp), math.tau), abs=0.01)
+    assert model.true_pose().yaw == pytest.approx(wrap_angle(0.5 * ramp + (3.0 - ramp)), abs=0.01)
     assert (model.true_pose().x, model.true_pose().y) == (0.0, 0.0)
 
 
