@@ -32,10 +32,12 @@ import numpy as np
 
 from app.estop import EStopLatch, LatchState
 from app.events import EventKind, EventLog
+from app.health import HealthMonitor, frames_ok
 from core.compose import Decision, Leaf
 from core.controller import Controller, ControlOutput
 from core.errors import ViewpointError
 from core.estimator import TrackerConfig, TrackingEstimator
+from core.health import UNMEASURED, Health, HealthLimits
 from core.limits import apply_settings
 from core.messages import Bearing, Command, Pose2D, TargetEstimate
 from core.planner import Plan, Planner
@@ -62,7 +64,8 @@ class Snapshot:
     hardware. ``aim`` is what the plan is for (the estimate, the stationary ray, or nothing while searching; None
     before the first sensing). ``occupied`` is the map the planner uses (bool (ny, nx), never written after it is
     published; an edit publishes a new array and bumps ``map_version``). ``estop`` says why the latch holds (None when
-    released). Times in seconds, durations in ms.
+    released). ``health`` grades the age of every source, the link and the battery (``core.health``). Times in seconds,
+    durations in ms.
     """
 
     stamp: float
@@ -82,6 +85,7 @@ class Snapshot:
     truth_subject: tuple[float, float] | None = None
     true_speed: float | None = None
     aim: PlanTarget | None = None
+    health: Health = UNMEASURED
 
     @property
     def estopped(self) -> bool:
@@ -149,6 +153,7 @@ class Pipeline:
         latch: EStopLatch | None = None,
         events: EventLog | None = None,
         true_speed: Callable[[], float] | None = None,
+        health_limits: HealthLimits | None = None,
     ):
         self.scene = scene
         self.robot = robot
@@ -178,6 +183,7 @@ class Pipeline:
         self.output: ControlOutput | None = None
         self.snapshot: Snapshot | None = None
         self.timings_ms: dict[str, float] = {}
+        self.health = HealthMonitor(health_limits)
 
     # ---- operator commands (drained by the control stage, so there is one writer of the state they change)
 
@@ -293,6 +299,7 @@ class Pipeline:
                                    (self.pose.x, self.pose.y), self.estimator.config.horizon, self.aim,
                                    seeks_sight=self.settings.ordering is not Ordering.PRECISION_ONLY)
             self.holding = self.aim.aim is Aim.SEARCHING
+            self.health.sensed(now, frames_ok(self.bearings), estimate, self.aim.target is not None)
         self.timings_ms["sense"] = (time.perf_counter() - t0) * 1e3
         return estimate
 
@@ -373,6 +380,7 @@ class Pipeline:
             truth_subject=self.truth() if self.truth is not None else None,
             true_speed=self.true_speed() if self.true_speed is not None else None,
             aim=self.aim,
+            health=self.health.measure(now, status, self.latest_plan),
         )
         return output
 

@@ -135,6 +135,12 @@ class VisionBearings:
         self._acquisitions = 0
         self.status = VisionStatus()
 
+    @property
+    def frames_ok(self) -> tuple[bool, bool]:
+        """(stationary, mobile): whether the latest step had a new, usable frame of each camera (the console's
+        health gauges; ``app.health.CameraFreshness``)."""
+        return self.status.stationary_ok, self.status.mobile_ok
+
     def learn_background(self, frames: list[Frame]) -> None:
         """Feed stationary frames of the empty room to the motion detector (as the stationary camera would idle).
 

@@ -159,6 +159,23 @@ SCENE_SIZE_LIMITS: dict[str, Limit] = {
     "inflation_reach_cells": Limit(0, 100, "", integer=True),
 }
 
+#: Rig ``[health]`` thresholds (``core.health.HealthLimits`` fields; each bounds both ``amber`` and ``red``). An age
+#: limit under 10 ms is below one control cycle and over an hour never fires; a round trip under 0.1 ms is below
+#: one byte's wire time at 115200 baud; a battery limit is inside the readings the driver accepts.
+HEALTH_LIMITS: dict[str, Limit] = {
+    "stationary_camera_age_s": Limit(0.01, 3600.0, "s"),
+    "mobile_camera_age_s": Limit(0.01, 3600.0, "s"),
+    "odometry_age_s": Limit(0.01, 3600.0, "s"),
+    "plan_age_s": Limit(0.01, 3600.0, "s"),
+    "fix_age_s": Limit(0.01, 3600.0, "s"),
+    "latency_s": Limit(0.0001, 60.0, "s"),
+    "battery_v": Limit(1.0, 100.0, "V"),
+}
+
+#: A battery voltage decoded from an rFLEX status reply outside this range is refused, not shown: no rFLEX base runs
+#: on more than 100 V, and a base that talks has more than 1 V (a raw 0 means "no reading", fact sheet §4.6).
+BATTERY_READING_V = Limit(1.0, 100.0, "V")
+
 #: Command-line values of ``viewpoint headless`` and ``viewpoint console``.
 CLI_LIMITS: dict[str, Limit] = {
     "duration": Limit(0.001, 3600.0, "s"),

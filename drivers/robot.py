@@ -28,6 +28,10 @@ class RobotStatus:
     ``battery_v`` (V) and ``brake_on`` are None when the base has not reported them. ``fault`` is a non-empty
     one-line reason while a latched fault holds the base stopped (a bumper contact, a refused command) until
     :meth:`Robot.clear_fault`; ``bumper`` is the live bumper state (True while pressed), None when unknown.
+    ``odometry_age_s`` is how long ago (s, on the driver's clock, when ``status()`` was called) the newest odometry
+    arrived (since the driver started, if none has); ``latency_s`` the link's round trip (s): the last measured
+    request-to-reply time, or the wait for an outstanding reply once that is longer. Both are None where there is
+    nothing to measure (the plain simulated base has perfect odometry and no link).
     """
 
     link_ok: bool
@@ -36,6 +40,8 @@ class RobotStatus:
     brake_on: bool | None = None
     fault: str = ""
     bumper: bool | None = None
+    odometry_age_s: float | None = None
+    latency_s: float | None = None
 
 
 class Robot(Protocol):

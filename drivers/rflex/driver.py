@@ -48,6 +48,7 @@ from drivers.robot import RobotStatus, command_fault
 BAUD = 115200  # §1
 _BYTE_S = 10.0 / BAUD  # 8N1: start + 8 data + stop bits per byte
 _READ_TIMEOUT_S = 0.02
+_STATUS_REQUEST = status_request()  # the request whose reply times the link (§4.6)
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,6 +62,7 @@ class RflexStats:
     odometry_rejected: int  # implausible counter steps dropped (§6.4)
     link_losses: int
     reconnects: int
+    battery_rejected: int = 0  # status replies whose voltage was not a plausible reading (dropped whole)
 
 
 class RflexRobot:
@@ -99,6 +101,11 @@ class RflexRobot:
         self._link_ok = False
         self._message = f"connecting to {port}"
         self._battery_v: float | None = None
+        self._battery_rejected = 0
+        self._odometry_at = self._clock()  # the newest odometry report (driver start until the first)
+        self._status_sent_at: float | None = None  # the newest status request written
+        self._status_waiting_since: float | None = None  # the oldest status request still unanswered
+        self._latency_s: float | None = None  # the last measured status round trip
         self._brake_on: bool | None = None
         self._fault = ""  # the latched fault's reason; empty when none holds
         self._bumpers: dict[int, bool] = {}  # DIO address -> pressed, for the panels that have reported
@@ -162,9 +169,16 @@ class RflexRobot:
             return self._odometry.pose()
 
     def status(self) -> RobotStatus:
+        """Link, battery, brake, fault and bumper; the odometry age and the link's round trip as of this call."""
         with self._lock:
+            now = self._clock()
             bumper = any(self._bumpers.values()) if self._bumpers else None
-            return RobotStatus(self._link_ok, self._message, self._battery_v, self._brake_on, self._fault, bumper)
+            latency = self._latency_s
+            if self._status_waiting_since is not None:
+                # A reply overdue longer than the last round trip: the round trip is at least this long.
+                latency = max(latency or 0.0, now - self._status_waiting_since)
+            return RobotStatus(self._link_ok, self._message, self._battery_v, self._brake_on, self._fault, bumper,
+                               odometry_age_s=now - self._odometry_at, latency_s=latency)
 
     def close(self) -> None:
         """Stop the threads, send the shutdown sequence (zero velocity, brake, streams off) and close the port."""
@@ -212,7 +226,7 @@ class RflexRobot:
             odometry = self._odometry.stats()
             d = self._decoder.stats
             return RflexStats(d.frames, d.rejected, d.discarded_bytes, self._bad_packets, odometry.rejected,
-                              self._link_losses, self._reconnects)
+                              self._link_losses, self._reconnects, self._battery_rejected)
 
     # --- the port ---
 
@@ -262,12 +276,22 @@ class RflexRobot:
                 if delay > 0:
                     time.sleep(delay)
                 port.write(frame)
-                self._next_write_at = self._clock() + len(frame) * _BYTE_S + 0.001
+                written = self._clock()
+                self._next_write_at = written + len(frame) * _BYTE_S + 0.001
+                if frame == _STATUS_REQUEST:
+                    self._status_written(written)
         except (serial.SerialException, OSError) as exc:
             with self._lock:
                 self._write_error = f"write failed: {exc}"
             return False
         return True
+
+    def _status_written(self, now: float) -> None:
+        """A status request went out at ``now``: the round trip runs from it (and from the oldest unanswered one)."""
+        with self._lock:
+            self._status_sent_at = now
+            if self._status_waiting_since is None:
+                self._status_waiting_since = now
 
     def _send_motion(self, command: Command | None, extra: list[bytes]) -> None:
         """Send ``command``'s velocities, or the stop for None, an exact zero or a latched fault; then ``extra``.
@@ -359,9 +383,9 @@ class RflexRobot:
                 self._link_up.set()
             if isinstance(report, MotionReport):
                 self._odometry.update(report.axis, report.position, now)
+                self._odometry_at = now
             elif isinstance(report, SystemStatus):
-                self._battery_v = report.volts(self.config)
-                self._brake_on = report.brake_on
+                self._status_reply(report, now)
             elif isinstance(report, SonarReport):
                 for sonar_id, raw in report.readings:
                     self._sonar[sonar_id] = self._sonar_range(raw)
@@ -369,6 +393,24 @@ class RflexRobot:
                 contact = self._bumper_report(report)
         if contact:
             self._write(list(stop_commands(self.config)))  # at once, from this thread: no wait for the watchdog
+
+    def _status_reply(self, report: SystemStatus, now: float) -> None:
+        """Take a status reply received at ``now`` (caller holds ``_lock``): the round trip, battery and brake.
+
+        A voltage that is no plausible reading (:meth:`SystemStatus.volts`) drops the whole reply: the frame passed
+        the XOR, so its brake byte is no more trustworthy than its voltage. Raw 0 is "no reading" and keeps the
+        last voltage. The reply answers the newest request (replies carry no request id, §4.1).
+        """
+        if self._status_sent_at is not None:
+            self._latency_s = now - self._status_sent_at
+        self._status_waiting_since = None
+        volts = report.volts(self.config)
+        if volts is None and report.voltage_raw != 0:
+            self._battery_rejected += 1
+            return
+        if volts is not None:
+            self._battery_v = volts
+        self._brake_on = report.brake_on
 
     def _bumper_report(self, report: DioReport) -> bool:
         """Track a bumper panel's state (caller holds ``_lock``); True on a contact edge, which latches a fault.

@@ -11,6 +11,7 @@ import struct
 from dataclasses import dataclass
 from enum import IntEnum
 
+from core.limits import BATTERY_READING_V, as_float
 from core.rflex_config import RflexConfig
 from drivers.rflex.framing import Frame, encode
 
@@ -149,7 +150,7 @@ class SonarReport:
         return cls(readings=readings, timestamp=ts, retval=retval)
 
 
-_STATUS = struct.Struct(">IIB")  # §4.6: timestamp, raw voltage, brake
+_STATUS = struct.Struct(">IiB")  # §4.6: timestamp, raw voltage (stored in a signed int, §2.3), brake
 
 
 @dataclass(frozen=True, slots=True)
@@ -161,7 +162,7 @@ class SystemStatus:
     timestamp: int = 0
 
     def encode(self, ident: int = 0, *, escape: bool = False) -> bytes:
-        data = _pack(_STATUS, "SYS_STATUS", self.timestamp & _U32, self.voltage_raw & _U32, int(self.brake_on))
+        data = _pack(_STATUS, "SYS_STATUS", self.timestamp & _U32, to_int32(self.voltage_raw), int(self.brake_on))
         return encode(Port.SYS, SysOp.STATUS, data, ident, escape=escape)
 
     @classmethod
@@ -171,9 +172,18 @@ class SystemStatus:
         ts, raw, brake = _STATUS.unpack_from(frame.data)
         return cls(voltage_raw=raw, brake_on=bool(brake), timestamp=ts)
 
-    def volts(self, config: RflexConfig) -> float:
-        """Battery voltage (V); 0 when the base reports raw 0, as R/V do (§4.6)."""
-        return 0.0 if self.voltage_raw == 0 else self.voltage_raw / 100.0 + config.power_offset_v
+    def volts(self, config: RflexConfig) -> float | None:
+        """Battery voltage (V), or None when there is no reading: raw 0 (R/V report 0 for it, §4.6) or a value
+        outside :data:`core.limits.BATTERY_READING_V` (a corrupted frame that slipped through the XOR, a broken
+        offset)."""
+        return None if self.voltage_raw == 0 else battery_volts(self.voltage_raw / 100.0 + config.power_offset_v)
+
+
+def battery_volts(volts: object) -> float | None:
+    """``volts`` as a battery reading (V) if it is a real number inside :data:`core.limits.BATTERY_READING_V`, else
+    None: NaN, inf, negative and huge values never become a reading."""
+    number = as_float(volts)
+    return number if number is not None and BATTERY_READING_V.contains(number) else None
 
 
 @dataclass(frozen=True, slots=True)

@@ -48,6 +48,7 @@ from drivers.rflex.protocol import (
     SystemStatus,
     to_int32,
 )
+from drivers.sim.battery import SimBattery
 
 SonarSource = Callable[[int, Pose2D], float]
 """Range (m) seen by sonar ``id`` from the base's true pose; ``math.inf`` means no echo."""
@@ -128,7 +129,7 @@ class SimRflexModel:
         self.config = config
         self.contact = contact
         self.bumps = 0  # steps refused by ``contact``
-        self.battery_v = battery_v
+        self.battery = SimBattery(volts=battery_v)  # drains with the motion below; reported on SYS_STATUS
         self.brake_on = brake_on
         self.failsafe_timeout_s = failsafe_timeout_s
         self.sonar_source = sonar_source or fixed_range()
@@ -168,6 +169,15 @@ class SimRflexModel:
     def counters(self) -> tuple[int, int]:
         """The (distance, bearing) counters as the base would report them (int32 ticks)."""
         return to_int32(round(self._counters[0])), to_int32(round(self._counters[1]))
+
+    @property
+    def battery_v(self) -> float:
+        """The battery's present voltage (V), as the next status reply reports it."""
+        return self.battery.volts
+
+    @battery_v.setter
+    def battery_v(self, volts: float) -> None:
+        self.battery.set_volts(volts)  # fault injection: a low battery at once
 
     def set_bumper(self, value: int, address: int | None = None) -> None:
         """Set the bumper bits of the panel at DIO ``address`` (default: the first configured panel); 0 releases."""
@@ -266,6 +276,7 @@ class SimRflexModel:
             dt = min(_SUBSTEP_S, now - self._time)
             self._time += dt
             failsafe = self._time - self._last_motion > self.failsafe_timeout_s
+            self.battery.drain(dt, self._velocity[0], self._velocity[1])
             if self.brake_on:
                 self._velocity = [0.0, 0.0]
                 continue
@@ -299,7 +310,8 @@ class SimRflexModel:
         return round((now - self._start) * 1000.0) & 0xFFFFFFFF  # ms; the real units are unknown (§4.4)
 
     def _voltage_raw(self) -> int:
-        return max(0, round((self.battery_v - self.config.power_offset_v) * 100.0))  # §4.6 inverted
+        # §4.6 inverted; at least 1 (raw 0 means "no reading"), at most what the signed field holds.
+        return min(max(1, round((self.battery_v - self.config.power_offset_v) * 100.0)), 0x7FFFFFFF)
 
     def _sonar_report(self, now: float) -> SonarReport:
         bank = self._sonar_bank
@@ -405,8 +417,14 @@ class SimRflexBase:
             return self.model.bumps
 
     def set_battery(self, volts: float) -> None:
+        """Make the battery read ``volts`` (V) now (fault injection: a low battery); it drains on from there."""
         with self._lock:
             self.model.battery_v = volts
+
+    def battery_v(self) -> float:
+        """The battery's present voltage (V), the ground truth of what the driver should show."""
+        with self._lock:
+            return self.model.battery_v
 
     def set_bumper(self, value: int, address: int | None = None) -> None:
         """Press (non-zero bits) or release (0) a bumper panel; see :meth:`SimRflexModel.set_bumper`."""

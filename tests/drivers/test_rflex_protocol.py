@@ -141,7 +141,7 @@ def test_system_status_round_trip_and_volts() -> None:
     decoded = decode_report(frame)
     assert decoded == status
     assert decoded.volts(ATRV_MINI) == pytest.approx(25.2)
-    assert SystemStatus(0, False).volts(ATRV_MINI) == 0.0
+    assert SystemStatus(0, False).volts(ATRV_MINI) is None  # R/V's "0 V" is no reading
 
 
 def test_wrong_length_reports_raise_packet_error_and_unknown_packets_are_ignored() -> None:

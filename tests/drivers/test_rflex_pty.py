@@ -119,6 +119,8 @@ def ops(base: SimRflexBase) -> list[tuple[int, int]]:
 def test_startup_sequence_and_status(make_base, make_robot) -> None:
     base = make_base(battery_v=24.8)
     robot = make_robot(base.path)
+    # The link is up at the first reply, which may come while the driver is still writing the start-up frames.
+    wait_for(lambda: len(ops(base)) >= len(STARTUP_OPS), 1.0, "the start-up sequence")
     assert ops(base)[:len(STARTUP_OPS)] == STARTUP_OPS
     wait_for(lambda: robot.status().battery_v is not None, 1.0, "status")
     status = robot.status()
