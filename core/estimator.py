@@ -3,7 +3,9 @@
 Each cycle the stationary and mobile world bearings are triangulated (``core.geometry.triangulate``). A fix ``z``
 (world m) has the measurement covariance ``R = J Σθ Jᵀ`` (m²), where ``J`` is the viewpoint Jacobian at the fix
 (Eq. 4) and ``Σθ = σθ² I`` the heading noise of each camera (rad²): near the singular line ``J`` blows up, so a fix
-there is weak and moves the estimate little. This goes beyond the paper, which uses κ only to plan.
+there is weak and moves the estimate little. This goes beyond the paper, which uses κ only to plan. With more
+cameras, :meth:`TrackingEstimator.step_all` takes every bearing of the cycle: the fix and its covariance are
+``core.fusion.fuse``'s (the weighted least-squares point of all bearings, ``R = I⁻¹``), gated and filtered the same.
 
 The filter is a constant-velocity Kalman filter on ``x = (px, py, vx, vy)`` with white-acceleration process noise.
 A fix is gated twice before it may update the track:
@@ -22,10 +24,12 @@ fix, the track is LOST and the next map-valid fix starts a new tentative one. Th
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from core.fusion import fuse
 from core.geometry import NoFix, kappa, triangulate, viewpoint_jacobian
 from core.grid import GridSpec
 from core.messages import Bearing, TargetEstimate, TargetState
@@ -125,8 +129,37 @@ class TrackingEstimator:
             k = kappa(stationary.origin, mobile.origin, z)
         except NoFix as exc:
             return self._coast(now, str(exc))
-        score = min(stationary.score, mobile.score)
-        problem = map_problem(self.grid, occupied, z, (stationary, mobile), self.config.person_radius)
+        return self._update(now, z, R, k, (stationary, mobile), occupied)
+
+    def step_all(self, bearings: Sequence[Bearing], now: float, occupied: np.ndarray) -> TargetEstimate:
+        """Estimate the target at ``now`` (s) from every bearing of this cycle (any number of cameras, each with the
+        heading noise ``config.heading_sigma``) on the map ``occupied`` (bool (ny, nx)).
+
+        The fix is ``core.fusion.fuse``'s weighted least-squares point and its covariance ``I⁻¹``; the estimate's
+        ``kappa`` is the fix's κₙ with σ = 1 rad (m²/rad², the paper's κ for two cameras). Gating, confirmation and
+        loss are those of :meth:`step`, which this equals for one stationary and one mobile bearing up to rounding.
+        A non-finite bearing or origin gives no fix (the track coasts and the reason names the camera).
+        """
+        self._predict(now)
+        if self._x is not None and self._last_fix is not None and now - self._last_fix > self.config.horizon:
+            self._drop()
+        if len(bearings) < 2:
+            seen = ", ".join(b.camera for b in bearings) or "none"
+            return self._coast(now, f"bearings from {len(bearings)} camera(s) ({seen}): a fix needs two")
+        try:
+            fix = fuse(bearings, self.config.heading_sigma)
+        except ValueError as exc:  # NoFix, or a non-finite bearing from a broken source: coast and say which
+            return self._coast(now, str(exc))
+        k = fix.kappa_n / self.config.heading_sigma**2
+        return self._update(now, fix.z, fix.R, k, tuple(bearings), occupied)
+
+    def _update(
+        self, now: float, z: np.ndarray, R: np.ndarray, k: float, observers: tuple[Bearing, ...], occupied: np.ndarray
+    ) -> TargetEstimate:
+        """Gate the fix ``z`` (world m, (2,)) with covariance ``R`` (m², (2, 2)) and conditioning ``k`` (m²/rad²)
+        from ``observers`` by the map and the prediction, then accept or reject it."""
+        score = min(b.score for b in observers)
+        problem = map_problem(self.grid, occupied, z, observers, self.config.person_radius)
         if problem is None and self._x is not None:
             problem = self._gate_problem(z, R)
         if problem is not None:

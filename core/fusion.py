@@ -308,6 +308,8 @@ def fuse(bearings: Sequence[Bearing], sigmas: float | Sequence[float] | np.ndarr
     for b in bearings:
         if not math.isfinite(b.bearing):
             raise ValueError(f"the {b.camera} camera's bearing must be finite, got {b.bearing}")
+        if not all(math.isfinite(v) for v in b.origin):
+            raise ValueError(f"the {b.camera} camera's origin must be finite, got {b.origin}")
     origins = _origins([b.origin for b in bearings])
     s = _sigmas(sigmas, n)
     angles = np.array([b.bearing for b in bearings])

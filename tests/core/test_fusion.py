@@ -270,7 +270,7 @@ def test_non_finite_bearing_or_origin_is_a_value_error(bad):
     good = Bearing("a", (0.0, 0.0), 0.5, 0.0)
     with pytest.raises(ValueError, match="bad camera's bearing must be finite"):
         fuse([good, Bearing("bad", (3.0, 0.0), bad, 0.0)], 0.01)
-    with pytest.raises(ValueError, match="origin must be finite"):
+    with pytest.raises(ValueError, match="bad camera's origin must be finite"):
         fuse([good, Bearing("bad", (bad, 0.0), 2.0, 0.0)], 0.01)
     with pytest.raises(ValueError, match="target must be finite"):
         kappa_n([(0.0, 0.0), (1.0, 0.0)], (bad, 1.0))
