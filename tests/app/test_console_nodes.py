@@ -13,7 +13,7 @@ from viser._messages import SceneNodeUpdateMessage, SetSceneNodeVisibilityMessag
 from app.console import Console
 from app.headless import run_headless
 from app.pipeline import Snapshot
-from app.runtime import build_setup
+from app.setup import build_setup
 
 PER_TICK_NODES = {"/target/rays", "/target/covariance", "/robot_velocity", "/trails/robot", "/trails/estimate",
                   "/trails/truth"}
@@ -34,7 +34,7 @@ def snapshots(scene) -> list[Snapshot]:
 
 @pytest.fixture
 def view(scene, tmp_path):
-    c = Console(scene, lambda s: build_setup(s, observations="simulated"), port=0, save_dir=tmp_path,
+    c = Console(scene, build_setup, port=0, save_dir=tmp_path,
                 runs_dir=tmp_path / "runs")
     yield c
     c.stop()
