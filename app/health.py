@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from typing import Protocol, runtime_checkable
 
-from core.health import Health, HealthLimits, assess
+from core.health import DEFAULT_HEALTH_LIMITS, Health, HealthLimits, assess
 from core.messages import TargetEstimate
 from core.planner import Plan
 from drivers.robot import RobotStatus
@@ -47,7 +47,7 @@ class HealthMonitor:
     """Ages of the pipeline's sources, graded against ``limits`` (see the module doc)."""
 
     def __init__(self, limits: HealthLimits | None = None) -> None:
-        self.limits = limits if limits is not None else HealthLimits()
+        self.limits = limits if limits is not None else DEFAULT_HEALTH_LIMITS
         self._start: float | None = None
         self._camera_at = [-math.inf, -math.inf]  # sense stage: last step with a usable frame, per camera
         self._ok_at = -math.inf  # sense stage: last step the tracking filter was OK

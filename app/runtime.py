@@ -184,6 +184,7 @@ class Runtime:
         self.pipeline = Pipeline(
             setup.scene, setup.robot, setup.bearings, truth=setup.truth, on_map_changed=setup.map_changed,
             tracking=tracking, latch=latch, events=events, true_speed=setup.true_speed,
+            health_limits=setup.health_limits,
         )
         self.player = ScenarioPlayer(setup.scene)
         # Written only by ``teleop`` (the console side); read by the control thread's deadman.

@@ -25,10 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
+from app.health import frames_ok
 from app.observations import Observations
 from app.pipeline import BearingSource
 from app.robots import RobotKind, make_robot, make_world, robot_from_rig
 from app.vision import FrameSource, VisionBearings, simulated_vision
+from core.health import DEFAULT_HEALTH_LIMITS, HealthLimits
 from core.messages import Bearing, Pose2D
 from core.rig import load_rig
 from core.scene import Scene
@@ -50,6 +52,11 @@ class BearingTap:
     def step(self, robot_pose: Pose2D, now: float) -> tuple[Bearing | None, Bearing | None]:
         self.last = self.inner.step(robot_pose, now)
         return self.last
+
+    @property
+    def frames_ok(self) -> tuple[bool, bool]:
+        """The inner source's camera freshness (``app.health.CameraFreshness``), for the health gauges."""
+        return frames_ok(self.inner)
 
 
 @dataclass(frozen=True, slots=True)
@@ -86,7 +93,8 @@ class Setup:
 
     ``scene`` is the scene run (a rig's replaces the one asked for); ``observations`` says which bearing source is
     in use and ``vision`` is the vision stage when it is ``Observations.VISION``. ``notes`` are one-line remarks for
-    the operator; ``closers`` run after the robot is closed (a rig's cameras).
+    the operator; ``closers`` run after the robot is closed (a rig's cameras). ``health_limits`` grade the health
+    gauges (the rig's ``[health]`` table; the defaults in simulation).
     """
 
     scene: Scene
@@ -98,6 +106,7 @@ class Setup:
     vision: VisionBearings | None = None
     notes: tuple[str, ...] = ()
     closers: tuple[Callable[[], None], ...] = ()
+    health_limits: HealthLimits = DEFAULT_HEALTH_LIMITS
 
     @property
     def truth(self) -> Callable[[], tuple[float, float]] | None:
@@ -176,4 +185,4 @@ def _rig_setup(options: SetupOptions) -> Setup:
     )
     note = f"rig {rig.name}: serial {rig.port}"
     return Setup(scene, options, base, BearingTap(vision), None, Observations.VISION, vision, (note,),
-                 closers=tuple(c.close for c in cameras))
+                 closers=tuple(c.close for c in cameras), health_limits=rig.health)

@@ -82,6 +82,9 @@ class HealthLimits:
     battery_v: Threshold = Threshold(23.25, 22.0, rising=False)
 
 
+#: The default thresholds (a rig without a ``[health]`` table, and simulation).
+DEFAULT_HEALTH_LIMITS = HealthLimits()
+
 #: The ``HealthLimits`` fields, as a rig file's ``[health]`` table names them.
 THRESHOLD_NAMES: tuple[str, ...] = tuple(f.name for f in fields(HealthLimits))
 

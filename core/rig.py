@@ -16,6 +16,10 @@ torque) are named so (``*_ticks``, ``*_torque``). Schema (every key below is req
     [cameras.stationary.calibration]  width, height, theta0_rad, direction (+1 or -1)
     [cameras.stationary.calibration.donut]  (optional) image_width, image_height, cx, cy, r_inner, r_outer
     [cameras.mobile] source, and [cameras.mobile.calibration] as above (no pose: it rides on the robot)
+    [health]   (optional) per gauge, an inline table { amber = A, red = R }: stationary_camera_age_s,
+               mobile_camera_age_s, odometry_age_s, plan_age_s, fix_age_s, latency_s (s; amber < red) and
+               battery_v (V; amber > red, a lower voltage is worse); a gauge or a limit left out keeps its default
+               (core.health.HealthLimits); bounds in core.limits.HEALTH_LIMITS
 
 Any problem raises ``RigError`` with one line ``PATH: FIELD: what is wrong`` (a broken scene file raises the
 scene's own ``SceneError``, which names that file). That includes constants that cannot fit the rFLEX frame fields
@@ -31,6 +35,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from core.errors import RigError
+from core.health import DEFAULT_HEALTH_LIMITS, THRESHOLD_NAMES, HealthLimits, Threshold
+from core.limits import HEALTH_LIMITS
 from core.panorama import DonutGeometry, PanoramaCalibration
 from core.rflex_config import ConstantError, RflexConfig
 from core.scene import CameraSpec, Scene, load_scene, resolve_scene_path
@@ -75,6 +81,7 @@ class Rig:
     scene_path: Path
     scene: Scene
     description: str = ""
+    health: HealthLimits = DEFAULT_HEALTH_LIMITS
 
     @property
     def cameras(self) -> tuple[CameraRig, CameraRig]:
@@ -120,6 +127,7 @@ def parse_rig(text: str, source: str | Path = "<rig>") -> Rig:
     stationary = _parse_camera(cams.table("stationary"), "stationary", source.parent, posed=True)
     mobile = _parse_camera(cams.table("mobile"), "mobile", source.parent, posed=False)
     cams.finish()
+    health = _parse_health(top.table("health", required=False))
     top.finish()
 
     if not scene_path.is_file():
@@ -135,7 +143,7 @@ def parse_rig(text: str, source: str | Path = "<rig>") -> Rig:
     ix, iy = grid.world_to_cell(stationary.position)
     if scene.obstacle_mask()[iy, ix]:
         raise RigError(f"{src}: cameras.stationary.position_m: the camera is inside an obstacle of {scene_path}")
-    return Rig(name, source, port, baud, robot, stationary, mobile, scene_path, scene, description)
+    return Rig(name, source, port, baud, robot, stationary, mobile, scene_path, scene, description, health)
 
 
 def _nonempty(t: _Table, key: str) -> str:
@@ -193,6 +201,27 @@ def _parse_robot(t: _Table) -> RflexConfig:
         t.fail(_ROBOT_KEYS.get(exc.name, exc.name), exc.reason)
     t.finish()
     return constants
+
+
+def _parse_health(t: _Table | None) -> HealthLimits:
+    """The ``[health]`` thresholds; what the table leaves out keeps the defaults of ``HealthLimits``."""
+    if t is None:
+        return DEFAULT_HEALTH_LIMITS
+    thresholds: dict[str, Threshold] = {}
+    for name in THRESHOLD_NAMES:
+        g = t.table(name, required=False)
+        if g is None:
+            continue
+        default: Threshold = getattr(DEFAULT_HEALTH_LIMITS, name)
+        amber = g.number("amber", default.amber, limit=HEALTH_LIMITS[name])
+        red = g.number("red", default.red, limit=HEALTH_LIMITS[name])
+        g.finish()
+        try:
+            thresholds[name] = Threshold(amber, red, default.rising)
+        except ValueError as exc:  # amber and red in the wrong order
+            t.fail(name, str(exc))
+    t.finish()
+    return HealthLimits(**thresholds)
 
 
 def _positive_int(t: _Table, key: str) -> int:

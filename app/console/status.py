@@ -1,4 +1,9 @@
-"""The status block at the top of the console: one HTML string built from a snapshot, the loop rates and notes."""
+"""The status block at the top of the console: one HTML string built from a snapshot, the loop rates and notes.
+
+The robot's health (``Snapshot.health``, a :class:`core.health.Health`) colours the block: its left edge and the
+HEALTH badge are green, amber or red by the worst gauge, the badge names the gauges at that level, and the health
+row shows every gauge's value on its own level's colour.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +12,7 @@ import math
 
 from app.pipeline import Snapshot, why_still
 from app.runtime import LoopStats
+from core.health import Gauge, Health, Level
 
 
 def _badge(text: str, background: str, colour: str = "#fff") -> str:
@@ -24,6 +30,67 @@ def _row(label: str, value: str) -> str:
         f'<tr><td style="color:#667;padding:1px 8px 1px 0;white-space:nowrap">{html.escape(label)}</td>'
         f"<td>{value}</td></tr>"
     )
+
+
+#: (background, text) per health level: the status block's edge, the HEALTH badge and each gauge's chip.
+LEVEL_COLOURS: dict[Level, tuple[str, str]] = {
+    Level.OK: ("#2e7d32", "#fff"),
+    Level.AMBER: ("#f9a825", "#212121"),
+    Level.RED: ("#c62828", "#fff"),
+}
+
+#: How each gauge is named on screen.
+GAUGE_LABELS: dict[str, str] = {
+    "stationary_camera": "stationary cam",
+    "mobile_camera": "mobile cam",
+    "odometry": "odometry",
+    "plan": "plan",
+    "fix": "last fix",
+    "link": "link",
+    "battery": "battery",
+}
+
+
+def gauge_text(name: str, gauge: Gauge) -> str:
+    """One gauge as the operator reads it, e.g. ``odometry 0.42 s``, ``link 4 ms``, ``battery 23.1 V``.
+
+    Not measured: the plan is ``idle`` (nothing to plan for), the link ``n/a`` (no link), anything else ``–``. A
+    value that is not a finite number reads ``?``.
+    """
+    label = GAUGE_LABELS[name]
+    value = gauge.value
+    if value is None:
+        return f"{label} {'idle' if name == 'plan' else 'n/a' if name == 'link' else '–'}"
+    if not math.isfinite(value):
+        return f"{label} ?"
+    if name == "battery":
+        return f"{label} {value:.1f} V"
+    if name == "link":
+        return f"{label} {value * 1e3:.0f} ms"
+    return f"{label} {value:.1f} s"
+
+
+def health_summary(health: Health) -> tuple[Level, str]:
+    """The worst level and the badge's text: ``HEALTH OK``, or the level and the gauges at it, e.g.
+    ``RED: link 900 ms, battery 21.0 V``."""
+    level = health.level
+    if level is Level.OK:
+        return level, "HEALTH OK"
+    worst = [gauge_text(name, gauge) for name, gauge in health.gauges() if gauge.level is level]
+    return level, f"{level.name}: {', '.join(worst)}"
+
+
+def health_html(health: Health) -> str:
+    """The health row: every gauge, OK ones in grey text, AMBER and RED ones on their colour."""
+    chips = []
+    for name, gauge in health.gauges():
+        text = html.escape(gauge_text(name, gauge))
+        if gauge.level is Level.OK:
+            chips.append(f'<span style="color:#556;margin-right:6px">{text}</span>')
+        else:
+            background, colour = LEVEL_COLOURS[gauge.level]
+            chips.append(_badge(text, background, colour))
+    return "".join(chips)
 
 
 def mode_text(snap: Snapshot) -> str:
@@ -68,8 +135,6 @@ def status_html(
     rs = snap.robot_status
     link = _badge("LINK OK", "#2e7d32") if rs.link_ok else _badge("LINK LOST", "#c62828")
     robot = link + html.escape(rs.message)
-    if rs.battery_v is not None:
-        robot += f' <span style="color:#667">· battery {rs.battery_v:.1f} V</span>'
     if rs.bumper:
         robot += " " + _badge("BUMPER", "#ef6c00")
     if rs.fault:
@@ -98,9 +163,12 @@ def status_html(
         _row("potential", planned),
         _row("target", target),
         _row("robot", robot),
+        _row("health", health_html(snap.health)),
         _row("loops", f'<span style="font-size:11px">{html.escape(loops)}</span>'),
     ]
-    head = _badge(mode, colours[mode])
+    level, summary = health_summary(snap.health)
+    edge = LEVEL_COLOURS[level][0]
+    head = _badge(mode, colours[mode]) + _badge(summary, *LEVEL_COLOURS[level])
     if snap.estop is not None:
         head += (f'<span style="color:#c62828;font-weight:600">{html.escape(snap.estop.reason)}; press “Reset '
                  'E-STOP” to re-arm</span>')
@@ -112,7 +180,8 @@ def status_html(
         for n in notes
     )
     return (
-        f'<div style="font-size:13px;line-height:1.45"><div style="margin-bottom:4px">{head}</div>'
+        f'<div style="font-size:13px;line-height:1.45;border-left:4px solid {edge};padding-left:6px" '
+        f'data-health="{level.name}"><div style="margin-bottom:4px">{head}</div>'
         f'<table style="border-collapse:collapse">{"".join(rows)}</table>{note_html}</div>'
     )
 

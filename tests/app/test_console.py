@@ -423,9 +423,12 @@ def test_colour_bars_label_both_ends_in_the_fields_units(scene):
 def test_status_shows_battery_bumper_and_fault(console):
     from dataclasses import replace
 
+    from core.health import Gauge, Level
     from drivers.robot import RobotStatus
 
-    snap = replace(console.runtime.snapshot, robot_status=RobotStatus(
-        link_ok=True, message="rFLEX", battery_v=23.4, bumper=True, fault="bumper contact (front)"))
+    snap = console.runtime.snapshot
+    snap = replace(snap, robot_status=RobotStatus(
+        link_ok=True, message="rFLEX", battery_v=23.4, bumper=True, fault="bumper contact (front)"),
+        health=replace(snap.health, battery=Gauge(23.4, Level.AMBER)))
     text = status_html(snap, {}, ())
     assert "battery 23.4 V" in text and "BUMPER" in text and "FAULT" in text and "bumper contact (front)" in text

@@ -117,3 +117,17 @@ def test_a_stalled_sense_stage_ages_both_cameras() -> None:
     pipeline.control(0.6, 0.1)  # sensing stopped: no frame for 0.6 s
     health = pipeline.snapshot.health
     assert health.stationary_camera.level is Level.AMBER and health.mobile_camera.level is Level.AMBER
+
+
+def test_the_setups_bearing_tap_passes_the_cameras_freshness_through() -> None:
+    from app.setup import BearingTap
+
+    class Vision:
+        frames_ok = (False, True)
+
+        def step(self, robot_pose, now):
+            return None, None
+
+    assert frames_ok(BearingTap(Vision())) == (False, True)
+    assert frames_ok(BearingTap(SimulatedBearings(SimWorld(load_scene("paper_room")), 0.0,
+                                                  np.random.default_rng(0)))) == (True, True)

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from core.errors import RigError, SceneError
+from core.health import HealthLimits, Threshold
 from core.rflex_config import ATRV_MINI
 from core.rig import load_rig, parse_rig
 from core.scene import SCENES_DIR
@@ -126,6 +127,22 @@ BAD = [
     ("battery offset nan", r"^power_offset_v = .*$", "power_offset_v = nan", "robot.power_offset_v"),
     ("negative battery offset", r"^power_offset_v = .*$", "power_offset_v = -1.2", "robot.power_offset_v"),
     ("scene not a string", r'^scene = "paper_room"', "scene = 3", "scene"),
+    ("health amber above red", r"^odometry_age_s = .*$", "odometry_age_s = { amber = 2.0, red = 1.0 }",
+     "health.odometry_age_s"),
+    ("health amber equal to red", r"^latency_s = .*$", "latency_s = { amber = 0.2, red = 0.2 }", "health.latency_s"),
+    ("health battery amber below red", r"^battery_v = .*$", "battery_v = { amber = 22.0, red = 23.0 }",
+     "health.battery_v"),
+    ("health age nan", r"^plan_age_s = .*$", "plan_age_s = { amber = nan, red = 5.0 }", "health.plan_age_s.amber"),
+    ("health age negative", r"^fix_age_s = .*$", "fix_age_s = { amber = -1.0, red = 5.0 }", "health.fix_age_s.amber"),
+    ("health age huge", r"^mobile_camera_age_s = .*$", "mobile_camera_age_s = { amber = 0.5, red = 1e300 }",
+     "health.mobile_camera_age_s.red"),
+    ("health battery inf", r"^battery_v = .*$", "battery_v = { amber = inf, red = 22.0 }", "health.battery_v.amber"),
+    ("health limit a string", r"^latency_s = .*$", 'latency_s = { amber = "fast", red = 0.5 }',
+     "health.latency_s.amber"),
+    ("health gauge not a table", r"^latency_s = .*$", "latency_s = 0.5", "health.latency_s"),
+    ("health unknown gauge", r"^latency_s = .*$", "latency = { amber = 0.1, red = 0.5 }", "health.latency"),
+    ("health unknown limit", r"^latency_s = .*$", "latency_s = { amber = 0.1, red = 0.5, yellow = 0.3 }",
+     "health.latency_s.yellow"),
 ]
 
 
@@ -181,3 +198,21 @@ def test_a_constant_that_misses_its_frame_field_names_the_rig_key() -> None:
     text = re.sub(r"^max_speed_mps = .*$", "max_speed_mps = 1e9", SHIPPED_RIG.read_text(), flags=re.MULTILINE)
     with pytest.raises(RigError, match=rf"^{re.escape(str(SHIPPED_RIG))}: robot\.max_speed_mps: .*32-bit velocity"):
         parse_rig(text, source=SHIPPED_RIG)
+
+
+def test_the_shipped_rig_states_the_default_health_thresholds() -> None:
+    """The rig file documents the defaults it ships with; a rig without [health] gets the same."""
+    rig = load_rig(SHIPPED_RIG)
+    assert rig.health == HealthLimits()
+    without = re.sub(r"^\[health\]\n(?:.*\n)*?(?=\[cameras)", "", SHIPPED_RIG.read_text(), flags=re.MULTILINE)
+    assert "[health]" not in without
+    assert parse_rig(without, source=SHIPPED_RIG).health == HealthLimits()
+
+
+def test_health_thresholds_load_key_by_key() -> None:
+    text = _edit(r"^odometry_age_s = .*$", "odometry_age_s = { red = 3.0 }")
+    text = re.sub(r"^battery_v = .*$", "battery_v = { amber = 24.0, red = 23.5 }", text, flags=re.MULTILINE)
+    health = parse_rig(text, source=SHIPPED_RIG).health
+    assert health.odometry_age_s == Threshold(HealthLimits().odometry_age_s.amber, 3.0)
+    assert health.battery_v == Threshold(24.0, 23.5, rising=False)
+    assert health.latency_s == HealthLimits().latency_s
