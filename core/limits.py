@@ -186,6 +186,12 @@ CLI_LIMITS: dict[str, Limit] = {
 }
 
 
+#: ``viewpoint replay``: the playback speed (recorded seconds per wall-clock second).
+REPLAY_LIMITS: dict[str, Limit] = {
+    "speed": Limit(0.25, 8.0, "x"),
+}
+
+
 #: Relative slack on the base limits in :func:`velocity_problem`: a command computed exactly at a limit may round a
 #: few ulps above it, which is not a fault.
 VELOCITY_TOLERANCE = 1e-9

@@ -19,7 +19,7 @@ import socket
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -40,7 +40,6 @@ from app.console.layers import (
     Trail,
     circle_segments,
     colour_bar_html,
-    draw_camera_view,
     ellipse_segments,
     obstacle_mesh,
     polyline_segments,
@@ -52,11 +51,11 @@ from app.console.layers import (
 from app.console.panel import ClientPanel
 from app.console.security import Access, refuse_share_tunnel
 from app.console.session import Session
+from app.console.source import ViewSource
 from app.console.status import events_html, status_html
 from app.pipeline import EditCells, Snapshot
-from app.runtime import Runtime
+from app.runtime import LoopStats, Runtime
 from app.setup import Setup
-from app.vision import VisionBearings
 from core.errors import ViewpointError
 from core.scene import Scene
 from core.scene import load_scene as read_scene
@@ -144,12 +143,16 @@ class Console:
     the command-line options. Every connection passes the :class:`~app.console.gate.Gate` (Host, Origin, value-only
     GUI updates, rate limits). ``port=0`` takes any free port; a busy or unbindable port is a ``ViewpointError``
     (viser would silently move to the next port, and two consoles could then drive one robot).
+
+    ``source`` replaces the live session with another snapshot source (``app.console.replay.ReplaySource``): the
+    same view, without the controls that act on a robot (E-STOP, the Run, Planner, Map and Drive tabs, floor
+    clicks); ``make_setup`` is then unused.
     """
 
     def __init__(
         self,
         scene: Scene,
-        make_setup: Callable[[Scene], Setup],
+        make_setup: Callable[[Scene], Setup] | None,
         host: str = "127.0.0.1",
         port: int = 8080,
         token: str | None = None,
@@ -157,9 +160,20 @@ class Console:
         runs_dir: Path | None = None,
         allowed_hosts: tuple[str, ...] = (),
         allowed_origins: tuple[str, ...] = (),
+        source: ViewSource | None = None,
     ):
         check_bindable(host, port)
-        self.session = Session(scene, make_setup, save_dir=save_dir, runs_dir=runs_dir)
+        self._session: Session | None = None
+        self.source: ViewSource
+        if source is None:
+            if make_setup is None:
+                raise ValueError("Console: a live console needs make_setup")
+            self._session = self.source = Session(scene, make_setup, save_dir=save_dir, runs_dir=runs_dir)
+        else:
+            self.source = source
+        self.controls = self._session is not None
+        #: Called on the updater thread every tick, after the queued actions (a replay moves its timeline here).
+        self.on_tick: Callable[[], None] | None = None
         self.host = host
         self.access = Access(host, token)
         self.actions: queue.Queue[Callable[[], object]] = queue.Queue(maxsize=ACTION_QUEUE)
@@ -175,7 +189,7 @@ class Console:
         if port != 0 and self.server.get_port() != port:
             bound = self.server.get_port()
             self.server.stop()
-            self.session.stop()
+            self.source.stop()
             raise ViewpointError(f"--port {port}: in use (viser would have moved to {bound}); is another console "
                                  "running?")
         refuse_share_tunnel(self.server)
@@ -184,12 +198,20 @@ class Console:
         )
         self._build_shared_gui()
         self._build_scene()
-        self.server.scene.on_click()(self._on_click)
-        self.server.scene.on_rect_select(modifier="shift")(self._on_rect_select)
+        if self.controls:
+            self.server.scene.on_click()(self._on_click)
+            self.server.scene.on_rect_select(modifier="shift")(self._on_rect_select)
         self.server.on_client_connect(self._on_connect)
         self.server.on_client_disconnect(self._on_disconnect)
 
     # ---- identity
+
+    @property
+    def session(self) -> Session:
+        """The live session (the controls act through it); a replay console has none."""
+        if self._session is None:
+            raise RuntimeError("a replay console has no live session")
+        return self._session
 
     @property
     def runtime(self) -> Runtime:
@@ -198,7 +220,7 @@ class Console:
 
     @property
     def scene(self) -> Scene:
-        return self.session.scene
+        return self.source.scene
 
     @property
     def scene_names(self) -> list[str]:
@@ -222,17 +244,8 @@ class Console:
 
     def _build_shared_gui(self) -> None:
         gui = self.server.gui
-        self.estop = gui.add_button("E-STOP", color="red", icon=viser.Icon.HAND_STOP, order=0,
-                                    hint="stops the robot within one control cycle; Reset E-STOP re-arms")
-        self.gate.declare(self.estop, Role.ESTOP)
-
-        async def estop(event: Any) -> None:
-            # On the event loop, not the callback pool, and straight into the latch: nothing queued ahead of it can
-            # delay the stop. Every client, with or without the token, may stop the robot.
-            self.session.estop(f"tab {event.client_id}")
-
-        self.estop.on_click(estop)
-        gui.add_html(KEYBOARD_ESTOP_HTML, order=0.5)
+        if self.controls:
+            self._build_estop()
         self.status = gui.add_html(status_html(None, {}), order=1)
         gui.add_html(MARKER_LEGEND, order=2)
         self.camera_folder = gui.add_folder("Camera views", order=60)
@@ -265,6 +278,20 @@ class Console:
         with gui.add_folder("Event log", order=50):
             self.event_view = gui.add_html(events_html([]))
         self._events_shown: tuple[str, ...] = ()
+
+    def _build_estop(self) -> None:
+        gui = self.server.gui
+        self.estop = gui.add_button("E-STOP", color="red", icon=viser.Icon.HAND_STOP, order=0,
+                                    hint="stops the robot within one control cycle; Reset E-STOP re-arms")
+        self.gate.declare(self.estop, Role.ESTOP)
+
+        async def estop(event: Any) -> None:
+            # On the event loop, not the callback pool, and straight into the latch: nothing queued ahead of it can
+            # delay the stop. Every client, with or without the token, may stop the robot.
+            self.session.estop(f"tab {event.client_id}")
+
+        self.estop.on_click(estop)
+        gui.add_html(KEYBOARD_ESTOP_HTML, order=0.5)
 
     def _build_scene(self) -> None:
         """Nodes shared by every tab, for the current scene (called again after a scene load)."""
@@ -304,7 +331,7 @@ class Console:
                                               visible=False)
         self.truth_node = sc.add_line_segments(
             "/target/truth", circle_segments((0.0, 0.0), scene.subject.radius, 0.02), TRUTH, thickness=3.0,
-            thickness_units="screen", visible=self.session.simulated,
+            thickness_units="screen", visible=self.source.simulated,
         )
         # The nodes that change every tick are added once, here, and then updated through their handles: viser
         # sends only the changed property (nothing when it is unchanged) instead of a whole new node per tick.
@@ -339,7 +366,7 @@ class Console:
 
     def _refused(self, client_id: int | None, why: str) -> None:
         """The gate refused something (viser's event loop): into the event log, never back to the sender in bulk."""
-        self.session.refused(f"tab {client_id}" if client_id is not None else "connection", why)
+        self.source.refused(f"tab {client_id}" if client_id is not None else "connection", why)
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
         self.queue(lambda: self._add_panel(client))
@@ -350,9 +377,9 @@ class Console:
         self.actions.put(lambda: self._remove_panel(client.client_id))
 
     def _add_panel(self, client: viser.ClientHandle) -> None:
-        snap = self.session.snapshot
+        snap = self.source.snapshot
         settings = snap.settings if snap is not None else self.scene.planner
-        self.panels[client.client_id] = ClientPanel(self, client, settings)
+        self.panels[client.client_id] = ClientPanel(self, client, settings, controls=self.controls)
         self._redraw = True
 
     def _remove_panel(self, client_id: int) -> None:
@@ -494,7 +521,7 @@ class Console:
     # ---- updater thread
 
     def start(self) -> None:
-        self.session.start()
+        self.source.start()
         self._thread = threading.Thread(target=self._loop, name="viewpoint-console", daemon=True)
         self._thread.start()
 
@@ -503,7 +530,7 @@ class Console:
         if self._thread is not None:
             self._thread.join(timeout=3.0)
         try:
-            self.session.stop()
+            self.source.stop()
         finally:
             self.server.stop()
 
@@ -525,8 +552,10 @@ class Console:
         while not self._stop.is_set():
             now = time.monotonic()
             self._drain()
-            snap = self.session.snapshot
             try:
+                if self.on_tick is not None:
+                    self.on_tick()
+                snap = self.source.snapshot
                 if snap is not None:
                     self._push_poses(snap)
                     self.rates["poses"].tick(now)
@@ -549,19 +578,16 @@ class Console:
         if snap.pose is not None:
             self.robot_frame.position = (snap.pose.x, snap.pose.y, 0.0)
             self.robot_frame.wxyz = _yaw_wxyz(snap.pose.yaw)
-            self.trails["robot"].add((snap.pose.x, snap.pose.y))
         est = snap.estimate
         has_fix = est is not None and est.position is not None
         if has_fix:
             assert est is not None and est.position is not None
             self.estimate_node.position = (est.position[0], est.position[1], 0.3)
             self.estimate_node.color = TARGET if est.ok else (150, 150, 150)
-            if est.ok:
-                self.trails["estimate"].add(est.position)
         self.estimate_node.visible = has_fix
         if snap.truth_subject is not None:
             self.truth_node.position = (snap.truth_subject[0], snap.truth_subject[1], 0.0)
-            self.trails["truth"].add(snap.truth_subject)
+        self._add_trails(snap)
         rays_shown = has_fix and est is not None and est.ok and snap.pose is not None
         if rays_shown:
             assert est is not None and est.position is not None and snap.pose is not None
@@ -586,13 +612,24 @@ class Console:
         self.velocity_node.visible = arrow_shown
 
     def _push_status(self, snap: Snapshot) -> None:
-        stats = self.session.stats()
-        self.status.content = status_html(snap, stats, self.session.notes, scene_name=self.scene.name)
-        recent = self.session.events.recent(EVENTS_SHOWN)
+        stats = self.source.stats()
+        self.status.content = status_html(snap, stats, self.source.notes, scene_name=self.scene.name)
+        recent = self.source.events.recent(EVENTS_SHOWN)
         key = tuple(e["t"] for e in recent)
         if key != self._events_shown:
             self._events_shown = key
             self.event_view.content = events_html(recent)
+        self._add_history(snap, stats)
+        h = self.history
+        self.plots["kappa"].data = h.data("kappa")
+        self.plots["V"].data = h.data("V")
+        self.plots["speed"].data = h.data("speed", "cmd")
+        self.plots["error"].data = h.data("error")
+        self.plots["rates"].data = h.data("control", "sense", "plan", "physics")
+        for panel in list(self.panels.values()):
+            panel.sync(snap.settings)
+
+    def _add_history(self, snap: Snapshot, stats: dict[str, LoopStats]) -> None:
         est = snap.estimate
         err = None
         if snap.truth_subject is not None and est is not None and est.ok and est.position is not None:
@@ -606,14 +643,27 @@ class Console:
             error=err,
             **{k: s.hz for k, s in stats.items()},
         )
-        h = self.history
-        self.plots["kappa"].data = h.data("kappa")
-        self.plots["V"].data = h.data("V")
-        self.plots["speed"].data = h.data("speed", "cmd")
-        self.plots["error"].data = h.data("error")
-        self.plots["rates"].data = h.data("control", "sense", "plan", "physics")
-        for panel in list(self.panels.values()):
-            panel.sync(snap.settings)
+
+    def _add_trails(self, snap: Snapshot) -> None:
+        if snap.pose is not None:
+            self.trails["robot"].add((snap.pose.x, snap.pose.y))
+        est = snap.estimate
+        if est is not None and est.ok and est.position is not None:
+            self.trails["estimate"].add(est.position)
+        if snap.truth_subject is not None:
+            self.trails["truth"].add(snap.truth_subject)
+
+    def rewind(self, before: Sequence[Snapshot]) -> None:
+        """Make the trails and plots what they would be after watching ``before`` (time order; the updater
+        thread, as a queued action): a replay calls it on every seek, so a jump shows the past as it was live."""
+        for trail in self.trails.values():
+            trail.clear()
+        self.history.clear()
+        for i, snap in enumerate(before):
+            self._add_trails(snap)
+            if i % STATUS_EVERY == 0:
+                self._add_history(snap, {})
+        self._redraw = True
 
     def _push_fields(self, snap: Snapshot) -> None:
         occupied = snap.occupied
@@ -653,14 +703,13 @@ class Console:
                 panel.ground.image = img
 
     def _push_cameras(self) -> None:
-        vision = self.session.vision
-        if vision is None:
+        images = self.source.camera_images(CAMERA_VIEW_WIDTH)
+        if images is None:
             text = "_No camera views: the console is using simulated bearings (no images)._"
             if self.camera_note.content != text:
                 self.camera_note.content = text
             return
-        for name, view in camera_views(vision).items():
-            img = draw_camera_view(**view, width=CAMERA_VIEW_WIDTH)
+        for name, img in images.items():
             handle = self.camera_images.get(name)
             if handle is None:
                 with self.camera_folder:
@@ -670,24 +719,6 @@ class Console:
                 handle.image = img
         if self.camera_note.content:
             self.camera_note.content = ""
-
-
-def camera_views(vision: VisionBearings) -> dict[str, dict[str, Any]]:
-    """Per-camera frames and overlays from ``vision.status`` (an ``app.vision.VisionStatus``): name -> keyword
-    arguments of ``draw_camera_view``. The detection box is drawn on the stationary view, the search area, best
-    window and score map on the mobile one; cameras without a frame yet are left out."""
-    status = vision.status
-    out: dict[str, dict[str, Any]] = {}
-    if status.stationary_frame is not None:
-        out["stationary camera"] = {"frame": status.stationary_frame.image, "detection": status.detection}
-    if status.mobile_frame is not None:
-        out["robot camera"] = {
-            "frame": status.mobile_frame.image,
-            "search": status.search_area,
-            "best": status.best_window,
-            "score_map": status.score_map,
-        }
-    return out
 
 
 def serve(args: Any) -> int:

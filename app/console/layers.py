@@ -11,10 +11,12 @@ import enum
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
 
+from app.vision import VisionBearings
 from core.compose import SolvedObjective
 from core.grid import GOAL, GridSpec
 from core.planner import Plan
@@ -466,3 +468,29 @@ def draw_camera_view(
         for x0, y0, x1, y1 in _box_parts(scaled, out.shape[1]):  # type: ignore[arg-type]
             cv2.rectangle(out, (x0, y0), (max(x0, x1 - 1), max(y0, y1 - 1)), colour, thick)
     return out
+
+
+def camera_views(vision: VisionBearings) -> dict[str, dict[str, Any]]:
+    """Per-camera frames and overlays from ``vision.status`` (an ``app.vision.VisionStatus``): name -> keyword
+    arguments of ``draw_camera_view``. The detection box is drawn on the stationary view, the search area, best
+    window and score map on the mobile one; cameras without a frame yet are left out."""
+    status = vision.status
+    out: dict[str, dict[str, Any]] = {}
+    if status.stationary_frame is not None:
+        out["stationary camera"] = {"frame": status.stationary_frame.image, "detection": status.detection}
+    if status.mobile_frame is not None:
+        out["robot camera"] = {
+            "frame": status.mobile_frame.image,
+            "search": status.search_area,
+            "best": status.best_window,
+            "score_map": status.score_map,
+        }
+    return out
+
+
+def camera_images(vision: VisionBearings | None, width: int) -> dict[str, np.ndarray] | None:
+    """The vision stage's camera views with their overlays, ``width`` px wide: name -> RGB uint8 (h, width, 3); None
+    when there is no vision stage (simulated bearings)."""
+    if vision is None:
+        return None
+    return {name: draw_camera_view(**view, width=width) for name, view in camera_views(vision).items()}

@@ -49,9 +49,12 @@ def ordering_label(ordering: Ordering) -> str:
 
 
 class ClientPanel:
-    """The controls of one client. ``layers``, ``tool`` and ``corner`` are read by the console's updater."""
+    """The controls of one client. ``layers``, ``tool`` and ``corner`` are read by the console's updater.
 
-    def __init__(self, console: Console, client: viser.ClientHandle, settings: PlannerSpec):
+    Without ``controls`` (a replay) the tab gets only its Layers tab: nothing that would act on a robot exists.
+    """
+
+    def __init__(self, console: Console, client: viser.ClientHandle, settings: PlannerSpec, controls: bool = True):
         self.console = console
         self.client = client
         self.client_id = client.client_id
@@ -64,8 +67,12 @@ class ClientPanel:
         self.gated: list[Any] = []
         self.declared: list[Any] = []
         self.who = f"tab {self.client_id}"
-        session = console.session
+        self.controls = controls
         gui = client.gui
+        if not controls:
+            self._build_layers(gui, gui.add_tab_group(order=10))
+            return
+        session = console.session
         allowed = console.access.allowed(self.client_id)
 
         if console.access.required:
@@ -109,18 +116,7 @@ class ClientPanel:
             self._setting(self.margin, "visibility_margin", float)
             self.gated += [self.ordering, self.c, self.n, self.clearance, self.margin]
 
-        with tabs.add_tab("Layers", viser.Icon.STACK_2):
-            self.field = gui.add_dropdown(
-                "Ground field", tuple(f.value for f in Field), initial_value=self.layers.field.value
-            )
-            self.show_visibility = gui.add_checkbox("Shade cells hidden from the target", self.layers.visibility)
-            self.show_goals = gui.add_checkbox("Goal sets", self.layers.goals)
-            self.show_cspace = gui.add_checkbox("Configuration-space dilation", self.layers.cspace)
-            self.colour_bar = gui.add_html("")
-            self.colour_bar_shown = ""
-            for handle in (self.field, self.show_visibility, self.show_goals, self.show_cspace):
-                handle.on_update(lambda e: self._queue(self._layers_changed))
-            self._declare(Role.VIEW, self.field, self.show_visibility, self.show_goals, self.show_cspace)
+        self._build_layers(gui, tabs)
 
         with tabs.add_tab("Map", viser.Icon.MAP):
             self.tool_input = gui.add_dropdown(
@@ -161,6 +157,21 @@ class ClientPanel:
                 self.gated.append(button)
 
         self._set_gated(allowed)
+
+    def _build_layers(self, gui: Any, tabs: Any) -> None:
+        """The Layers tab: this tab's own view of the floor (which field, which masks) and its colour bar."""
+        with tabs.add_tab("Layers", viser.Icon.STACK_2):
+            self.field = gui.add_dropdown(
+                "Ground field", tuple(f.value for f in Field), initial_value=self.layers.field.value
+            )
+            self.show_visibility = gui.add_checkbox("Shade cells hidden from the target", self.layers.visibility)
+            self.show_goals = gui.add_checkbox("Goal sets", self.layers.goals)
+            self.show_cspace = gui.add_checkbox("Configuration-space dilation", self.layers.cspace)
+            self.colour_bar = gui.add_html("")
+            self.colour_bar_shown = ""
+            for handle in (self.field, self.show_visibility, self.show_goals, self.show_cspace):
+                handle.on_update(lambda e: self._queue(self._layers_changed))
+            self._declare(Role.VIEW, self.field, self.show_visibility, self.show_goals, self.show_cspace)
 
     # ---- callback plumbing (pool threads): check access, then queue
 
@@ -251,6 +262,8 @@ class ClientPanel:
 
     def sync(self, settings: PlannerSpec) -> None:
         """Show settings changed elsewhere (another tab, a scene load), except ones this tab just edited."""
+        if not self.controls:
+            return
         now = time.monotonic()
         rows: tuple[tuple[str, Any, object], ...] = (
             ("ordering", self.ordering, ordering_label(settings.ordering)),

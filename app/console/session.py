@@ -19,6 +19,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+import numpy as np
+
+from app.console.layers import camera_images
 from app.console.scenefile import save_path, scene_to_toml, write_atomically
 from app.console.walk import reroute
 from app.estop import EStopLatch
@@ -99,6 +102,10 @@ class Session:
     def vision(self) -> VisionBearings | None:
         """The vision bearing source (its ``status`` holds the camera views), or None on simulated bearings."""
         return self._runtime.setup.vision
+
+    def camera_images(self, width: int) -> dict[str, np.ndarray] | None:
+        """The camera views as the view shows them (``app.console.layers.camera_images``)."""
+        return camera_images(self.vision, width)
 
     # ---- what panels do (any thread)
 
