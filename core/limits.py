@@ -157,6 +157,15 @@ SCENE_SIZE_LIMITS: dict[str, Limit] = {
     "obstacle_cells": Limit(1, 100_000, "", integer=True),
     "rasterize_cells": Limit(0, 50_000_000, "", integer=True),
     "inflation_reach_cells": Limit(0, 100, "", integer=True),
+    # Observers: the fusion and κₙ field cost grow with the cameras (linearly), the planning round with the robots
+    # (one plan each per cycle, so 8 robots is 8 plans in a 4 Hz cycle).
+    "stationary_cameras": Limit(1, 16, "", integer=True),
+    "robots": Limit(1, 8, "", integer=True),
+}
+
+#: TeamSpec fields (several robots): ``margin`` between two robots' configuration-space discs.
+TEAM_LIMITS: dict[str, Limit] = {
+    "margin": Limit(0.0, 2.0, "m"),
 }
 
 #: Rig ``[health]`` thresholds (``core.health.HealthLimits`` fields; each bounds both ``amber`` and ``red``). An age

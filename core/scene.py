@@ -14,10 +14,11 @@ from __future__ import annotations
 import enum
 import itertools
 import math
+from collections.abc import Callable
 from dataclasses import MISSING, dataclass, field, fields, replace
 from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 
@@ -32,6 +33,7 @@ from core.limits import (
     SCENE_SIZE_LIMITS,
     SIMULATION_LIMITS,
     SUBJECT_LIMITS,
+    TEAM_LIMITS,
     apply_settings,
 )
 from core.rflex_config import ATRV_MINI
@@ -40,6 +42,8 @@ from core.toml_fields import describe as _describe
 
 if TYPE_CHECKING:
     from core.scenario import ScenarioEvent
+
+_Spec = TypeVar("_Spec", "CameraSpec", "RobotSpec")
 
 #: Where ``load_scene("paper_room")`` looks for scenes given by name: the ``static_scenes`` package's folder, in a
 #: checkout or an installed wheel (a regular package on disk, so ``files`` gives a real path).
@@ -83,11 +87,13 @@ class Obstacle:
 
 @dataclass(frozen=True, slots=True)
 class CameraSpec:
-    """The stationary panoramic camera: position (m), yaw of its heading zero (rad), lens height (m)."""
+    """A stationary panoramic camera: position (m), yaw of its heading zero (rad), lens height (m), and its ``name``
+    (unique among a scene's observers; bearings carry it)."""
 
     position: tuple[float, float]
     yaw: float = 0.0
     height: float = 1.2
+    name: str = "stationary"
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,7 +104,7 @@ class RobotSpec:
     the planner's, below the base's own clamps.
 
     The configuration space inflates obstacles by the footprint's circumscribed radius plus ``inflation``, so the
-    robot may turn in place anywhere in free space.
+    robot may turn in place anywhere in free space. ``name`` is unique among a scene's observers.
     """
 
     start: tuple[float, float]
@@ -110,6 +116,7 @@ class RobotSpec:
     max_accel: float = ATRV_MINI.trans_acc_mps2
     max_turn_accel: float = 1.55
     camera_height: float = 1.0
+    name: str = "robot"
 
     @property
     def radius(self) -> float:
@@ -159,8 +166,25 @@ class SimulationSpec:
 
 
 @dataclass(frozen=True, slots=True)
+class TeamSpec:
+    """How several robots share a room: each keeps ``margin`` (m) between its configuration-space disc and every
+    other robot's (see :meth:`keep_apart`). Bounds in ``core.limits.TEAM_LIMITS``."""
+
+    margin: float = 0.3
+
+    def keep_apart(self, a: RobotSpec, b: RobotSpec) -> float:
+        """The least distance (m) between the centres of robots ``a`` and ``b``: their radii plus the margin."""
+        return a.radius + b.radius + self.margin
+
+
+@dataclass(frozen=True, slots=True)
 class Scene:
-    """A whole scenario. ``source`` is the file it came from (for messages), or None when built in code."""
+    """A whole scenario. ``source`` is the file it came from (for messages), or None when built in code.
+
+    ``camera`` and ``robot`` are the first stationary camera and the first robot, which single-observer code uses;
+    ``extra_cameras`` and ``extra_robots`` hold the rest (a scene's ``[[stationary_cameras]]`` and ``[[robots]]``
+    beyond the first), and ``cameras`` and ``robots`` all of them in file order.
+    """
 
     name: str
     grid: GridSpec
@@ -174,9 +198,22 @@ class Scene:
     cleared_cells: tuple[tuple[int, int], ...] = ()
     source: Path | None = None
     events: tuple[ScenarioEvent, ...] = ()  # scripted events, sorted by time (see core.scenario)
+    extra_cameras: tuple[CameraSpec, ...] = ()
+    extra_robots: tuple[RobotSpec, ...] = ()
+    team: TeamSpec = field(default_factory=TeamSpec)
     # The rasterised map, made on first use. A frozen scene never changes, so one per instance is always current;
     # ``replace`` makes a new instance, which starts without one. Not a constructor argument, not compared.
     _ids: np.ndarray | None = field(default=None, init=False, repr=False, compare=False)
+
+    @property
+    def cameras(self) -> tuple[CameraSpec, ...]:
+        """Every stationary camera, the first (``camera``) first."""
+        return (self.camera, *self.extra_cameras)
+
+    @property
+    def robots(self) -> tuple[RobotSpec, ...]:
+        """Every robot, the first (``robot``) first."""
+        return (self.robot, *self.extra_robots)
 
     def obstacle_ids(self) -> np.ndarray:
         """int16 (ny, nx), read-only: index + 1 of the last obstacle covering each cell, 0 where free.
@@ -312,8 +349,10 @@ def parse_scene(text: str, source: str | Path = "<scene>") -> Scene:
     description = top.string("description", "", max_length=MAX_DESCRIPTION_CHARS)
     grid, cleared = _parse_grid(top.table("grid"))
     obstacles = _parse_obstacles(top, grid)
-    camera = _parse_camera(top.table("stationary_camera"), grid)
-    robot = _parse_robot(top.table("robot"), grid)
+    cameras = _parse_observers(top, "stationary_camera", "stationary_cameras", "stationary",
+                               lambda t, name: _parse_camera(t, grid, name))
+    robots = _parse_observers(top, "robot", "robots", "robot", lambda t, name: _parse_robot(t, grid, name))
+    team = _parse_team(top.table("team", required=False))
     subject = _parse_subject(top.table("subject"), grid)
     planner = _parse_planner(top.table("planner", required=False))
     simulation = _parse_simulation(top.table("simulation", required=False))
@@ -327,8 +366,8 @@ def parse_scene(text: str, source: str | Path = "<scene>") -> Scene:
         name=name,
         grid=grid,
         obstacles=obstacles,
-        camera=camera,
-        robot=robot,
+        camera=cameras[0],
+        robot=robots[0],
         subject=subject,
         planner=planner,
         simulation=simulation,
@@ -336,7 +375,11 @@ def parse_scene(text: str, source: str | Path = "<scene>") -> Scene:
         cleared_cells=cleared,
         source=Path(source) if not isinstance(source, Path) else source,
         events=events,
+        extra_cameras=cameras[1:],
+        extra_robots=robots[1:],
+        team=team,
     )
+    _check_names(src, scene)
     _check_consistency(src, scene)
     return scene
 
@@ -398,18 +441,65 @@ def _array(top: Table, key: str) -> list[Any]:
     return value
 
 
-def _parse_camera(t: Table, grid: GridSpec) -> CameraSpec:
+def _parse_observers(
+    top: Table, single: str, array: str, default_name: str, parse: Callable[[Table, str], _Spec]
+) -> tuple[_Spec, ...]:
+    """The observers of one kind: the ``[single]`` table or the ``[[array]]`` of tables (exactly one of them).
+
+    Unnamed ones are called ``default_name``, ``default_name2``, ... in file order. The number of entries is bounded
+    by ``SCENE_SIZE_LIMITS[array]``.
+    """
+    if array not in top.data:
+        return (parse(top.table(single), default_name),)
+    if single in top.data:
+        top.fail(array, f"give either [{single}] or [[{array}]], not both")
+    raw = _array(top, array)
+    problem = SCENE_SIZE_LIMITS[array].problem(len(raw))
+    if problem is not None:
+        top.fail(array, f"the number of entries {problem}")
+    return tuple(
+        parse(_Table(top.source, f"{array}[{i}]", item), default_name if i == 0 else f"{default_name}{i + 1}")
+        for i, item in enumerate(raw)
+    )
+
+
+def _check_names(src: str, scene: Scene) -> None:
+    """Observer names are unique across cameras and robots: bearings and the console tell observers apart by them."""
+    cameras = _where(scene.extra_cameras, "stationary_camera", "stationary_cameras")
+    robots = _where(scene.extra_robots, "robot", "robots")
+    named = [
+        *zip(cameras, (c.name for c in scene.cameras), strict=True),
+        *zip(robots, (r.name for r in scene.robots), strict=True),
+    ]
+    seen: dict[str, str] = {}
+    for where, name in named:
+        if name in seen:
+            raise SceneError(f"{src}: {where}.name: {name!r} is already the name of {seen[name]}")
+        seen[name] = where
+
+
+def _parse_team(t: Table | None) -> TeamSpec:
+    """The ``[team]`` table (optional): how robots keep apart."""
+    if t is None:
+        return TeamSpec()
+    team = TeamSpec(margin=t.number("margin_m", TeamSpec().margin, limit=TEAM_LIMITS["margin"]))
+    t.finish()
+    return team
+
+
+def _parse_camera(t: Table, grid: GridSpec, name: str) -> CameraSpec:
     d = _defaults(CameraSpec)
     camera = CameraSpec(
         position=_point_in(t, "position_m", grid),
         yaw=t.number("yaw_rad", d["yaw"], limit=CAMERA_LIMITS["yaw"]),
         height=t.number("height_m", d["height"], limit=CAMERA_LIMITS["height"]),
+        name=t.string("name", name, max_length=MAX_NAME_CHARS),
     )
     t.finish()
     return camera
 
 
-def _parse_robot(r: Table, grid: GridSpec) -> RobotSpec:
+def _parse_robot(r: Table, grid: GridSpec, name: str) -> RobotSpec:
     d = _defaults(RobotSpec)
     length, width = r.numbers("footprint_m", 2, d["footprint"], limit=ROBOT_LIMITS["footprint"])
     robot = RobotSpec(
@@ -422,6 +512,7 @@ def _parse_robot(r: Table, grid: GridSpec) -> RobotSpec:
         max_accel=r.number("max_accel_mps2", d["max_accel"], limit=ROBOT_LIMITS["max_accel"]),
         max_turn_accel=r.number("max_turn_accel_radps2", d["max_turn_accel"], limit=ROBOT_LIMITS["max_turn_accel"]),
         camera_height=r.number("camera_height_m", d["camera_height"], limit=ROBOT_LIMITS["camera_height"]),
+        name=r.string("name", name, max_length=MAX_NAME_CHARS),
     )
     # The configuration space dilates the map by the robot's radius: bound the kernel before it is allocated.
     reach = inflation_reach(robot.radius, grid.resolution)
@@ -547,6 +638,11 @@ def _parse_simulation(t: Table | None) -> SimulationSpec:
     return spec
 
 
+def _where(extra: tuple[object, ...], single: str, array: str) -> list[str]:
+    """The field paths of a scene's observers of one kind, for messages: ``robot``, or ``robots[0]``, ...."""
+    return [single] if not extra else [f"{array}[{i}]" for i in range(len(extra) + 1)]
+
+
 def _check_consistency(src: str, scene: Scene) -> None:
     """Cross-field checks: nothing starts inside an obstacle and the subject's walk does not cross a wall."""
     grid = scene.grid
@@ -557,10 +653,21 @@ def _check_consistency(src: str, scene: Scene) -> None:
         cells = np.clip(grid.world_to_cells(points), 0, (grid.nx - 1, grid.ny - 1))
         return np.asarray(occupied[cells[:, 1], cells[:, 0]], dtype=bool)
 
-    if blocked(np.array([scene.camera.position]))[0]:
-        raise SceneError(f"{src}: stationary_camera.position_m: the camera is inside an obstacle")
-    if footprint_collides(occupied, grid, scene.robot.start, scene.robot.yaw, scene.robot.footprint):
-        raise SceneError(f"{src}: robot.start_m: the robot's footprint overlaps an obstacle at the start")
+    cameras = _where(scene.extra_cameras, "stationary_camera", "stationary_cameras")
+    for where, camera in zip(cameras, scene.cameras, strict=True):
+        if blocked(np.array([camera.position]))[0]:
+            raise SceneError(f"{src}: {where}.position_m: the camera is inside an obstacle")
+    robots = _where(scene.extra_robots, "robot", "robots")
+    for where, robot in zip(robots, scene.robots, strict=True):
+        if footprint_collides(occupied, grid, robot.start, robot.yaw, robot.footprint):
+            raise SceneError(f"{src}: {where}.start_m: the robot's footprint overlaps an obstacle at the start")
+    for (_, a), (j, b) in itertools.combinations(enumerate(scene.robots), 2):
+        gap, least = math.dist(a.start, b.start), scene.team.keep_apart(a, b)
+        if gap < least:
+            raise SceneError(
+                f"{src}: {robots[j]}.start_m: starts {gap:.2f} m from {a.name!r}, closer than their radii and "
+                f"team.margin_m ({least:.2f} m)"
+            )
     wps = np.asarray(scene.subject.waypoints, dtype=np.float64)
     inside = np.flatnonzero(blocked(wps))
     if inside.size:

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from core.errors import SceneError
-from core.scene import MAX_NAME_CHARS, Obstacle, PlannerSpec, Scene, rasterize
+from core.scene import MAX_NAME_CHARS, CameraSpec, Obstacle, PlannerSpec, RobotSpec, Scene, rasterize
 
 #: Longest save name, in UTF-8 bytes (with ".toml" and a temporary suffix it stays under the usual 255-byte limit)
 #: and in characters (the file's stem becomes the scene's name, which the loader caps).
@@ -75,13 +75,55 @@ def _obstacle(ob: Obstacle) -> list[str]:
     return lines
 
 
+def _camera(header: str, cam: CameraSpec) -> list[str]:
+    return [
+        header,
+        f"name = {_str(cam.name)}",
+        f"position_m = {_vec(cam.position)}",
+        f"yaw_rad = {_num(cam.yaw)}",
+        f"height_m = {_num(cam.height)}",
+        "",
+    ]
+
+
+def _robot(header: str, r: RobotSpec) -> list[str]:
+    return [
+        header,
+        f"name = {_str(r.name)}",
+        f"start_m = {_vec(r.start)}",
+        f"yaw_rad = {_num(r.yaw)}",
+        f"footprint_m = {_vec(r.footprint)}",
+        f"inflation_m = {_num(r.inflation)}",
+        f"max_speed_mps = {_num(r.max_speed)}",
+        f"max_turn_rate_radps = {_num(r.max_turn_rate)}",
+        f"max_accel_mps2 = {_num(r.max_accel)}",
+        f"max_turn_accel_radps2 = {_num(r.max_turn_accel)}",
+        f"camera_height_m = {_num(r.camera_height)}",
+        "",
+    ]
+
+
+def _observers(scene: Scene) -> list[str]:
+    """The cameras and robots: single tables for one of a kind, arrays of tables for more, and ``[team]``."""
+    out: list[str] = []
+    several = len(scene.cameras) > 1
+    for cam in scene.cameras:
+        out += _camera("[[stationary_cameras]]" if several else "[stationary_camera]", cam)
+    several = len(scene.robots) > 1
+    for robot in scene.robots:
+        out += _robot("[[robots]]" if several else "[robot]", robot)
+    if several:
+        out += ["[team]", f"margin_m = {_num(scene.team.margin)}", ""]
+    return out
+
+
 def scene_to_toml(
     scene: Scene, occupied: np.ndarray, settings: PlannerSpec | None = None, name: str | None = None
 ) -> str:
     """The scene with map ``occupied`` (bool (ny, nx)) and planner ``settings`` as scene-file TOML text."""
     added, cleared = edits(scene, occupied)
     p = settings or scene.planner
-    g, cam, r, s, sim = scene.grid, scene.camera, scene.robot, scene.subject, scene.simulation
+    g, s, sim = scene.grid, scene.subject, scene.simulation
     out = [
         "# Saved from the viewpoint console: the original obstacles, plus operator edits (an added `cells` obstacle",
         "# and `[grid] cleared_cells`).",
@@ -101,23 +143,8 @@ def scene_to_toml(
         obstacles.append(Obstacle(name="operator edits", cells=added, color=(40, 42, 48)))
     for ob in obstacles:
         out += _obstacle(ob)
+    out += _observers(scene)
     out += [
-        "[stationary_camera]",
-        f"position_m = {_vec(cam.position)}",
-        f"yaw_rad = {_num(cam.yaw)}",
-        f"height_m = {_num(cam.height)}",
-        "",
-        "[robot]",
-        f"start_m = {_vec(r.start)}",
-        f"yaw_rad = {_num(r.yaw)}",
-        f"footprint_m = {_vec(r.footprint)}",
-        f"inflation_m = {_num(r.inflation)}",
-        f"max_speed_mps = {_num(r.max_speed)}",
-        f"max_turn_rate_radps = {_num(r.max_turn_rate)}",
-        f"max_accel_mps2 = {_num(r.max_accel)}",
-        f"max_turn_accel_radps2 = {_num(r.max_turn_accel)}",
-        f"camera_height_m = {_num(r.camera_height)}",
-        "",
         "[subject]",
         "waypoints_m = [" + ", ".join(_vec(w) for w in s.waypoints) + "]",
         f"speed_mps = {_num(s.speed)}",
