@@ -75,32 +75,24 @@ def _obstacle(ob: Obstacle) -> list[str]:
     return lines
 
 
-def _camera(header: str, cam: CameraSpec) -> list[str]:
+def _camera_keys(cam: CameraSpec) -> list[tuple[str, str]]:
+    return [("name", _str(cam.name)), ("position_m", _vec(cam.position)), ("yaw_rad", _num(cam.yaw)),
+            ("height_m", _num(cam.height))]
+
+
+def _robot_keys(r: RobotSpec) -> list[tuple[str, str]]:
     return [
-        header,
-        f"name = {_str(cam.name)}",
-        f"position_m = {_vec(cam.position)}",
-        f"yaw_rad = {_num(cam.yaw)}",
-        f"height_m = {_num(cam.height)}",
-        "",
+        ("name", _str(r.name)), ("start_m", _vec(r.start)), ("yaw_rad", _num(r.yaw)),
+        ("footprint_m", _vec(r.footprint)), ("inflation_m", _num(r.inflation)),
+        ("max_speed_mps", _num(r.max_speed)), ("max_turn_rate_radps", _num(r.max_turn_rate)),
+        ("max_accel_mps2", _num(r.max_accel)), ("max_turn_accel_radps2", _num(r.max_turn_accel)),
+        ("camera_height_m", _num(r.camera_height)),
     ]
 
 
-def _robot(header: str, r: RobotSpec) -> list[str]:
-    return [
-        header,
-        f"name = {_str(r.name)}",
-        f"start_m = {_vec(r.start)}",
-        f"yaw_rad = {_num(r.yaw)}",
-        f"footprint_m = {_vec(r.footprint)}",
-        f"inflation_m = {_num(r.inflation)}",
-        f"max_speed_mps = {_num(r.max_speed)}",
-        f"max_turn_rate_radps = {_num(r.max_turn_rate)}",
-        f"max_accel_mps2 = {_num(r.max_accel)}",
-        f"max_turn_accel_radps2 = {_num(r.max_turn_accel)}",
-        f"camera_height_m = {_num(r.camera_height)}",
-        "",
-    ]
+def _table(header: str, keys: list[tuple[str, str]]) -> list[str]:
+    """A TOML table: the header line, ``key = value`` lines (values already TOML), a blank line."""
+    return [header, *(f"{key} = {value}" for key, value in keys), ""]
 
 
 def _observers(scene: Scene) -> list[str]:
@@ -108,12 +100,12 @@ def _observers(scene: Scene) -> list[str]:
     out: list[str] = []
     several = len(scene.cameras) > 1
     for cam in scene.cameras:
-        out += _camera("[[stationary_cameras]]" if several else "[stationary_camera]", cam)
+        out += _table("[[stationary_cameras]]" if several else "[stationary_camera]", _camera_keys(cam))
     several = len(scene.robots) > 1
     for robot in scene.robots:
-        out += _robot("[[robots]]" if several else "[robot]", robot)
+        out += _table("[[robots]]" if several else "[robot]", _robot_keys(robot))
     if several:
-        out += ["[team]", f"margin_m = {_num(scene.team.margin)}", ""]
+        out += _table("[team]", [("margin_m", _num(scene.team.margin))])
     return out
 
 
