@@ -155,3 +155,21 @@ def test_no_command_sequence_puts_a_velocity_beyond_the_limits_on_the_wire(line:
               round(ATRV_MINI.max_omega_rps * ATRV_MINI.ticks_per_rad) + 256)  # + the 0x1B nudge (§2.4.2)
     assert all(cmd.magnitude <= limits[cmd.axis] for cmd in motion)
     assert robot._watchdog.is_alive() and robot._reader.is_alive()
+
+
+def test_implausible_battery_readings_are_refused_whole_and_the_last_good_one_kept(line: Line,
+                                                                                 robot: RflexRobot) -> None:
+    assert wait_for(lambda: robot.status().battery_v is not None)
+    assert robot.status().battery_v == pytest.approx(25.2)  # the fixture's raw 2400 + 1.2 V offset
+    # Negative (signed raw), huge, and 0 ("no reading", R/V): none becomes a reading; the bad ones are counted and
+    # their brake byte is not believed either.
+    for raw in (-2400, 2**31 - 1, 20_000):
+        line.send(SystemStatus(raw, True).encode(4))
+    assert wait_for(lambda: robot.stats().battery_rejected == 3)
+    assert robot.status().battery_v == pytest.approx(25.2) and robot.status().brake_on is False
+    line.send(SystemStatus(0, True).encode(5))
+    assert wait_for(lambda: robot.status().brake_on is True)
+    assert robot.status().battery_v == pytest.approx(25.2)
+    line.send(SystemStatus(2210, False).encode(6))
+    assert wait_for(lambda: robot.status().battery_v == pytest.approx(23.3))
+    assert robot.status().brake_on is False and robot.stats().battery_rejected == 3
