@@ -34,6 +34,19 @@ the subject-to operator, "run s in d's null space", reduces to "do not undo s": 
 not raise phi_s is s's null-space choice, and among those the one nearest d's steepest descent keeps d's descent
 rate highest. Without it a converged subordinate was left by the first step of d (``0*-``), and nothing kept it.
 
+**Hysteresis between ``0*0*`` and ``0*-``.** The null-space choice is discontinuous where the subordinate's
+descent stops reaching into d's class: a cone edge that descends phi_s by a hair one cycle, none the next. Where
+e_s is nearly opposite e_d (a watershed of phi_d, or the subordinate pulling round the other side of an obstacle),
+e_d itself swings as the robot moves a few centimetres, and a tree that switched leaves on the sign alone flipped
+the commanded direction by up to 110 degrees from one cycle to the next: the base, which drives only along a
+descending heading, turned on the spot (``paper_late_60``: 50 s beside the crate). So ``0*0*`` is entered (from
+any other leaf) only when its direction descends phi_s at no less than ``NULL_SPACE_ENTRY`` (cos 45 degrees) of its
+steepest rate, i.e. lies within 45 degrees of e_s (with the 70 degree cone: e_d and e_s at most 115 degrees apart),
+and left only when it no longer descends phi_s at all (160 degrees apart). In the band between the two the previous
+leaf holds. Both branches keep d's descent guarantee (the cone), so the hysteresis changes which direction of d's
+class is taken, never whether d descends. (An entry at 20 degrees still let the robot of ``paper_late_60`` re-enter
+``0*0*`` every 2 s and stay blind for 16 s; at 45 it leaves the crate at once.)
+
 A single objective (visibility only, precision only) uses the leaves ``1``, ``0*``, ``0*-*`` (saddle) and ``-``.
 Outside the tree, ``no target`` means there is no estimate to plan for and ``hold`` that the operator holds the robot
 (not tracking, E-STOP or teleoperation); the robot does not move autonomously in either. ``fault`` means the
@@ -128,13 +141,15 @@ def decide(
     c: float,
     cone: float,
     previous_velocity: tuple[float, float] | None,
+    previous_leaf: Leaf | None = None,
 ) -> Decision:
     """Evaluate the decision tree at world ``point`` (m).
 
     ``dominant`` is phi_d; ``subordinate`` phi_s on its own constraints (used for the null-space choice while d runs);
     ``subordinate_within`` phi_s|d. Both are None for a single objective. ``c`` is the gain of Eq. 3 (m/s),
     ``cone`` the half-angle (rad) of the equivalence class used, ``previous_velocity`` the last world velocity
-    commanded (for saddle escape).
+    commanded (for saddle escape), ``previous_leaf`` the last cycle's leaf (for the hysteresis between ``0*0*`` and
+    ``0*-``, see the module docstring; None counts as any leaf other than ``0*0*``).
     """
     d = dominant.sample(grid, point)
     single = subordinate is None
@@ -172,10 +187,17 @@ def decide(
         return Decision(Leaf.DOMINANT_ONLY, (k * e_d[0], k * e_d[1]), e_d, d.phi, dominant.name)
     e_s = s.descent
     e = null_space_direction(e_d, e_s, cone) if e_s is not None else None
+    entering = previous_leaf is not Leaf.BOTH_RUNNING
+    if e is not None and e_s is not None and entering and e[0] * e_s[0] + e[1] * e_s[1] < NULL_SPACE_ENTRY:
+        e = None  # too weak a descent of phi_s to switch to: stay with d's steepest descent
     if e is None:
         return Decision(Leaf.DOMINANT_ONLY, (k * e_d[0], k * e_d[1]), e_d, d.phi, dominant.name)
     return Decision(Leaf.BOTH_RUNNING, (k * e[0], k * e[1]), e_d, d.phi, dominant.name)
 
+
+#: Entering ``0*0*`` needs its direction to descend phi_s at least this fraction of phi_s's steepest rate (within 45
+#: degrees of it); staying in it needs more than 0 (see the module docstring).
+NULL_SPACE_ENTRY = math.cos(math.radians(45.0))
 
 #: The directions tried by ``_keep_converged``: this far apart (rad), from the dominant's steepest descent outwards.
 _KEEP_STEP = math.radians(5.0)

@@ -37,11 +37,13 @@ class Controller:
         self.cone = cone
         self.previous = Command.stop(0.0)
         self._previous_velocity: tuple[float, float] | None = None
+        self._previous_leaf: Leaf | None = None
 
     def reset(self, now: float) -> None:
         """Forget motion history (after an E-STOP or a stop): the next command starts from rest."""
         self.previous = Command.stop(now)
         self._previous_velocity = None
+        self._previous_leaf = None
 
     def step(self, plan: Plan | None, pose: Pose2D, c: float, now: float, dt: float) -> ControlOutput:
         """Decide and command for the robot at ``pose``. ``c`` is Eq. 3's gain (m/s), ``dt`` the control period (s).
@@ -63,6 +65,7 @@ class Controller:
             return self._fault(f"command: {problem}", now)
         if decision.leaf.moving:
             self._previous_velocity = decision.velocity
+        self._previous_leaf = decision.leaf
         self.previous = command
         return ControlOutput(command, decision)
 
@@ -78,6 +81,7 @@ class Controller:
             c,
             self.cone,
             self._previous_velocity,
+            self._previous_leaf,
         )
 
     def _fault(self, reason: str, now: float) -> ControlOutput:

@@ -6,8 +6,10 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from core.compose import DEFAULT_CONE, Leaf, SolvedObjective, decide
+from core.compose import DEFAULT_CONE, NULL_SPACE_ENTRY, Leaf, SolvedObjective, decide
 from core.grid import FREE, GOAL, GridSpec
 
 G = GridSpec(shape=(10, 10), resolution=1.0)
@@ -33,8 +35,15 @@ ZERO = np.zeros(G.shape)
 HERE = [(4, 4), (5, 4), (4, 5), (5, 5), (3, 3), (3, 4), (4, 3), (5, 3), (3, 5)]
 
 
-def run(dominant, subordinate=None, within=None, previous=None):
-    return decide(G, P, dominant, subordinate, within, c=0.6, cone=DEFAULT_CONE, previous_velocity=previous)
+def run(dominant, subordinate=None, within=None, previous=None, previous_leaf=None):
+    return decide(G, P, dominant, subordinate, within, c=0.6, cone=DEFAULT_CONE, previous_velocity=previous,
+                  previous_leaf=previous_leaf)
+
+
+def toward(degrees: float) -> SolvedObjective:
+    """A subordinate whose phi descends at ``degrees`` from east."""
+    a = math.radians(degrees)
+    return objective(ramp(math.cos(a), math.sin(a)))
 
 
 def direction(d) -> tuple[float, float]:
@@ -126,6 +135,45 @@ def test_dominant_running_keeps_a_converged_subordinate_converged():
     assert math.hypot(*d.velocity) == pytest.approx(0.6 * math.sqrt(1 - ramp(1, 1)[4, 4]))
     # s converged on a single cell: every step of d's class leaves it, so d runs alone.
     assert run(dominant, objective(NORTH, [(4, 4)]), objective(NORTH, [(4, 4)])).leaf is Leaf.DOMINANT_ONLY
+
+
+def test_a_chattering_subordinate_holds_the_leaf():
+    # The subordinate's descent swings between 150 and 165 degrees from the dominant's (a watershed of phi_d, as
+    # beside the crate in paper_late_60). Without the hysteresis the leaf alternated 0*0* / 0*- every cycle, and the
+    # commanded direction flipped by 70 degrees; with it, the tree leaves 0*0* once and holds 0*-.
+    for start in (Leaf.BOTH_RUNNING, Leaf.DOMINANT_ONLY, None):
+        leaf, leaves = start, []
+        for degrees in [150.0, 165.0] * 5:
+            leaf = run(objective(EAST), toward(degrees), objective(NORTH), previous_leaf=leaf).leaf
+            leaves.append(leaf)
+        assert set(leaves[1:]) == {Leaf.DOMINANT_ONLY}, (start, leaves)
+    # Between the thresholds the previous leaf holds; outside them the tree decides as without memory.
+    assert run(objective(EAST), toward(140.0), objective(NORTH), previous_leaf=Leaf.BOTH_RUNNING).leaf \
+        is Leaf.BOTH_RUNNING
+    assert run(objective(EAST), toward(140.0), objective(NORTH), previous_leaf=Leaf.DOMINANT_ONLY).leaf \
+        is Leaf.DOMINANT_ONLY
+    assert run(objective(EAST), toward(100.0), objective(NORTH), previous_leaf=Leaf.DOMINANT_ONLY).leaf \
+        is Leaf.BOTH_RUNNING
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-180.0, 180.0), min_size=2, max_size=12))
+def test_the_hysteresis_switches_only_past_its_thresholds(angles):
+    leaf = None
+    for degrees in angles:
+        d = run(objective(EAST), toward(degrees), objective(NORTH), previous_leaf=leaf)
+        assert d.leaf in (Leaf.BOTH_RUNNING, Leaf.DOMINANT_ONLY)
+        e = direction(d)
+        assert e[0] >= math.cos(DEFAULT_CONE) - 1e-9  # always in the dominant's class
+        a = math.radians(degrees)
+        descends_s = e[0] * math.cos(a) + e[1] * math.sin(a)
+        if d.leaf is Leaf.BOTH_RUNNING:
+            assert descends_s > 0.0
+            if leaf is not Leaf.BOTH_RUNNING:
+                assert descends_s >= NULL_SPACE_ENTRY - 1e-9  # entered only on a strong enough descent of phi_s
+        elif leaf is Leaf.BOTH_RUNNING:
+            assert abs(degrees) >= 90.0 + math.degrees(DEFAULT_CONE) - 1e-6  # left only when no descent remains
+        leaf = d.leaf
 
 
 def test_every_leaf_has_a_test():
