@@ -13,8 +13,10 @@ import logging
 import re
 import sys
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from importlib import metadata
-from typing import NoReturn
+from pathlib import Path
+from typing import TYPE_CHECKING, NoReturn
 from urllib.parse import urlsplit
 
 from app.log import configure as configure_logging
@@ -24,6 +26,9 @@ from core.errors import ViewpointError
 from core.limits import CLI_LIMITS, Limit
 from core.scene import DEFAULT_SCENE, Ordering, load_scene
 from core.toml_fields import one_line
+
+if TYPE_CHECKING:
+    from app.recording.run import RecordSpec
 
 #: The distribution whose version ``--version`` prints (pyproject's ``[project] name``).
 DISTRIBUTION = "viewpoint-control"
@@ -127,10 +132,23 @@ def _origin(text: str) -> str:
     return text
 
 
+def _record_spec(args: argparse.Namespace) -> RecordSpec:
+    """What ``--no-record``, ``--record PATH`` and the ``--record-*`` flags ask for."""
+    from app.recording.run import RecordSpec
+
+    return RecordSpec(enabled=not args.no_record, path=args.record, max_mb=args.record_max_mb,
+                      camera_hz=args.record_camera_hz, grid_hz=args.record_grid_hz)
+
+
 def _cmd_headless(args: argparse.Namespace) -> int:
     from app.headless import run_headless
+    from app.recording.run import run_directory
 
     scene = load_scene(args.scene)
+    record = _record_spec(args)
+    if record.enabled:  # the directory is made here so that it can be named before the run starts
+        record = replace(record, path=run_directory(record, scene.name))
+        print(f"viewpoint: recording to {record.path}", file=sys.stderr, flush=True)
     summary = run_headless(
         scene,
         duration=args.duration,
@@ -140,6 +158,7 @@ def _cmd_headless(args: argparse.Namespace) -> int:
         observations=args.observations,
         robot=args.robot,
         start_tracking_at=args.start_tracking_at,
+        record=record,
     )
     if args.json:
         print(json.dumps(summary))
@@ -217,6 +236,19 @@ def _add_observations(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_record(parser: argparse.ArgumentParser) -> None:
+    """The recording flags (``app.recording``), the same for headless and the console."""
+    parser.add_argument("--no-record", action="store_true",
+                        help="record nothing (by default every run records to runs/<UTC time>-<scene>/)")
+    parser.add_argument("--record", type=Path, default=None, metavar="PATH",
+                        help="record to the run directory PATH instead (created; must not hold a recording)")
+    for key, default, what in (("record_max_mb", 1024.0, "stop recording once run.mcap would pass this size"),
+                               ("record_camera_hz", 1.0, "camera views recorded per second, 0 for none"),
+                               ("record_grid_hz", 1.0, "plan grids (potentials, kappa) recorded per second")):
+        parser.add_argument(f"--{key.replace('_', '-')}", type=_bounded(CLI_LIMITS[key]), default=default,
+                            metavar="N", help=f"{what}, {CLI_LIMITS[key].describe()} (default: %(default)s)")
+
+
 def _add_robot(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--robot", choices=ROBOT_KINDS, default="sim",
@@ -253,6 +285,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_robot(h)
     h.add_argument("--start-tracking-at", type=_bounded(CLI_LIMITS["duration"]), default=0.0, metavar="S",
                    help="start with tracking off and turn it on at S simulated seconds (default: tracking from 0)")
+    _add_record(h)
     h.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     h.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     h.set_defaults(func=_cmd_headless)

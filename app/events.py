@@ -1,13 +1,15 @@
 """The event log: every operator action, mode change, E-STOP, settings change, refused input, link loss and fault.
 
-One JSON object per line, appended to ``runs/<session>/events.jsonl`` and flushed per line, so a crash or a
+One JSON object per line, appended to ``runs/<run>/events.jsonl`` (the run directory the recording shares, see
+``app.recording.run``) and flushed per line, so a crash or a
 ``kill -9`` loses at most the line being written. Each entry has ``t`` (UTC ISO 8601 with microseconds), ``mono``
 (s on the monotonic clock since the log was opened, for ordering and intervals), ``kind`` (one of ``EventKind``) and
 the entry's own fields. The last ``RECENT`` entries are kept in memory for the console's event panel.
 
 Writers are any thread (viser's event loop, the control stage, the console's updater); a lock keeps lines whole. A
 log that cannot write (disk full, directory removed) keeps its in-memory entries, reports the failure once on the
-``viewpoint`` logger and records it as an entry, so the console still shows what happened.
+``viewpoint`` logger and records it as an entry, so the console still shows what happened. Listeners
+(``subscribe``) see every entry after it is written: the recorder copies them to its ``/events`` topic.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import math
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
@@ -68,6 +71,7 @@ class EventLog:
         self._mono0 = time.monotonic()
         self._file: IO[str] | None = None
         self._failed = False
+        self._listeners: list[Callable[[dict[str, Any]], None]] = []
         if path is not None:
             try:
                 path.parent.mkdir(parents=True, exist_ok=True)
@@ -93,7 +97,21 @@ class EventLog:
                     self._file.flush()
                 except (OSError, ValueError) as exc:
                     self._fail(exc)
+            listeners = tuple(self._listeners)
+        for listener in listeners:  # outside the lock: a listener may itself record
+            listener(entry)
         return entry
+
+    def subscribe(self, listener: Callable[[dict[str, Any]], None]) -> None:
+        """Call ``listener(entry)`` after every entry from now on, on the thread that recorded it (the recorder
+        uses it); it must not block."""
+        with self._lock:
+            self._listeners.append(listener)
+
+    def unsubscribe(self, listener: Callable[[dict[str, Any]], None]) -> None:
+        with self._lock:
+            if listener in self._listeners:
+                self._listeners.remove(listener)
 
     def recent(self, count: int = RECENT) -> list[dict[str, Any]]:
         """The last ``count`` entries, oldest first."""

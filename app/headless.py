@@ -7,9 +7,20 @@ import time
 from collections.abc import Callable
 from typing import TextIO
 
+from app.events import EventKind, EventLog
 from app.metrics import RunMetrics
 from app.observations import Observations
 from app.pipeline import Pipeline
+from app.recording.recorder import Recorder
+from app.recording.run import (
+    EVENTS_NAME,
+    NO_RECORD,
+    RecordSpec,
+    run_directory,
+    say_stopped,
+    start_recorder,
+    write_metrics,
+)
 from app.robots import RobotKind, pacer
 from app.scenario import ScenarioPlayer
 from app.setup import CameraWrap, Setup, SetupOptions, build_setup
@@ -60,6 +71,7 @@ def run_headless(
     robot: RobotKind | str = RobotKind.SIM,
     cameras: CameraWrap | None = None,
     start_tracking_at: float = 0.0,
+    record: RecordSpec = NO_RECORD,
 ) -> dict:
     """Run ``scene`` for ``duration`` simulated seconds and return the summary metrics (see ``RunMetrics.summary``).
 
@@ -77,17 +89,45 @@ def run_headless(
     bearings, and for vision the fraction of cycles LOST and the acquisitions. ``cameras``, if given, wraps each
     rendered camera (called with its name and the camera) before the vision stage sees it: tests use it to feed bad
     frames or make a camera vanish.
+
+    ``record`` (default: none) records the run to its run directory (``app.recording.run``): ``run.mcap`` written
+    inline after every control cycle (deterministic), ``events.jsonl``, ``scene.toml`` and, at the end,
+    ``metrics.json`` with the summary returned. If recording stops early (size cap, disk error) one line says so on
+    stderr and the run goes on.
     """
     _check_arguments(duration, seed, start_tracking_at)
     options = SetupOptions.parse(robot, observations, seed=seed, cameras=cameras)
     if ordering is not None:
         scene = scene.with_planner(ordering=ordering)
+    directory = run_directory(record, scene.name) if record.enabled else None
     warmup()
     setup = build_setup(scene, options)
+    events = EventLog(directory / EVENTS_NAME if directory is not None else None)
+    recorder = None
+
+    def stopped(reason: str) -> None:
+        say_stopped(reason)
+        events.record(EventKind.FAULT, f"recording stopped: {reason}")
+
     try:
-        return _loop(setup, pacer(options.robot), duration, progress, on_cycle, start_tracking_at)
+        if directory is not None:
+            info = {"duration_s": repr(duration), "start_tracking_at_s": repr(start_tracking_at)}
+            recorder = start_recorder(directory, setup, record, stopped, info)
+            events.subscribe(recorder.event)
+        events.record(EventKind.SESSION, f"headless run of {scene.name} started ({duration:g} s, seed {seed})",
+                      scene=scene.name, seed=seed, duration_s=duration)
+        summary = _loop(setup, pacer(options.robot), duration, progress, on_cycle, start_tracking_at, events,
+                        recorder)
     finally:
-        setup.close()
+        try:
+            if recorder is not None:
+                recorder.close()
+        finally:
+            events.close()
+            setup.close()
+    if directory is not None:
+        write_metrics(directory, summary)
+    return summary
 
 
 def _at(event: ScenarioEvent) -> float:
@@ -113,6 +153,8 @@ def _loop(
     progress: bool,
     on_cycle: Callable[[Pipeline, SimWorld], None] | None,
     start_tracking_at: float,
+    event_log: EventLog,
+    recorder: Recorder | None,
 ) -> dict:
     """The body of :func:`run_headless` once the set-up exists (the caller closes it)."""
     scene, world, vision, bearings = setup.scene, setup.world, setup.vision, setup.bearings
@@ -124,7 +166,7 @@ def _loop(
     # A run whose first tracking event starts tracking is idle until then.
     starts_idle = bool(switches) and switches[0] is Action.START_TRACKING
     pipeline = Pipeline(scene, setup.robot, bearings, truth=setup.truth, on_map_changed=setup.map_changed,
-                        tracking=not starts_idle)
+                        tracking=not starts_idle, events=event_log)
     player = ScenarioPlayer(scene, events)
     metrics = RunMetrics(scene)
     physics_dt = 1.0 / scene.simulation.physics_rate_hz
@@ -139,6 +181,8 @@ def _loop(
         now = k * physics_dt
         pace(now)
         if now + eps >= next_control:
+            if recorder is not None:
+                recorder.now = now  # events of this cycle carry its time
             player.play(pipeline, now)
             t0 = time.perf_counter()
             estimate = pipeline.sense(now)
@@ -159,6 +203,8 @@ def _loop(
                 next_plan += plan_dt
             output = pipeline.control(now, control_dt)
             cycle_ms = (time.perf_counter() - t0) * 1e3
+            if recorder is not None and pipeline.snapshot is not None:
+                recorder.cycle(pipeline.snapshot, bearings.last)
             robot_xy = (world.pose.x, world.pose.y)
             metrics.control(now, world.occupied, robot_xy, world.subject_position(), estimate, pipeline.tracking,
                             output.decision.leaf.value, cycle_ms)

@@ -192,6 +192,11 @@ CLI_LIMITS: dict[str, Limit] = {
     # 0 asks the operating system for any free port.
     "port": Limit(0, 65535, "", integer=True),
     "timeout": Limit(0.001, 600.0, "s"),
+    # Recording (``--record-max-mb``, ``--record-camera-hz``, ``--record-grid-hz``): a run's run.mcap may not pass
+    # the cap; camera views as JPEG at most this often (0: none); plan grids at most this often.
+    "record_max_mb": Limit(1.0, 1_000_000.0, "MB"),
+    "record_camera_hz": Limit(0.0, 10.0, "Hz"),
+    "record_grid_hz": Limit(0.1, 10.0, "Hz"),
 }
 
 

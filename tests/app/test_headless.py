@@ -74,7 +74,7 @@ def test_same_seed_same_run_and_seed_matters(runs):
 def test_cli_prints_one_json_object():
     res = subprocess.run(
         [sys.executable, "-m", "app.cli", "headless", "--scene", "paper_room", "--duration", "20", "--seed", "3",
-         "--observations", "ideal", "--json"],
+         "--observations", "ideal", "--json", "--no-record"],
         capture_output=True, text=True, timeout=300,
     )
     assert res.returncode == 0, res.stderr
