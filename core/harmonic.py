@@ -49,25 +49,42 @@ Figures below: 2-core machine shared with other jobs, office ("rooms") maps of `
   ``[1, 2]`` (see ``harmonic_mg._accelerate`` for why the clip). On the 1024**2 office map this cut the cycles
   from 40 to 24 (256**2: 22 to 20). The same step across pairs of fine cycles saved 1-2 cycles and was dropped;
   Anderson acceleration of the outer iteration (depth 1-5) saved at most 4 of 21 cycles on a warm start.
-* *Over-correction.* A block-constant correction under-corrects smooth errors; raising the fine-level factor to the
-  power 1.8 (``y ** 1.8``) cut the cycles on the 256**2 office map from 46 to 22 (power 2 needs 29 there, 1.8 at
-  every level diverges). Factors beyond ``[1/2, 2]`` are not raised further (a cold start's first factors are
-  1e5 and more; over-correcting them pushed a one-cell corridor below the 1e-300 floor, where a multiplicative
-  correction cannot lift it again), and within 1 % of 1 a second-order expansion replaces ``pow`` (the correction
-  pass went from 4.8 to 1.4 ms at 1024**2). A linear over-correction ``1 + 1.8 (y - 1)`` was as cheap but needed
-  53 cycles instead of 21 on a warm start after a 3-cell goal move.
+* *Over-correction.* A block-constant correction under-corrects smooth errors; raising the fine-level factor to a
+  power (``y ** 1.6``) cuts the cycles. Before the local sweeps (below) 1.8 was best: on the 256**2 office map it
+  cut the cycles from 46 to 22 (power 2 needed 29 there, 1.8 at every level diverges). With the local sweeps 1.6
+  is best: cold / warm after a goal move / warm after an added obstacle took 15 / 12 / 11 cycles on the 256**2
+  office map and 16 / 11 / 13 on the open one, against 17 / 13 / 12 and 18 / 12 / 13 at 1.8, 16 / 12 / 11 and
+  16 / 11 / 13 at 1.7, 16 / 12 / 11 and 16 / 12 / 14 at 1.5, 21 / 16 / 15 and 23 / 14 / 17 at 2 (1024**2 office:
+  22 / 18 / 12 at 1.6 against 24 / 19 / 12 at 1.8). Factors beyond ``[1/2, 2]`` are not raised further (a cold
+  start's first factors are 1e5 and more; over-correcting them pushed a one-cell corridor below the 1e-300 floor,
+  where a multiplicative correction cannot lift it again), and within 1 % of 1 a second-order expansion replaces
+  ``pow`` (the correction pass went from 4.8 to 1.4 ms at 1024**2). A linear over-correction ``1 + 1.8 (y - 1)``
+  was as cheap but needed 53 cycles instead of 21 on a warm start after a 3-cell goal move.
+* *Local sweeps.* Every cycle but a cold first one begins with 8 Gauss-Seidel sweeps over the active cells within
+  8 cells (Chebyshev) of a goal or of a cell whose label changed since the seed (found from the seed alone, see
+  ``_mark_sources``), unless those are more than 1/16 of the active cells; then only those near a changed cell,
+  or, if those are too many as well, none. Measured on the 256**2 office map after a one-cell goal move, once the
+  first cycles have removed the large errors the slowest error sits beside the goal: the far field follows the
+  goal room's values, so it decays only as fast as they converge. Local sweeps there cut the cycles from 25 to 17
+  cold and from 21 to 12 warm (open map 27 to 18 and 24 to 11; after an added obstacle 20 to 17 and 14 to 11) for
+  2 % of a cycle's work (256 cells x 8 sweeps, against 2 x 65 536 for the fine sweeps and as much again on the
+  coarse levels). Radius 4 or 16 and 4 or 16 sweeps did no better, or worse at fewer sweeps. Sweeps near every
+  door's corners (re-entrant corners, the textbook place for local relaxation) saved nothing more, nor did more
+  coarse work (three level-1 solves per cycle: 26 cycles instead of 25), nor a second fine sweep before or after
+  the correction (at most 1 cycle): what remains is the two-grid rate of block-constant aggregation.
 * *Start.* A cold start is ``v = 1`` on every goal-connected cell (the maximum principle's upper bound): positive,
-  which the multiplicative correction needs; the first cycle skips its pre-smoothing sweep, so its coarse levels
-  act before any fine work is done. A full-multigrid start (coarse solves with geometric weights first, then up the
-  levels) was measured and saved nothing: geometric coarse problems leak through walls and left ~50 decades of
-  error on the 1024**2 office map, no better than one plain cycle. Bilinear instead of block-constant correction
-  was slower (26-33 cycles instead of 22, at 3x the cost per correction).
-* *Stopping test.* A cycle's relative change is bounded by the sum of its pre-smoothing change, its largest
-  correction ``|factor - 1|`` and its post-smoothing change, each a per-cell maximum computed inside the kernels
-  (no copy of the iterate, no separate convergence pass). The solve stops once that bound is ``<= tol``. The cycle
-  contracts the error by ~0.4 per cycle, and the bound runs ~10x above the true error: at ``tol = 1e-8`` the error
-  against a direct solve is below 2e-9 decades on every benchmark and test map (20 cycles at 256**2, 24 at
-  1024**2; ~90 on the one-cell snake corridor of the tests, where every 2x2 block straddles a wall).
+  which the multiplicative correction needs; the first cycle skips its pre-smoothing and local sweeps, so its
+  coarse levels act before any fine work is done. A full-multigrid start (coarse solves with geometric weights
+  first, then up the levels) was measured and saved nothing: geometric coarse problems leak through walls and left
+  ~50 decades of error on the 1024**2 office map, no better than one plain cycle. Bilinear instead of
+  block-constant correction was slower (26-33 cycles instead of 22, at 3x the cost per correction).
+* *Stopping test.* A cycle's relative change is bounded by the sum of its local sweeps' change (exact, per cell,
+  over all of them), its pre-smoothing change, its largest correction ``|factor - 1|`` and its post-smoothing
+  change, each a per-cell maximum computed inside the kernels (no copy of the iterate, no separate convergence
+  pass). The solve stops once that bound is ``<= tol``. The cycle contracts the error by ~0.2-0.4 per cycle, and
+  the bound runs ~10x above the true error: at ``tol = 1e-8`` the error against a direct solve is below 2e-9
+  decades on every benchmark and test map (15 cycles at 256**2, 22 at 1024**2; ~90 on the one-cell snake corridor
+  of the tests, where every 2x2 block straddles a wall).
 * *Threads.* Kernels are serial ``njit(nogil=True)``. A ``prange``-over-rows red-black sweep took 1.55 ms at best
   against 2.7 ms serial at 1024**2, but 17 ms at the median on the shared 2-core machine, and cannot be fused.
 
@@ -106,17 +123,25 @@ Warm starts
 cells that are free and goal-connected *now*, clipped to ``[0, 1]``; cells that are now obstacles, goals or cut off
 from every goal are reset to their exact values (0, 1, 0). For the multigrid, seeded cells below 1e-300 (former
 obstacles, newly connected regions) start at 1 like a cold start: a multiplicative correction cannot lift them. The
-stopping test is the same relative per-cell test as for a cold start, so a stale or even wildly wrong seed can
-only cost iterations, never change the answer beyond ``tol``. A seed with NaN or inf on a free cell is rejected:
+stopping test is the same relative per-cell test as for a cold start, so a stale or even wildly wrong seed (zeros,
+values above 1, negative, huge or subnormal: a property test draws any finite array) can only cost iterations,
+never change the answer beyond ``tol``; a seed that disagrees with the labels nearly everywhere gets no local
+sweeps (too many changed cells), which costs a few cycles at most. A seed with NaN or inf on a free cell is rejected:
 it would mean the caller's state is corrupt, and silently discarding it would hide that.
 
-What a warm start saves is bounded by how far the answer moved. A one-cell goal move changes ``v`` everywhere by a
-finite factor (0.15 decades at most on the 256**2 office map), and the error of a cold start falls to that size
-within its first few cycles; the rest of either solve is the same ~0.4-per-cycle contraction down to ``tol``. So a
-warm multigrid solve after a goal move takes ~21 cycles against ~20-25 cold (0.85-0.9x the time), and after an
-added 3x3 obstacle 13-14 against 19-24 (0.5-0.75x). A local solve around the change before the global cycles was
-measured and saved nothing: the remaining far-field error still needed ~18 global cycles. Re-solving unchanged
-labels from their own field takes 1-2 cycles.
+What a warm start saves is bounded by how far the answer moved, and a one-cell goal move moves it everywhere.
+Measured on the 256**2 office map with direct solves, ``w = v_new / v_old`` changes by 0.15 decades at most, and
+``log10 w`` still changes by ~1e-4 from one cell to the next in every room of the map, the farthest included: the
+goal's move shifts the balance between the paths through the doors, so it is not one constant factor that a coarse
+level could apply, and every cell needs ~8 decades of relative correction. A cold start gets to that size of error
+in its first ~4 cycles (its multiplicative corrections remove decades per cycle); from there both solves contract
+by the same ~0.2-0.4 per cycle down to ``tol``. So a warm solve saves those ~4 cycles and no more: 12 against 15
+cycles after a goal move on the 256**2 office map (18 against 22 at 1024**2), 11 against 15 after an added 3x3
+obstacle (12 against 22 at 1024**2, where the rooms between the goal and the obstacle keep their values to 1e-14
+and only the far side moves). A time of 0.3x a cold solve would need a contraction of ~0.01 per cycle. The local
+sweeps around the changed cells are what a warm start gains beyond the seed itself (21 to 12 cycles); a local solve
+around the change before the global cycles was measured earlier and saved nothing beyond them. Re-solving
+unchanged labels from their own field takes 1-2 cycles.
 """
 
 from __future__ import annotations
@@ -156,6 +181,8 @@ class HarmonicField:
     ``omega``: the relaxation factor of the fine sweeps (1.0 for the multigrid's Gauss-Seidel smoother).
     ``max_update``: the largest relative change ``|dv| / v`` in the last sweep (SOR) or cycle (multigrid, a bound).
     ``seconds``: wall time of the solve, including the omega estimate. ``warm``: whether ``init`` seeded it.
+    ``local_cells``: cells of the multigrid's local sweeps (near goals and changed cells; 0 for SOR), which are
+    not counted in ``sweeps``.
     """
 
     phi: np.ndarray
@@ -168,6 +195,7 @@ class HarmonicField:
     max_update: float
     seconds: float
     warm: bool
+    local_cells: int = 0
 
 
 @numba.njit(cache=True, nogil=True)
@@ -211,6 +239,54 @@ def _setup(labels: np.ndarray, v: np.ndarray, active: np.ndarray) -> int:
             if labels[iy, ix] == FREE and active[iy + 1, ix + 1] == 0:
                 v[iy + 1, ix + 1] = 0.0
     return n_active
+
+
+# Source marks for the multigrid's local sweeps (harmonic_mg.hot_cells): near a goal, near a changed cell.
+_NEAR_GOAL = 1
+_CHANGED = 2
+
+
+@numba.njit(cache=True, nogil=True)
+def _mark_sources(labels: np.ndarray, seed: np.ndarray, active: np.ndarray, seeded: bool, source: np.ndarray) -> None:
+    """Mark, in the padded uint8 ``source``, the goal cells (``_NEAR_GOAL``) and, if ``seeded``, the cells whose seed
+    ``(ny, nx)`` (clipped to [0, 1]) disagrees with their label now (``_CHANGED``): a goal not at 1, an obstacle not
+    at 0, or a goal-connected free cell at 1 (a former goal) or below ``TINY`` (a former wall or cut-off cell).
+
+    A converged field of the same labels marks nothing but the goals, so the marks are the cells where labels
+    changed, found from the seed alone (a field does not carry its labels).
+    """
+    ny, nx = labels.shape
+    for iy in range(ny):
+        for ix in range(nx):
+            lab = labels[iy, ix]
+            mark = _NEAR_GOAL if lab == GOAL else 0
+            if seeded:
+                s = seed[iy, ix]
+                if lab == GOAL:
+                    changed = s != 1.0
+                elif lab == OBSTACLE:
+                    changed = s != 0.0
+                else:
+                    changed = active[iy + 1, ix + 1] == 1 and (s >= 1.0 or s < harmonic_mg.TINY)
+                if changed:
+                    mark = _CHANGED
+            source[iy + 1, ix + 1] = mark
+
+
+def _local_cells(
+    labels: np.ndarray, seed: np.ndarray | None, active: np.ndarray, n_active: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The cells of the multigrid's local sweeps: active cells near a goal or a changed cell; near a changed cell
+    only, if those are too many; none, if those are too many too (``LOCAL_SHARE``)."""
+    source = np.zeros(active.shape, dtype=np.uint8)
+    _mark_sources(labels, labels if seed is None else seed, active, seed is not None, source)
+    cap = n_active // harmonic_mg.LOCAL_SHARE
+    for level in (_NEAR_GOAL, _CHANGED):
+        rows, cols = harmonic_mg.hot_cells(active, source, level, harmonic_mg.LOCAL_RADIUS)
+        if rows.size <= cap:
+            return rows, cols
+    empty = np.zeros(0, dtype=np.int64)
+    return empty, empty
 
 
 def _default_max_sweeps(shape: tuple[int, int]) -> int:
@@ -297,13 +373,15 @@ def solve(
 
     storage = harmonic_mg.padded_shape(ny, nx)
     v = np.zeros(storage)
-    seeded = init is not None
-    if seeded:
-        v[1 : ny + 1, 1 : nx + 1] = _seed(init, labels)
+    seed = None if init is None else _seed(init, labels)
+    seeded = seed is not None
+    if seed is not None:
+        v[1 : ny + 1, 1 : nx + 1] = seed
     active = np.zeros(storage, dtype=np.uint8)
     n_active = _setup(labels, v, active)
 
     cycles = 0
+    local_cells = 0
     if method == "multigrid":
         budget = _default_max_cycles(labels.shape) if max_cycles is None else _check_count("max_cycles", max_cycles)
         inner = v[1 : ny + 1, 1 : nx + 1]
@@ -312,7 +390,11 @@ def solve(
         if n_active == 0:
             cycles, sweeps, converged, max_update = 0, 0, True, 0.0
         else:
-            cycles, sweeps, converged, max_update = harmonic_mg.solve(v, active, float(tol), budget, not seeded)
+            rows, cols = _local_cells(labels, seed, active, n_active)
+            local_cells = int(rows.size)
+            cycles, sweeps, converged, max_update = harmonic_mg.solve(
+                v, active, float(tol), budget, not seeded, rows, cols
+            )
     else:
         budget = _default_max_sweeps(labels.shape) if max_sweeps is None else _check_count("max_sweeps", max_sweeps)
         if omega is None:
@@ -337,6 +419,7 @@ def solve(
         max_update=float(max_update),
         seconds=time.perf_counter() - t0,
         warm=seeded,
+        local_cells=local_cells,
     )
 
 

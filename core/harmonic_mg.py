@@ -28,12 +28,18 @@ CORRECTED_FLOOR = 1e-280
 INV, LEAK, WU, WD, WL, WR, G = range(7)
 
 # The fine-level correction is raised to this power (see core.harmonic: block corrections under-correct).
-FINE_POWER = 1.8
+FINE_POWER = 1.6
 # Cycles of the next coarser level per cycle of a level: 2 is a W-cycle (and what the K-cycle step combines).
 GAMMA = 2
 # The coarsest level (at most 2x2) is smoothed to this relative change, in at most this many sweeps.
 COARSEST_TOL = 1e-12
 COARSEST_SWEEPS = 100
+# Local relaxation (see core.harmonic): every cycle but a cold first one begins with this many Gauss-Seidel sweeps
+# over the active cells within this Chebyshev radius (cells) of a goal or of a cell whose label changed since the
+# seed, unless more than 1 / LOCAL_SHARE of the active cells are that near.
+LOCAL_RADIUS = 8
+LOCAL_SWEEPS = 8
+LOCAL_SHARE = 16
 
 
 @numba.njit(cache=True, nogil=True)
@@ -60,7 +66,7 @@ def _blocks(fine: np.ndarray) -> tuple[int, int]:
 def _fine_row(v: np.ndarray, active: np.ndarray, iy: int, first: int, worst: float) -> float:
     """Gauss-Seidel update of every second cell of fine row ``iy`` from column ``first``; returns the running
     largest relative change ``|dv| / max(v_new, TINY)`` (a cell revived from 0 counts as at least 1, one flushed to
-    0 from below ``TINY`` as none, NaN as inf)."""
+    0 from below ``TINY`` as none, a NaN before or after as inf)."""
     for ix in range(first, v.shape[1] - 1, 2):
         if active[iy, ix]:
             old = v[iy, ix]
@@ -70,7 +76,7 @@ def _fine_row(v: np.ndarray, active: np.ndarray, iy: int, first: int, worst: flo
             v[iy, ix] = new
             d = abs(new - old)
             if not (d <= worst * max(new, TINY)):
-                worst = d / max(new, TINY) if new == new else np.inf
+                worst = d / max(new, TINY) if d == d else np.inf
     return worst
 
 
@@ -94,9 +100,86 @@ def _fine_smooth(v: np.ndarray, active: np.ndarray, sweeps: int) -> float:
 
 
 @numba.njit(cache=True, nogil=True)
+def _near_along_rows(mark: np.ndarray, radius: int, out: np.ndarray) -> None:
+    """``out[iy, ix] = 1`` where a nonzero ``mark`` lies in row ``iy`` within ``radius`` columns of ``ix``, else 0."""
+    nx = mark.shape[1]
+    for iy in range(mark.shape[0]):
+        last = -radius - 1
+        for ix in range(nx):
+            if mark[iy, ix]:
+                last = ix
+            out[iy, ix] = ix - last <= radius
+        last = nx + radius
+        for ix in range(nx - 1, -1, -1):
+            if mark[iy, ix]:
+                last = ix
+            if last - ix <= radius:
+                out[iy, ix] = 1
+
+
+@numba.njit(cache=True, nogil=True)
+def hot_cells(active: np.ndarray, source: np.ndarray, level: int, radius: int) -> tuple[np.ndarray, np.ndarray]:
+    """The active cells within Chebyshev distance ``radius`` of a cell with ``source >= level`` (both padded arrays).
+
+    Returns ``(rows, cols)``, int64 arrays of padded indices in row-major order, the order of the local sweeps. The
+    square neighbourhood is two separable passes (along rows, then along columns of the transposed result).
+    """
+    mark = (source >= level).astype(np.uint8)
+    along = np.empty_like(mark)
+    _near_along_rows(mark, radius, along)
+    near = np.empty((mark.shape[1], mark.shape[0]), dtype=np.uint8)
+    _near_along_rows(along.T.copy(), radius, near)
+    count = 0
+    for iy in range(active.shape[0]):
+        for ix in range(active.shape[1]):
+            if active[iy, ix] and near[ix, iy]:
+                count += 1
+    rows = np.empty(count, dtype=np.int64)
+    cols = np.empty(count, dtype=np.int64)
+    k = 0
+    for iy in range(active.shape[0]):
+        for ix in range(active.shape[1]):
+            if active[iy, ix] and near[ix, iy]:
+                rows[k] = iy
+                cols[k] = ix
+                k += 1
+    return rows, cols
+
+
+@numba.njit(cache=True, nogil=True)
+def _local_smooth(v: np.ndarray, rows: np.ndarray, cols: np.ndarray, sweeps: int, start: np.ndarray) -> float:
+    """``sweeps`` Gauss-Seidel sweeps over the listed (active) cells, in list order; returns the largest relative
+    change of a cell over all of them together (``start``: scratch, one value per listed cell).
+
+    Any order is a Gauss-Seidel method with a nonnegative error propagator, so this keeps every property of the
+    red-black smoother (values in [0, 1], positivity, the exact solution as the only fixed point).
+    """
+    n = rows.size
+    if n == 0 or sweeps == 0:
+        return 0.0
+    for k in range(n):
+        start[k] = v[rows[k], cols[k]]
+    for _ in range(sweeps):
+        for k in range(n):
+            iy = rows[k]
+            ix = cols[k]
+            new = 0.25 * (v[iy - 1, ix] + v[iy + 1, ix] + v[iy, ix - 1] + v[iy, ix + 1])
+            if new < TINY:  # written so that NaN is kept (and then fails the stopping test), not flushed
+                new = 0.0
+            v[iy, ix] = new
+    worst = 0.0
+    for k in range(n):
+        new = v[rows[k], cols[k]]
+        d = abs(new - start[k])
+        if not (d <= worst * max(new, TINY)):
+            worst = d / max(new, TINY) if d == d else np.inf
+    return worst
+
+
+@numba.njit(cache=True, nogil=True)
 def _coarse_row(u: np.ndarray, c: np.ndarray, iy: int, first: int, worst: float) -> float:
     """Gauss-Seidel update of every second cell of coarse row ``iy`` from column ``first``; running largest
-    relative change (NaN or a cell at 0 counts as inf)."""
+    relative change (a NaN before or after, or a cell at 0, counts as inf)."""
     for ix in range(first, u.shape[1] - 1, 2):
         inv = c[INV, iy, ix]
         if inv > 0.0:
@@ -111,7 +194,7 @@ def _coarse_row(u: np.ndarray, c: np.ndarray, iy: int, first: int, worst: float)
             u[iy, ix] = new
             d = abs(new - old)
             if not (d <= worst * new):
-                worst = d / new if new > 0.0 else np.inf
+                worst = d / new if new > 0.0 and d == d else np.inf
     return worst
 
 
@@ -432,34 +515,51 @@ def hierarchy(v: np.ndarray, active: np.ndarray) -> tuple[List, List, List, np.n
 
 
 @numba.njit(cache=True, nogil=True)
-def cycle(v: np.ndarray, active: np.ndarray, us: List, cs: List, saved: List, g1: np.ndarray, presmooth: bool) -> float:
-    """One fine W(1,1) cycle on ``v``; returns a bound on its largest relative change of a cell.
+def cycle(
+    v: np.ndarray,
+    active: np.ndarray,
+    us: List,
+    cs: List,
+    saved: List,
+    g1: np.ndarray,
+    presmooth: bool,
+    rows: np.ndarray,
+    cols: np.ndarray,
+    start: np.ndarray,
+) -> float:
+    """One fine W(1,1) cycle on ``v``, led by the local sweeps over the cells ``rows, cols`` (see
+    :func:`hot_cells`; ``start``: scratch of the same length) unless ``presmooth`` is false; returns a bound on its
+    largest relative change of a cell.
 
-    The bound is the sum of the pre-smoothing change, the largest correction factor's distance from 1 and the
-    post-smoothing change, each a per-cell maximum (NaN makes it inf).
+    The bound is the sum of the local sweeps' change, the pre-smoothing change, the largest correction factor's
+    distance from 1 and the post-smoothing change, each a per-cell maximum (NaN makes it inf).
     """
+    local = _local_smooth(v, rows, cols, LOCAL_SWEEPS, start) if presmooth else 0.0
     pre = _fine_smooth(v, active, 1) if presmooth else 0.0
     _restrict_fine(v, active, g1, cs[0], us[0])
     _coarse_solve(us, cs, saved)
     correction = _correct_fine(v, active, us[0], FINE_POWER)
-    return pre + correction + _fine_smooth(v, active, 1)
+    return local + pre + correction + _fine_smooth(v, active, 1)
 
 
 @numba.njit(cache=True, nogil=True)
-def solve(v: np.ndarray, active: np.ndarray, tol: float, max_cycles: int, cold: bool) -> tuple[int, int, bool, float]:
+def solve(
+    v: np.ndarray, active: np.ndarray, tol: float, max_cycles: int, cold: bool, rows: np.ndarray, cols: np.ndarray
+) -> tuple[int, int, bool, float]:
     """W(1,1) cycles on the padded ``v`` (storage ``padded_shape``) until a cycle changes no cell by more than ``tol``.
 
     ``v`` holds the Dirichlet values on inactive cells (1 on goals, 0 on walls and cut-off cells) and a positive seed
     on every ``active`` cell. ``cold``: the seed carries no information, so the first cycle skips its pre-smoothing
-    sweep.
-    Returns ``(cycles, fine sweeps, converged, the last cycle's change bound)``.
+    and local sweeps. ``rows, cols``: the cells of the local sweeps (:func:`hot_cells`; empty for none).
+    Returns ``(cycles, full fine sweeps, converged, the last cycle's change bound)``.
     """
     us, cs, saved, g1 = hierarchy(v, active)
+    start = np.empty(rows.size)
     worst = np.inf
     sweeps = 0
     for k in range(max_cycles):
         presmooth = k > 0 or not cold
-        worst = cycle(v, active, us, cs, saved, g1, presmooth)
+        worst = cycle(v, active, us, cs, saved, g1, presmooth, rows, cols, start)
         sweeps += 1 + presmooth
         if worst <= tol:
             return k + 1, sweeps, True, worst

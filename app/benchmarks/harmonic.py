@@ -233,6 +233,7 @@ def _cold_rows(kind: str, n: int, labels: np.ndarray, repeats: int, methods: tup
                 "method": field.method,
                 "cycles": field.cycles,
                 "sweeps": field.sweeps,
+                "local_cells": field.local_cells,
                 "converged": field.converged,
                 **accuracy(field.v, ref, connected),
             }
@@ -261,6 +262,7 @@ def _warm_rows(kind: str, n: int, labels: np.ndarray, repeats: int, method: harm
                 "cold_cycles": cold.cycles,
                 "sweeps": warm.sweeps,
                 "cold_sweeps": cold.sweeps,
+                "local_cells": warm.local_cells,
                 "converged": warm.converged,
                 **accuracy(warm.v, reference_v(changed), goal_connected(changed)),
             }

@@ -10,7 +10,15 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from support import signatures_beyond_warmup
 
-from app.benchmarks.harmonic import decades_error, goal_connected, move_goal, rects_map, reference_v, rooms_map
+from app.benchmarks.harmonic import (
+    add_obstacle,
+    decades_error,
+    goal_connected,
+    move_goal,
+    rects_map,
+    reference_v,
+    rooms_map,
+)
 from core import harmonic, harmonic_mg, harmonic_sor
 from core.errors import ViewpointError
 from core.grid import FREE, GOAL, OBSTACLE
@@ -229,6 +237,99 @@ def test_maximum_principle(labels, method):
 # Warm starts.
 
 
+@pytest.mark.parametrize("change", ["goal moved 1 cell", "obstacle added"])
+def test_multigrid_warm_start_is_as_accurate_as_cold_against_the_direct_solve(change, rooms256):
+    # The benchmark's two changes on the office map: the warm field must meet the cold field's guarantees against an
+    # independent direct solve (in log space, every goal-connected cell), in fewer cycles.
+    labels, previous, _ = rooms256
+    changed = move_goal(labels, 0, 1) if change == "goal moved 1 cell" else add_obstacle(labels)
+    ref = reference_v(changed)
+    cold = harmonic.solve(changed)
+    warm = harmonic.solve(changed, init=previous)
+    assert warm.converged and warm.warm and warm.local_cells > 0
+    check_range(warm)
+    assert decades_error(warm.v, ref) < 1e-6 and decades_error(cold.v, ref) < 1e-6
+    assert np.array_equal(warm.v > 0, ref > 1e-300)
+    assert warm.cycles < cold.cycles
+    check_descent(changed, warm.v)
+
+
+def test_local_sweeps_cover_the_goals_and_the_cells_that_changed():
+    labels = rooms_map(128)
+    previous = harmonic.solve(labels)
+    moved = move_goal(labels, 0, 1)
+    blocked = add_obstacle(labels)
+    ny, nx = labels.shape
+    for changed, seed, expect in (
+        (labels, None, labels == GOAL),  # cold: the goals only
+        (labels, previous.v, labels == GOAL),  # its own converged field: nothing changed
+        (moved, previous.v, (moved == GOAL) | (labels == GOAL)),
+        (blocked, previous.v, (labels == GOAL) | (blocked != labels)),
+    ):
+        v = np.zeros(harmonic_mg.padded_shape(ny, nx))
+        active = np.zeros(v.shape, dtype=np.uint8)
+        harmonic._setup(changed, v, active)
+        source = np.zeros(v.shape, dtype=np.uint8)
+        harmonic._mark_sources(changed, changed if seed is None else seed, active, seed is not None, source)
+        assert np.array_equal(source[1 : ny + 1, 1 : nx + 1] > 0, expect)
+    # The local cells: every active cell within the radius of a marked one, nothing else.
+    v = np.zeros(harmonic_mg.padded_shape(ny, nx))
+    active = np.zeros(v.shape, dtype=np.uint8)
+    n_active = harmonic._setup(blocked, v, active)
+    rows, cols = harmonic._local_cells(blocked, previous.v, active, n_active)
+    marked = np.pad((labels == GOAL) | (blocked != labels), ((1, 1), (1, 1)))
+    near = ndi.binary_dilation(marked, np.ones((3, 3), bool), iterations=harmonic_mg.LOCAL_RADIUS)
+    got = np.zeros(v.shape, bool)
+    got[rows, cols] = True
+    assert np.array_equal(got, near[: v.shape[0], : v.shape[1]] & (active == 1))
+    assert np.all(np.diff(rows * v.shape[1] + cols) > 0)  # row-major, no repeats
+
+
+def test_too_many_local_cells_fall_back_to_the_changed_ones_then_to_none():
+    labels = rooms_map(128)
+    crowded = labels.copy()
+    crowded[(np.arange(128)[:, None] % 9 == 4) & (np.arange(128)[None, :] % 9 == 4) & (labels == FREE)] = GOAL
+    previous = harmonic.solve(labels)
+    cold = harmonic.solve(crowded)
+    assert cold.converged and cold.local_cells == 0  # goals everywhere: no local sweeps
+    blocked = crowded.copy()
+    blocked[60:63, 100:103] = OBSTACLE
+    warm = harmonic.solve(blocked, init=harmonic.solve(crowded))
+    assert warm.converged and 0 < warm.local_cells <= (2 * harmonic_mg.LOCAL_RADIUS + 3) ** 2
+    garbage = harmonic.solve(labels, init=np.random.default_rng(1).uniform(0.0, 1.0, labels.shape))
+    assert garbage.converged and garbage.local_cells == 0  # every cell "changed": no local sweeps either
+    assert decades_error(garbage.v, previous.v) < 1e-6
+
+
+finite_seeds = st.floats(allow_nan=False, allow_infinity=False, width=64)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(labels=small_maps, data=st.data())
+def test_any_finite_seed_gives_the_direct_solution(labels, data):
+    # Zeros, values above 1, negative, huge, subnormal or a previous field of other labels: a seed costs cycles at
+    # most, never accuracy.
+    seed = data.draw(arrays(np.float64, labels.shape, elements=finite_seeds))
+    field = harmonic.solve(labels, init=seed)
+    ref = reference_v(labels)
+    assert field.converged and field.warm
+    check_range(field)
+    assert decades_error(field.v, ref) < 1e-6
+    assert (field.v[labels == FREE][ref[labels == FREE] == 0] == 0).all()
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_a_non_finite_seed_is_refused_on_free_cells_only(bad):
+    labels = rooms_map(64)
+    seed = harmonic.solve(labels).v.copy()
+    wall = tuple(np.argwhere(labels == OBSTACLE)[0])
+    seed[wall] = bad  # a value on a wall is never read
+    assert harmonic.solve(labels, init=seed).converged
+    seed[tuple(np.argwhere(labels == FREE)[0])] = bad
+    with pytest.raises(harmonic.HarmonicInputError, match="NaN or inf"):
+        harmonic.solve(labels, init=seed)
+
+
 @pytest.mark.parametrize("method", METHODS)
 def test_warm_start_after_goal_moves_matches_cold(method, rooms256, rooms256_sor):
     labels, cold0, _ = rooms256 if method == "multigrid" else rooms256_sor
@@ -314,19 +415,23 @@ def test_nan_init_is_never_reported_converged():
 
 def test_nan_in_the_iterate_fails_the_stopping_test():
     # The public API rejects non-finite seeds, so poison the kernels' state directly: their comparisons must not let
-    # NaN through as "converged".
-    labels = rooms_map(40)
-    for method in METHODS:
-        v = np.zeros(harmonic_mg.padded_shape(40, 40))
+    # NaN through as "converged". The multigrid is poisoned twice: far from the goal (the global sweeps and the
+    # coarse levels meet it) and beside it (the local sweeps meet it first).
+    labels = rooms_map(128)
+    for method, poison in (("sor", (60, 60)), ("multigrid", (60, 60)), ("multigrid", (10, 10))):
+        v = np.zeros(harmonic_mg.padded_shape(128, 128))
         active = np.zeros(v.shape, dtype=np.uint8)
-        harmonic._setup(labels, v, active)
+        n_active = harmonic._setup(labels, v, active)
         v[active == 1] = 0.5
-        v[20, 20] = np.nan
+        v[poison] = np.nan
         if method == "sor":
             sweeps, converged, worst = harmonic_sor.sor(v, active, 1.5, 1e-8, 50)
             assert not converged and sweeps == 50
         else:
-            cycles, _, converged, worst = harmonic_mg.solve(v, active, 1e-8, 20, False)
+            rows, cols = harmonic._local_cells(labels, None, active, n_active)
+            hot = set(zip(rows.tolist(), cols.tolist(), strict=True))
+            assert (poison in hot) == (poison == (10, 10))
+            cycles, _, converged, worst = harmonic_mg.solve(v, active, 1e-8, 20, False, rows, cols)
             assert not converged and cycles == 20 and not worst <= 1e-8
 
 
