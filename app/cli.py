@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import replace
 from importlib import metadata
 from pathlib import Path
-from typing import TYPE_CHECKING, NoReturn
+from typing import NoReturn
 from urllib.parse import urlsplit
 
 from app.log import configure as configure_logging
@@ -26,9 +26,6 @@ from core.errors import ViewpointError
 from core.limits import CLI_LIMITS, Limit
 from core.scene import DEFAULT_SCENE, Ordering, load_scene
 from core.toml_fields import one_line
-
-if TYPE_CHECKING:
-    from app.recording.run import RecordSpec
 
 #: The distribution whose version ``--version`` prints (pyproject's ``[project] name``).
 DISTRIBUTION = "viewpoint-control"
@@ -132,20 +129,12 @@ def _origin(text: str) -> str:
     return text
 
 
-def _record_spec(args: argparse.Namespace) -> RecordSpec:
-    """What ``--no-record``, ``--record PATH`` and the ``--record-*`` flags ask for."""
-    from app.recording.run import RecordSpec
-
-    return RecordSpec(enabled=not args.no_record, path=args.record, max_mb=args.record_max_mb,
-                      camera_hz=args.record_camera_hz, grid_hz=args.record_grid_hz)
-
-
 def _cmd_headless(args: argparse.Namespace) -> int:
     from app.headless import run_headless
-    from app.recording.run import run_directory
+    from app.recording.run import RecordSpec, run_directory
 
     scene = load_scene(args.scene)
-    record = _record_spec(args)
+    record = RecordSpec.from_args(args)
     if record.enabled:  # the directory is made here so that it can be named before the run starts
         record = replace(record, path=run_directory(record, scene.name))
         print(f"viewpoint: recording to {record.path}", file=sys.stderr, flush=True)
@@ -328,6 +317,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_robot(k)
     k.add_argument("--rig", default=None, help="a rig file (TOML): run on the real robot and cameras it names")
     _add_observations(k)
+    _add_record(k)
     k.add_argument("--allow-host", type=_host, action="append", default=[], metavar="NAME",
                    help="also accept this name in the Host header (e.g. a TLS reverse proxy's); repeatable")
     k.add_argument("--allow-origin", type=_origin, action="append", default=[], metavar="URL",

@@ -113,6 +113,23 @@ class EventLog:
             if listener in self._listeners:
                 self._listeners.remove(listener)
 
+    def move_to(self, path: Path) -> None:
+        """Append from now on to ``path`` (a new run directory's log, after a scene load); entries in memory stay."""
+        with self._lock:
+            if self._file is not None:
+                try:
+                    self._file.close()
+                except OSError:
+                    pass
+                self._file = None
+            self.path = path
+            self._failed = False
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                self._file = path.open("a", encoding="utf-8")
+            except OSError as exc:
+                self._fail(exc)
+
     def recent(self, count: int = RECENT) -> list[dict[str, Any]]:
         """The last ``count`` entries, oldest first."""
         with self._lock:

@@ -6,7 +6,8 @@ Threads (all daemonic, each the one writer of its state):
 * ``sense`` calls ``Pipeline.sense`` at ``planner.control_rate_hz`` (writes pose and target estimate);
 * ``plan`` calls ``Pipeline.plan`` at ``planner.plan_rate_hz`` (writes the plan);
 * ``control`` calls ``Pipeline.control`` at ``planner.control_rate_hz`` (drains operator commands, writes the command
-  and the snapshot). It also runs the teleoperation deadman.
+  and the snapshot). It also runs the teleoperation deadman, and hands each snapshot to the run's recorder
+  (``app.recording.recorder.ThreadedRecorder``: a bounded queue, encoded and written on the recorder's own thread).
 
 The console only reads ``Runtime.pipeline.snapshot`` and submits commands, so a slow or vanished browser can never
 stall a stage. The set-up (robot, bearings, world) comes from ``app.setup.build_setup``, the one factory.
@@ -28,6 +29,7 @@ from app.clock import wall_wait
 from app.estop import EStopLatch
 from app.events import EventLog
 from app.pipeline import OperatorCommand, Pipeline, Snapshot, Teleop
+from app.recording.recorder import ThreadedRecorder
 from app.scenario import ScenarioPlayer
 from app.setup import Setup
 from app.warmup import warmup
@@ -175,8 +177,12 @@ class Runtime:
         latch: EStopLatch | None = None,
         events: EventLog | None = None,
         wait: Callable[[threading.Event, float], None] = wall_wait,
+        recording: Callable[[Runtime], ThreadedRecorder] | None = None,
     ):
         self.setup = setup
+        self._recording = recording
+        #: The recorder of this runtime's run (made by ``recording`` at ``start``, when the run clock starts).
+        self.recorder: ThreadedRecorder | None = None
         self.scene = setup.scene
         self._clock = clock
         self._wait = wait
@@ -236,6 +242,9 @@ class Runtime:
             # Queued before control() drains, so the stop lands in this very cycle.
             self.pipeline.submit(Teleop(0.0, 0.0))
         self.pipeline.control(now, dt)
+        snapshot = self.pipeline.snapshot
+        if self.recorder is not None and snapshot is not None:
+            self.recorder.cycle(snapshot, self.setup.bearings.last)  # queues only: never waits for the disk
 
     def _control_failed(self, now: float) -> None:
         try:
@@ -250,6 +259,8 @@ class Runtime:
         warmup()
         spec = self.scene.planner
         self._t0 = self._clock()
+        if self._recording is not None and self.recorder is None:
+            self.recorder = self._recording(self)  # run time 0 of the recording is the runtime's
         clock = self.now
         wait = self._wait
         threads = []
@@ -278,7 +289,11 @@ class Runtime:
         try:
             self.setup.robot.send(Command.stop(self.now()))
         finally:
-            self.setup.close()
+            try:
+                self.setup.close()
+            finally:
+                if self.recorder is not None:
+                    self.recorder.close("runtime stopped")
 
     def stats(self) -> dict[str, LoopStats]:
         return {t.name: t.stats() for t in self.threads}

@@ -54,6 +54,7 @@ from app.console.session import Session
 from app.console.source import ViewSource
 from app.console.status import events_html, status_html
 from app.pipeline import EditCells, Snapshot
+from app.recording.run import RecordSpec
 from app.runtime import LoopStats, Runtime
 from app.setup import Setup
 from core.errors import ViewpointError
@@ -161,6 +162,7 @@ class Console:
         allowed_hosts: tuple[str, ...] = (),
         allowed_origins: tuple[str, ...] = (),
         source: ViewSource | None = None,
+        record: RecordSpec | None = None,
     ):
         check_bindable(host, port)
         self._session: Session | None = None
@@ -168,7 +170,8 @@ class Console:
         if source is None:
             if make_setup is None:
                 raise ValueError("Console: a live console needs make_setup")
-            self._session = self.source = Session(scene, make_setup, save_dir=save_dir, runs_dir=runs_dir)
+            self._session = self.source = Session(scene, make_setup, save_dir=save_dir, runs_dir=runs_dir,
+                                                  record=record)
         else:
             self.source = source
         self.controls = self._session is not None
@@ -182,6 +185,7 @@ class Console:
         self._stop = threading.Event()
         self._redraw = True
         self._thread: threading.Thread | None = None
+        self._told_recording_stop: str | None = None
 
         self.gate = Gate(OriginPolicy.build(allowed_hosts, allowed_origins), lambda cid: self.access.allowed(cid),
                          on_refused=self._refused)
@@ -553,6 +557,7 @@ class Console:
             now = time.monotonic()
             self._drain()
             try:
+                self._tell_recording_stopped()
                 if self.on_tick is not None:
                     self.on_tick()
                 snap = self.source.snapshot
@@ -573,6 +578,18 @@ class Console:
             if next_t < time.monotonic():
                 next_t = time.monotonic() + period
             self._stop.wait(max(0.0, next_t - time.monotonic()))
+
+    def _tell_recording_stopped(self) -> None:
+        """Once per early stop of the recording (size cap, disk), a notification to every tab (it is in the event
+        log already)."""
+        session = self._session
+        reason = session.recording_stopped if session is not None else None
+        if reason is None or reason == self._told_recording_stop:
+            return
+        self._told_recording_stop = reason
+        for panel in list(self.panels.values()):
+            panel.client.add_notification("Recording stopped", f"{reason}; the run goes on unrecorded",
+                                          color="red", auto_close_seconds=20.0)
 
     def _push_poses(self, snap: Snapshot) -> None:
         if snap.pose is not None:
@@ -733,11 +750,14 @@ def serve(args: Any) -> int:
     def make_setup(s: Scene) -> Setup:
         return build_setup(s, options)
 
+    record = RecordSpec.from_args(args)
     console = Console(scene, make_setup, host=args.host, port=args.port, allowed_hosts=tuple(args.allow_host),
-                      allowed_origins=tuple(args.allow_origin))
+                      allowed_origins=tuple(args.allow_origin), record=record)
     console.start()
     print(f"viewpoint console: {console.url}  (scene {scene.name})", flush=True)
     print(f"viewpoint console: event log {console.session.events.path}", flush=True)
+    if record.enabled:
+        print(f"viewpoint console: recording to {console.session.dir}", flush=True)
     if console.access.required:
         print(f"viewpoint console: bound to {args.host}; controls need the token: {console.access.token}", flush=True)
         print("viewpoint console: warning: off loopback this is plain HTTP: the token and everything shown cross "

@@ -13,7 +13,6 @@ thread. The runtime reference is swapped under ``_swap``; readers take it once p
 
 from __future__ import annotations
 
-import datetime as _dt
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -25,8 +24,10 @@ from app.console.layers import camera_images
 from app.console.scenefile import save_path, scene_to_toml, write_atomically
 from app.console.walk import reroute
 from app.estop import EStopLatch
-from app.events import EventKind, EventLog, session_dir
+from app.events import EventKind, EventLog
 from app.pipeline import OperatorCommand, ResetEStop, Snapshot
+from app.recording.recorder import ThreadedRecorder
+from app.recording.run import EVENTS_NAME, RecordSpec, run_directory, start_recorder
 from app.runtime import LoopStats, Runtime
 from app.setup import Setup
 from app.vision import VisionBearings
@@ -61,20 +62,45 @@ class Session:
         make_setup: Callable[[Scene], Setup],
         save_dir: Path | None = None,
         runs_dir: Path | None = None,
+        record: RecordSpec | None = None,
     ):
         self.make_setup = make_setup
         self.scene = scene
         self.save_dir = save_dir if save_dir is not None else Path.cwd() / "runs" / "scenes"
         runs = runs_dir if runs_dir is not None else Path.cwd() / "runs"
-        self.dir = session_dir(runs, scene.name, _dt.datetime.now(_dt.UTC))
-        self.events = EventLog(self.dir / "events.jsonl")
+        self.record = record if record is not None else RecordSpec(root=runs)
+        # Later scenes' run directories: beside the first (under --record PATH's parent) or under the root.
+        self._runs_root = self.record.path.parent if self.record.path is not None else self.record.root
+        self.dir = run_directory(self.record, scene.name)
+        self.events = EventLog(self.dir / EVENTS_NAME)
+        #: Why the recording stopped early (size cap, disk), for the view to tell every tab; None while it runs.
+        self.recording_stopped: str | None = None
         self.latch = EStopLatch()
         self.scene_names = sorted(p.stem for p in SCENES_DIR.glob("*.toml"))
         self._runtime = self._build(scene)
         self.events.record(EventKind.SESSION, f"session opened on scene {scene.name}", scene=scene.name)
 
-    def _build(self, scene: Scene) -> Runtime:
-        return Runtime(self.make_setup(scene), latch=self.latch, events=self.events)
+    def _build(self, scene: Scene, directory: Path | None = None) -> Runtime:
+        """A runtime for ``scene`` recording to ``directory`` (default: the session's current run directory)."""
+        recording = None
+        if self.record.enabled:
+            def recording(runtime: Runtime) -> ThreadedRecorder:
+                target = directory if directory is not None else self.dir
+                recorder = start_recorder(target, runtime.setup, self.record, self._recording_stopped,
+                                          {"console": "1"})
+                threaded = ThreadedRecorder(recorder, clock=runtime.now)
+                self.events.subscribe(threaded.event)
+                return threaded
+        return Runtime(self.make_setup(scene), latch=self.latch, events=self.events, recording=recording)
+
+    def _recording_stopped(self, reason: str) -> None:
+        """The recorder stopped early (its thread): log it and leave it for the view to tell every tab."""
+        self.recording_stopped = reason
+        self.events.record(EventKind.FAULT, f"recording stopped: {reason}", reason=reason)
+
+    def _end_recording(self, runtime: Runtime) -> None:
+        if runtime.recorder is not None:
+            self.events.unsubscribe(runtime.recorder.event)
 
     # ---- what views read
 
@@ -164,13 +190,22 @@ class Session:
         """Replace the running scene. A bad file changes nothing. The latch carries over: E-stopped stays E-stopped."""
         try:
             scene = read_scene(name_or_path.strip())
-            runtime = self._build(scene)
+            directory = (run_directory(replace(self.record, path=None, root=self._runs_root), scene.name)
+                         if self.record.enabled else self.dir)
+            runtime = self._build(scene, directory)
         except (ViewpointError, OSError) as exc:
             message = _one_line(exc)
             self.events.record(EventKind.REFUSED, f"load refused: {message}", source=who)
             return Outcome(False, message)
         old = self._runtime
         old.stop()
+        self._end_recording(old)
+        if directory != self.dir:  # one run directory per scene: the log follows the recording
+            self.events.record(EventKind.SESSION, f"scene {scene.name}: the run continues in {directory}",
+                               dir=str(directory))
+            self.events.move_to(directory / EVENTS_NAME)
+            self.dir = directory
+        self.recording_stopped = None
         self.scene, self._runtime = scene, runtime
         runtime.start()
         self.events.record(EventKind.SESSION, f"scene {scene.name} loaded by {who}", source=who, scene=scene.name)
@@ -184,6 +219,7 @@ class Session:
     def stop(self) -> None:
         try:
             self._runtime.stop()
+            self._end_recording(self._runtime)
         finally:
             self.events.record(EventKind.SESSION, "session closed")
             self.events.close()

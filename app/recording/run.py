@@ -55,6 +55,12 @@ class RecordSpec:
     camera_hz: float = 1.0
     grid_hz: float = 1.0
 
+    @classmethod
+    def from_args(cls, args: Any) -> RecordSpec:
+        """What ``--no-record``, ``--record PATH`` and the ``--record-*`` flags (``app.cli``) ask for."""
+        return cls(enabled=not args.no_record, path=args.record, max_mb=args.record_max_mb,
+                   camera_hz=args.record_camera_hz, grid_hz=args.record_grid_hz)
+
     def __post_init__(self) -> None:
         for key, value in (("record_max_mb", self.max_mb), ("record_camera_hz", self.camera_hz),
                            ("record_grid_hz", self.grid_hz)):
