@@ -73,11 +73,7 @@ class EventLog:
         self._failed = False
         self._listeners: list[Callable[[dict[str, Any]], None]] = []
         if path is not None:
-            try:
-                path.parent.mkdir(parents=True, exist_ok=True)
-                self._file = path.open("a", encoding="utf-8")
-            except OSError as exc:
-                self._fail(exc)
+            self._open(path)
 
     def record(self, kind: EventKind, message: str, **fields: Any) -> dict[str, Any]:
         """Append one entry (``message`` is the one-line human text); returns the entry as written."""
@@ -116,19 +112,10 @@ class EventLog:
     def move_to(self, path: Path) -> None:
         """Append from now on to ``path`` (a new run directory's log, after a scene load); entries in memory stay."""
         with self._lock:
-            if self._file is not None:
-                try:
-                    self._file.close()
-                except OSError:
-                    pass
-                self._file = None
+            self._close_file()
             self.path = path
             self._failed = False
-            try:
-                path.parent.mkdir(parents=True, exist_ok=True)
-                self._file = path.open("a", encoding="utf-8")
-            except OSError as exc:
-                self._fail(exc)
+            self._open(path)
 
     def recent(self, count: int = RECENT) -> list[dict[str, Any]]:
         """The last ``count`` entries, oldest first."""
@@ -138,12 +125,22 @@ class EventLog:
 
     def close(self) -> None:
         with self._lock:
-            if self._file is not None:
-                try:
-                    self._file.close()
-                except OSError:
-                    pass
-                self._file = None
+            self._close_file()
+
+    def _open(self, path: Path) -> None:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = path.open("a", encoding="utf-8")
+        except OSError as exc:
+            self._fail(exc)
+
+    def _close_file(self) -> None:
+        if self._file is not None:
+            try:
+                self._file.close()
+            except OSError:
+                pass
+            self._file = None
 
     def _fail(self, exc: Exception) -> None:
         """Called with the lock held (or from __init__): stop writing, say so once, keep the entries in memory."""
