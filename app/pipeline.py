@@ -299,7 +299,8 @@ class Pipeline:
                                    (self.pose.x, self.pose.y), self.estimator.config.horizon, self.aim,
                                    seeks_sight=self.settings.ordering is not Ordering.PRECISION_ONLY)
             self.holding = self.aim.aim is Aim.SEARCHING
-            self.health.sensed(now, frames_ok(self.bearings), estimate, self.aim.target is not None)
+            self.health.sensed(now, frames_ok(self.bearings), estimate, tracking=self.tracking,
+                               planning=self.aim.target is not None)
         self.timings_ms["sense"] = (time.perf_counter() - t0) * 1e3
         return estimate
 

@@ -67,10 +67,10 @@ class HealthLimits:
 
     Ages (s): each camera's newest usable frame (the sense stage runs at the control rate, 10 Hz by default), the
     newest odometry report (the rFLEX streams at 10 Hz; the driver calls the link lost after 0.5 s of silence), the
-    newest plan while there is a target to plan for (the plan stage runs at 4 Hz by default), and the time since the
-    tracking filter was last OK. ``latency_s``: the round trip of a status request on the rFLEX link (a few ms on a
-    healthy 115200-baud line). ``battery_v``: falling; a 24 V lead-acid pack (fact sheet §4.6: Player counts 20 V
-    as empty, ViCoS's lowest band starts at 23.25 V).
+    newest plan while there is a target to plan for (the plan stage runs at 4 Hz by default), and, while tracking,
+    the time since the tracking filter was last OK. ``latency_s``: the round trip of a status request on the rFLEX
+    link (a few ms on a healthy 115200-baud line). ``battery_v``: falling; a 24 V lead-acid pack (fact sheet §4.6:
+    Player counts 20 V as empty, ViCoS's lowest band starts at 23.25 V).
     """
 
     stationary_camera_age_s: Threshold = Threshold(0.5, 2.0)

@@ -9,6 +9,16 @@ import sys
 import textwrap
 import time
 from collections.abc import Callable
+from pathlib import Path
+
+#: Debian's Chromium, driven by Playwright in the browser tests, and the flags it needs in a container without a GPU
+#: (viser_notes.md: software WebGL through SwiftShader). Screenshots go to ``test-output/``.
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+    "--disable-component-update", "--disable-sync", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+]
+SCREENSHOTS = Path(__file__).resolve().parents[1] / "test-output"
 
 
 def control_cycles(duration_s: float, control_rate_hz: float) -> int:

@@ -18,7 +18,7 @@ from core.health import Gauge, Health, Level
 def _badge(text: str, background: str, colour: str = "#fff") -> str:
     return (
         f'<span style="background:{background};color:{colour};border-radius:4px;padding:1px 7px;'
-        f'font-weight:600;margin-right:4px">{html.escape(text)}</span>'
+        f'font-weight:600;margin-right:4px;white-space:nowrap">{html.escape(text)}</span>'
     )
 
 
@@ -54,13 +54,14 @@ GAUGE_LABELS: dict[str, str] = {
 def gauge_text(name: str, gauge: Gauge) -> str:
     """One gauge as the operator reads it, e.g. ``odometry 0.42 s``, ``link 4 ms``, ``battery 23.1 V``.
 
-    Not measured: the plan is ``idle`` (nothing to plan for), the link ``n/a`` (no link), anything else ``–``. A
+    Not measured: the plan and the fix are ``idle`` (nothing to plan for, not tracking), the link ``n/a`` (no
+    link), anything else ``–``. A
     value that is not a finite number reads ``?``.
     """
     label = GAUGE_LABELS[name]
     value = gauge.value
     if value is None:
-        return f"{label} {'idle' if name == 'plan' else 'n/a' if name == 'link' else '–'}"
+        return f"{label} {'idle' if name in ('plan', 'fix') else 'n/a' if name == 'link' else '–'}"
     if not math.isfinite(value):
         return f"{label} ?"
     if name == "battery":
@@ -86,11 +87,11 @@ def health_html(health: Health) -> str:
     for name, gauge in health.gauges():
         text = html.escape(gauge_text(name, gauge))
         if gauge.level is Level.OK:
-            chips.append(f'<span style="color:#556;margin-right:6px">{text}</span>')
+            chips.append(f'<span style="color:#556;margin-right:6px;white-space:nowrap">{text}</span>')
         else:
             background, colour = LEVEL_COLOURS[gauge.level]
             chips.append(_badge(text, background, colour))
-    return "".join(chips)
+    return " ".join(chips)  # break between chips, never inside one
 
 
 def mode_text(snap: Snapshot) -> str:

@@ -7,7 +7,7 @@ import pytest
 
 from app.health import HealthMonitor, frames_ok
 from app.pipeline import Pipeline
-from core.health import HealthLimits, Level, Threshold
+from core.health import Gauge, HealthLimits, Level, Threshold
 from core.messages import TargetEstimate, TargetState
 from core.scene import load_scene
 from drivers.robot import RobotStatus
@@ -29,17 +29,30 @@ class _Plan:
 
 def test_sources_that_never_delivered_age_from_the_monitors_start() -> None:
     monitor = HealthMonitor()
-    monitor.sensed(10.0, (False, False), None, planning=False)
+    monitor.sensed(10.0, (False, False), None, tracking=True, planning=False)
     health = monitor.measure(12.5, OK_STATUS, None)
     assert health.stationary_camera.value == pytest.approx(2.5) and health.stationary_camera.level is Level.RED
     assert health.fix.value == pytest.approx(2.5) and health.fix.level is Level.AMBER
     assert health.plan.value is None and health.plan.level is Level.OK  # nothing to plan for: not measured
 
 
+def test_the_fix_counts_only_while_tracking_and_from_when_tracking_began() -> None:
+    monitor = HealthMonitor()
+    monitor.sensed(0.0, (True, True), _estimate(True, 0.0), tracking=False, planning=False)
+    monitor.sensed(40.0, (True, True), _estimate(False, 40.0), tracking=False, planning=False)
+    assert monitor.measure(40.0, OK_STATUS, None).fix == Gauge(None, Level.OK)  # idle: nobody needs a fix
+    monitor.sensed(50.0, (True, True), _estimate(False, 50.0), tracking=True, planning=False)
+    assert monitor.measure(50.5, OK_STATUS, None).fix == Gauge(0.5, Level.OK)  # not 50.5 s: tracking just began
+    monitor.sensed(53.0, (True, True), _estimate(False, 53.0), tracking=True, planning=False)
+    assert monitor.measure(53.0, OK_STATUS, None).fix.level is Level.AMBER
+    monitor.sensed(53.1, (True, True), _estimate(True, 53.1), tracking=True, planning=False)
+    assert monitor.measure(53.2, OK_STATUS, None).fix.value == pytest.approx(0.1)
+
+
 def test_each_camera_ages_on_its_own() -> None:
     monitor = HealthMonitor()
     for k in range(10):
-        monitor.sensed(0.1 * k, (True, k < 3), _estimate(True, 0.1 * k), planning=False)
+        monitor.sensed(0.1 * k, (True, k < 3), _estimate(True, 0.1 * k), tracking=True, planning=False)
     health = monitor.measure(0.95, OK_STATUS, None)
     assert health.stationary_camera.value == pytest.approx(0.05) and health.stationary_camera.level is Level.OK
     assert health.mobile_camera.value == pytest.approx(0.75) and health.mobile_camera.level is Level.AMBER
@@ -48,14 +61,14 @@ def test_each_camera_ages_on_its_own() -> None:
 
 def test_plan_age_counts_only_while_there_is_a_target() -> None:
     monitor = HealthMonitor()
-    monitor.sensed(0.0, (True, True), None, planning=False)
-    monitor.sensed(30.0, (True, True), None, planning=True)  # a target appears after 30 s of searching
+    monitor.sensed(0.0, (True, True), None, tracking=False, planning=False)
+    monitor.sensed(30.0, (True, True), None, tracking=False, planning=True)  # a target appears after 30 s of searching
     # The old plan of t = 1 does not make the plan 29 s late: the age counts from when planning was due.
     assert monitor.measure(30.1, OK_STATUS, _Plan(1.0)).plan.value == pytest.approx(0.1)  # type: ignore[arg-type]
     assert monitor.measure(32.0, OK_STATUS, _Plan(31.5)).plan.value == pytest.approx(0.5)  # type: ignore[arg-type]
     late = monitor.measure(37.0, OK_STATUS, _Plan(31.5))  # type: ignore[arg-type]
     assert late.plan.level is Level.RED
-    monitor.sensed(37.1, (True, True), None, planning=False)
+    monitor.sensed(37.1, (True, True), None, tracking=False, planning=False)
     assert monitor.measure(37.2, OK_STATUS, _Plan(31.5)).plan.value is None  # type: ignore[arg-type]
 
 
