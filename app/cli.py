@@ -1,4 +1,4 @@
-"""The ``viewpoint`` command line: console, headless, bench, check-scene, check-rig.
+"""The ``viewpoint`` command line: console, headless, team, bench, check-scene, check-rig.
 
 User errors (``ViewpointError``) and bad flags print one line on stderr and exit with status 2, without a traceback.
 Every numeric flag is checked against its entry in ``core.limits.CLI_LIMITS`` as it is parsed.
@@ -158,6 +158,18 @@ def _cmd_headless(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_team(args: argparse.Namespace) -> int:
+    from app.team_headless import run_team, run_team_against_alone, with_robots
+
+    scene = load_scene(args.scene)
+    if args.robots is not None:
+        scene = with_robots(scene, [name.strip() for name in args.robots.split(",")])
+    run = run_team_against_alone if args.against_alone else run_team
+    summary = run(scene, duration=args.duration, seed=args.seed)
+    print(json.dumps(summary) if args.json else "\n".join(f"{key:<28}  {value}" for key, value in summary.items()))
+    return 0
+
+
 def _cmd_check_scene(args: argparse.Namespace) -> int:
     """Check every file given: one ``ok`` line on stdout or one error line on stderr each; 2 if any failed."""
     failed = False
@@ -278,6 +290,23 @@ def build_parser() -> argparse.ArgumentParser:
     h.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     h.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     h.set_defaults(func=_cmd_headless)
+
+    t = _subcommand(sub, "team", "run every robot and camera of a scene on a simulated clock",
+                    "Every stationary camera and every robot of the scene ([[stationary_cameras]], [[robots]]):\n"
+                    "the fix of all bearings, one plan per robot per cycle (core.team), simulated bearings. The\n"
+                    "summary (collisions, visible fraction, the team's kappa_n against the best single pair) goes to\n"
+                    "stdout. Deterministic for a seed.")
+    t.add_argument("--scene", default="two_teams",
+                   help="scene name in static_scenes/ or a path to a scene file (default: %(default)s)")
+    t.add_argument("--duration", type=_bounded(CLI_LIMITS["duration"]), default=60.0,
+                   help=f"simulated seconds, {CLI_LIMITS['duration'].describe()} (default: %(default)s)")
+    t.add_argument("--seed", type=_bounded(CLI_LIMITS["seed"]), default=0,
+                   help=f"random seed, {CLI_LIMITS['seed'].describe()} (default: %(default)s)")
+    t.add_argument("--robots", default=None, metavar="NAME,...", help="only these robots (default: all)")
+    t.add_argument("--against-alone", action="store_true",
+                   help="also run each robot alone (every camera kept) and report its final kappa_n")
+    t.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    t.set_defaults(func=_cmd_team)
 
     c = _subcommand(sub, "check-scene", "validate scene files",
                     "Reads every file given (a path, or a scene name in static_scenes/) and reports each: one\n"

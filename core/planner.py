@@ -50,14 +50,14 @@ class PlannerInputError(ViewpointError, ValueError):
     """A non-finite target or robot position, or a map that does not fit the scene's grid, given to ``step``."""
 
 
-def _finite_xy(name: str, xy: tuple[float, float]) -> tuple[float, float]:
-    """``xy`` as two finite floats, or a PlannerInputError naming ``name``."""
+def finite_xy(name: str, xy: tuple[float, float], caller: str = "Planner.step") -> tuple[float, float]:
+    """``xy`` as two finite floats, or a PlannerInputError naming ``caller`` and ``name``."""
     try:
         x, y = float(xy[0]), float(xy[1])
     except (TypeError, ValueError, IndexError, OverflowError):
-        raise PlannerInputError(f"Planner.step: {name} must be two numbers (x, y) in metres, got {xy!r}") from None
+        raise PlannerInputError(f"{caller}: {name} must be two numbers (x, y) in metres, got {xy!r}") from None
     if not (math.isfinite(x) and math.isfinite(y)):
-        raise PlannerInputError(f"Planner.step: {name} must be finite, got ({x}, {y})")
+        raise PlannerInputError(f"{caller}: {name} must be finite, got ({x}, {y})")
     return x, y
 
 
@@ -208,6 +208,11 @@ class Planner:
         assert self._cspace is not None
         return self._cspace, self._visible
 
+    def task_masks(self, settings: PlannerSpec, target: tuple[float, float], robot_cell: tuple[int, int]) -> TaskMasks:
+        """This plan's :class:`TaskMasks` (module function ``task_masks`` for the scene); ``core.team`` overrides it
+        to take κₙ and the singular band over every other observer."""
+        return task_masks(self.scene, settings, target, robot_cell)
+
     def _solve(self, key: str, objective: Objective, sweeps: dict[str, int]) -> tuple[SolvedObjective, bool]:
         """Solve ``objective`` as ``key``: reuse the last field if its labels are unchanged, else solve only the box
         the goals reach, seeded with the last field there."""
@@ -237,24 +242,30 @@ class Planner:
         occupied: np.ndarray,
         settings: PlannerSpec,
         now: float,
+        keep_clear: np.ndarray | None = None,
     ) -> Plan:
         """Plan for ``target`` (world m) with the robot at ``robot_xy`` (world m) on map ``occupied`` (bool (ny, nx)).
 
+        ``keep_clear`` (bool (ny, nx), optional): configuration-space cells the robot must not enter besides the
+        map's, hard obstacles of every objective (``core.team`` puts the other robots there); they hide nothing.
         Non-finite positions and a map of another shape or dtype raise :class:`PlannerInputError`. A target or robot
         outside the map is planned for as it is (nothing sees such a target, no cell releases such a robot).
         """
         grid = self.grid
-        scene = self.scene
-        target = _finite_xy("target", target)
-        robot_xy = _finite_xy("robot_xy", robot_xy)
+        target = finite_xy("target", target)
+        robot_xy = finite_xy("robot_xy", robot_xy)
+        for name, mask in (("occupied", occupied), ("keep_clear", keep_clear)):
+            array = None if mask is None else np.asarray(mask)
+            if array is not None and (array.shape != grid.shape or array.dtype != np.bool_):
+                raise PlannerInputError(
+                    f"Planner.step: {name} must be bool {grid.shape}, got {array.dtype} {array.shape}"
+                )
         occupied = np.asarray(occupied)
-        if occupied.shape != grid.shape or occupied.dtype != np.bool_:
-            raise PlannerInputError(
-                f"Planner.step: occupied must be bool {grid.shape}, got {occupied.dtype} {occupied.shape}"
-            )
         cspace, visible = self._map_derived(occupied, target)
         robot_cell = grid.world_to_cell(robot_xy)
-        masks = task_masks(scene, settings, target, robot_cell)
+        masks = self.task_masks(settings, target, robot_cell)
+        if keep_clear is not None:
+            cspace = cspace | keep_clear
         kappa, kappa_valid = masks.kappa, masks.kappa_valid
 
         def constraints(name: ObjectiveName) -> VisibilityConstraints | PrecisionConstraints:
