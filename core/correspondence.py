@@ -34,7 +34,7 @@ from core.histogram import DARK, DEFAULT_SPEC, RgSpec, counts_from_bins, normali
 from core.motion import Blob, MotionDetector
 from core.panorama import PanoramaCalibration, Unwarper
 from core.sight import Sight, arc_columns, constrain, ray_arc
-from core.window_search import SearchArea, SearchResult, full_area, search, tracking_area
+from core.window_search import SearchArea, SearchResult, full_area, search_image, tracking_area
 
 CAMERAS = ("stationary", "mobile")
 
@@ -278,7 +278,7 @@ class Correspondence:
             area = full_area(W, H, window)
         if sight is not None and stationary_match is not None:
             area = self._on_the_ray(area, stationary_match, sight, notes)
-        found = search(rg_bins(m_image, self._config.spec), self._model, window, area)
+        found = search_image(m_image, self._model, window, area, self._config.spec)
         if found.score < self._config.min_score:
             notes.append(f"best mobile score {found.score:.2f} is below {self._config.min_score:.2f}")
             return self._miss(Event.SEARCHING, notes, seen, found)
@@ -326,7 +326,7 @@ class Correspondence:
         w, h = self._stationary_window
         size = (w + _TRACK_MARGIN[0], h + _TRACK_MARGIN[1])
         area = tracking_area(cal.width, cal.height, self._stationary_xy, (w, h), size)
-        found = search(rg_bins(image, self._config.spec), self._model, (w, h), area)
+        found = search_image(image, self._model, (w, h), area, self._config.spec)
         if found.score < self._config.min_score:
             notes.append(f"stationary tracking score {found.score:.2f} is below {self._config.min_score:.2f}")
             return None, None, StationarySource.NONE

@@ -25,12 +25,12 @@ Cost is O(area pixels + window positions × non-zero model bins), independent of
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numba import njit
 
-from core.histogram import DARK, RgSpec, rg_bins
+from core.histogram import DARK, DEFAULT_SPEC, RgSpec, rg_bins
 
 #: A float model histogram is quantised to integers with this total mass (resolution 6e-8 per bin).
 MODEL_SCALE = 1 << 24
@@ -122,6 +122,34 @@ def search(
     scores = np.empty((area.ny, area.nx), dtype=np.float64)
     _search_kernel(bins, lut, q, total, window[0], window[1], area.x0, area.nx, area.y0, area.ny, scores)
     return _result(scores, window, area, bins.shape[1])
+
+
+def search_image(
+    image: np.ndarray,
+    model: np.ndarray,
+    window: tuple[int, int] = (50, 50),
+    area: SearchArea | None = None,
+    spec: RgSpec = DEFAULT_SPEC,
+) -> SearchResult:
+    """:func:`search` on an (H, W, 3) uint8 RGB panorama, binning (``spec``) only the pixels ``area``'s windows cover.
+
+    The result is the one :func:`search` gives on ``rg_bins(image, spec)`` (the same scores, best window and
+    coordinates): a pixel's bins do not depend on its neighbours, so the covered rectangle (unrolled across the seam)
+    is binned alone and searched as a strip whose windows do not wrap. A 200×150 tracking area of a 1440×360
+    panorama bins 30 000 pixels instead of 518 400.
+    """
+    H, W = image.shape[:2]
+    w, h = _check_window(W, H, window)
+    area = full_area(W, H, window) if area is None else area
+    x0, y0, n_columns, n_rows = area.pixel_rect((w, h), W)
+    if n_columns == W:  # the whole ring: its windows wrap, so it is searched as it is
+        return search(rg_bins(image, spec), model, window, area)
+    if not (0 <= x0 < W and y0 >= 0 and y0 + n_rows <= H and area.nx >= 1 and area.ny >= 1):
+        raise ValueError(f"search area {area} does not fit a {W}×{H} panorama with {w}×{h} windows")
+    columns = (x0 + np.arange(n_columns)) % W
+    strip = rg_bins(image[y0 : y0 + n_rows][:, columns], spec)  # (n_rows, nx + w − 1, 2): no window wraps
+    found = search(strip, model, window, SearchArea(0, 0, area.nx, area.ny))
+    return replace(found, x=(x0 + found.x) % W, y=y0 + found.y, area=area, image_width=W)
 
 
 def naive_search(

@@ -3,10 +3,10 @@
 Panorama 1440×360 (720×180 with ``quick``), 50×50 windows, stride 1, 16+16 bins, a 40×80 two-colour person on a
 textured background. Times are CPU times (``time.process_time``, so OpenCV's worker threads count), the best of
 several runs, in milliseconds, measured after :func:`warmup`. Every figure that has an anchor comes with its ratio
-against it, measured in the same run: the renderer against its bit-identical reference kernel (the renderer before
-issue 11), the motion step against the same detector on the full-size frame (``scale=1``), the search against the
-naive per-window count, whose full-ring time is extrapolated from a band of window rows (it would take tens of
-seconds).
+against it, measured in the same run: the renderer (a moving camera, and one standing still, composed from its
+cached room) against its bit-identical reference kernel (the renderer before issue 11), the motion step against the
+same detector on the full-size frame (``scale=1``), the search against the naive per-window count, whose full-ring
+time is extrapolated from a band of window rows (it would take tens of seconds).
 """
 
 from __future__ import annotations
@@ -53,13 +53,25 @@ def _render_figures(width: int, height: int, repeats: int) -> list[dict]:
     calibration = PanoramaCalibration(width=width, height=height)
     cam, occupied = scene.camera, scene.obstacle_mask()
     times = {}
-    for label, shade in (("fast", panoramic._compose), ("reference", panoramic._compose_reference)):
+    yaws = iter(np.linspace(cam.yaw, cam.yaw + 1.0, repeats + 3))  # a moving camera: a new pose every frame
+    for label, shade, yaw in (
+        ("fast", panoramic._compose, lambda: float(next(yaws))),
+        ("still", panoramic._compose, lambda: cam.yaw),
+        ("reference", panoramic._compose_reference, lambda: cam.yaw),
+    ):
         renderer = panoramic.PanoramaRenderer(scene, calibration, shade=shade)
-        view = (cam.position, cam.yaw, cam.height, scene.subject.waypoints[0], 1.0, occupied)
-        frame = partial(renderer.render, *view, np.random.default_rng(0))
-        frame()  # compiles the reference kernel, which the warm-up leaves out
+
+        def frame(renderer: panoramic.PanoramaRenderer = renderer, yaw: Callable[[], float] = yaw) -> None:
+            renderer.render(cam.position, yaw(), cam.height, scene.subject.waypoints[0], 1.0, occupied,
+                            np.random.default_rng(0))
+
+        for _ in range(3):  # compiles the reference kernel (the warm-up leaves it out); a still camera caches its room
+            frame()
         times[label] = _best_ms(frame, repeats)
-    return _ratio("vision.render", times["fast"], times["reference"], "reference", width=width, height=height)
+    size = {"width": width, "height": height}
+    return _ratio("vision.render", times["fast"], times["reference"], "reference", **size) + _ratio(
+        "vision.render.still", times["still"], times["reference"], "reference", note="camera standing still", **size
+    )
 
 
 def _panorama(width: int, height: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

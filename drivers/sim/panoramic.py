@@ -29,6 +29,10 @@ carried round the room: ``c`` the room centre, ``R`` its half-diagonal, ``ê(t)`
 Sensor noise is Gaussian (``noise_sigma`` grey levels): drawing 1.5 M normal samples per frame would cost more than
 the whole render, so each frame takes one of a few pre-drawn seeded noise fields at a random circular offset.
 
+A camera that stands still (the stationary one, the robot's while it holds) sees the same room frame after frame:
+in uniform light the renderer keeps the room's unlit radiance per pose and map, and composes later frames from it
+(gain, person, noise), bit-for-bit the images it would shade in full, in about 0.6 of the time.
+
 Output is the unwarped cylinder (``calibration.shape``) or, when the calibration has a :class:`DonutGeometry`, a raw
 donut image (``calibration.source_shape``) made by forward-mapping the cylinder with ``cv2.remap``, the exact inverse
 of :class:`core.panorama.Unwarper`'s sampling. Images are (H, W, 3) uint8 RGB.
@@ -227,8 +231,9 @@ def _compose(
     """Shade every pixel of ``out`` (H, W, 3) uint8 from the traced columns (see the module docstring).
 
     What depends only on the column is computed once per column, and pixels are shaded a row at a time into a
-    (W, 3) float buffer that :func:`_expose` adds the noise to and rounds: both walks follow ``out`` and ``noise`` in
-    memory. Bit-for-bit equal to :func:`_compose_reference`, and about 2.3× faster (1440×360: 4.1 against 9.4 ms
+    (W, 3) float buffer: the room first (:func:`_room_row`), then the person over it in the columns that see them
+    (:func:`_subject_row`), then :func:`_expose` adds the noise and rounds; every walk follows ``out`` and ``noise``
+    in memory. Bit-for-bit equal to :func:`_compose_reference`, and about 2.3× faster (1440×360: 4.1 against 9.4 ms
     CPU, best of 15, on the 2-core machine).
 
     ``tan_elev`` (H,) is tan(elevation) of each row, decreasing down the image; per column (W,): ray direction, wall
@@ -238,19 +243,145 @@ def _compose(
     (``noise_dy``, ``noise_dx``). ``gradient`` is the gradient amplitude per metre along (``grad_ux``, ``grad_uy``).
     """
     H, W = out.shape[0], out.shape[1]
-    mask = surface_textures.shape[1] - 1
-    P0 = person_texture.shape[0]
-    P1 = person_texture.shape[1]
-    trousers_top = 0.46 * subject_height
-    head_bottom = 0.83 * subject_height
+    wall_rgb, wall_light, wall_texel = _wall_columns(
+        cos_az, sin_az, dist, surface, across_x, along, surface_colors, stripe_wavelengths,
+        surface_textures.shape[1] - 1, eye_x, eye_y, gain, gradient, grad_cx, grad_cy, grad_ux, grad_uy,
+    )  # fmt: skip
+    person = _person_columns(
+        cos_az, sin_az, dist, subject_dist, subject_offset, person_texture.shape[0], eye_x, eye_y, subject_radius,
+        gain, gradient, grad_cx, grad_cy, grad_ux, grad_uy,
+    )  # fmt: skip
+    row = np.empty((W, 3))
+    for v in range(H):
+        _room_row(
+            row, tan_elev[v], cos_az, sin_az, dist, surface, wall_rgb, wall_light, wall_texel, surface_textures,
+            floor_colors, ceiling_color, eye_x, eye_y, eye_z, ceiling, gain, gradient, grad_cx, grad_cy, grad_ux,
+            grad_uy,
+        )  # fmt: skip
+        _subject_row(row, tan_elev[v], subject_dist, person, person_colors, person_texture, eye_z, subject_height)
+        _expose(out, v, row, noise, (v + noise_dy) % H, noise_dx)
+
+
+@njit(cache=True, nogil=True)
+def _compose_from_room(
+    out: np.ndarray,
+    room: np.ndarray,
+    tan_elev: np.ndarray,
+    cos_az: np.ndarray,
+    sin_az: np.ndarray,
+    dist: np.ndarray,
+    subject_dist: np.ndarray,
+    subject_offset: np.ndarray,
+    person_colors: np.ndarray,
+    person_texture: np.ndarray,
+    eye_x: float,
+    eye_y: float,
+    eye_z: float,
+    subject_height: float,
+    subject_radius: float,
+    gain: float,
+    noise: np.ndarray,
+    noise_dy: int,
+    noise_dx: int,
+) -> None:
+    """:func:`_compose` in uniform light (no gradient) from the view's unlit room radiance ``room`` (H, W, 3)
+    float64 (:func:`_room_radiance`): each room pixel is ``room × gain``, the same product :func:`_compose` forms,
+    so the image is bit-for-bit the one it would shade; the person is shaded as there. Same other arguments."""
+    H, W = out.shape[0], out.shape[1]
+    person = _person_columns(
+        cos_az, sin_az, dist, subject_dist, subject_offset, person_texture.shape[0], eye_x, eye_y, subject_radius,
+        gain, 0.0, 0.0, 0.0, 0.0, 0.0,
+    )  # fmt: skip
+    columns = person[0]
+    row = np.empty((W, 3))
+    shift = noise_dx % W
+    for v in range(H):
+        room_row, out_row, noise_row = room[v], out[v], noise[(v + noise_dy) % H]
+        # The room, exposed as _expose does, in two runs so the noise offset needs no wrap test per pixel.
+        _expose_room(out_row, room_row, noise_row, gain, 0, W - shift, shift)
+        _expose_room(out_row, room_row, noise_row, gain, W - shift, W, shift - W)
+        # The person over it: shaded into the row buffer where the room was, and those columns exposed again.
+        for i in range(columns.shape[0]):
+            u = columns[i]
+            _put(row, u, room_row[u, 0], room_row[u, 1], room_row[u, 2], gain)
+        _subject_row(row, tan_elev[v], subject_dist, person, person_colors, person_texture, eye_z, subject_height)
+        for i in range(columns.shape[0]):
+            u = columns[i]
+            nu = (u + shift) % W
+            for c in range(3):
+                out_row[u, c] = min(max(row[u, c] + noise_row[nu, c] + 0.5, 0.0), 255.0)
+
+
+@njit(cache=True, nogil=True)
+def _expose_room(
+    out_row: np.ndarray, room_row: np.ndarray, noise_row: np.ndarray, gain: float, u0: int, u1: int, offset: int
+) -> None:
+    """Columns ``u0`` … ``u1``−1 of one row of ``out`` (W, 3) uint8: the room radiance (W, 3) × ``gain`` plus the
+    noise of column u + ``offset``, rounded and saturated exactly as :func:`_put` then :func:`_expose` do."""
+    for u in range(u0, u1):
+        for c in range(3):
+            out_row[u, c] = min(max(room_row[u, c] * gain + noise_row[u + offset, c] + 0.5, 0.0), 255.0)
+
+
+@njit(cache=True, nogil=True)
+def _room_radiance(
+    room: np.ndarray,
+    tan_elev: np.ndarray,
+    cos_az: np.ndarray,
+    sin_az: np.ndarray,
+    dist: np.ndarray,
+    surface: np.ndarray,
+    across_x: np.ndarray,
+    along: np.ndarray,
+    surface_colors: np.ndarray,
+    surface_textures: np.ndarray,
+    stripe_wavelengths: np.ndarray,
+    floor_colors: np.ndarray,
+    ceiling_color: np.ndarray,
+    eye_x: float,
+    eye_y: float,
+    eye_z: float,
+    ceiling: float,
+) -> None:
+    """Fill ``room`` (H, W, 3) float64 with the view's room radiance at light 1 (no person, no noise, no rounding):
+    what :func:`_room_row` puts in the row buffer before the light is applied. Arguments as :func:`_compose`."""
+    wall_rgb, wall_light, wall_texel = _wall_columns(
+        cos_az, sin_az, dist, surface, across_x, along, surface_colors, stripe_wavelengths,
+        surface_textures.shape[1] - 1, eye_x, eye_y, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+    )  # fmt: skip
+    for v in range(room.shape[0]):
+        _room_row(
+            room[v], tan_elev[v], cos_az, sin_az, dist, surface, wall_rgb, wall_light, wall_texel, surface_textures,
+            floor_colors, ceiling_color, eye_x, eye_y, eye_z, ceiling, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+        )  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def _wall_columns(
+    cos_az: np.ndarray,
+    sin_az: np.ndarray,
+    dist: np.ndarray,
+    surface: np.ndarray,
+    across_x: np.ndarray,
+    along: np.ndarray,
+    surface_colors: np.ndarray,
+    stripe_wavelengths: np.ndarray,
+    mask: int,
+    eye_x: float,
+    eye_y: float,
+    gain: float,
+    gradient: float,
+    grad_cx: float,
+    grad_cy: float,
+    grad_ux: float,
+    grad_uy: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per column (W,): the face's colour (W, 3) with its stripe shading, its light and its texel column."""
+    W = dist.shape[0]
     lit = gradient != 0.0
     wall_rgb = np.empty((W, 3))
     wall_light = np.empty(W)
     wall_texel = np.empty(W, dtype=np.int64)
-    body_shade = np.empty(W)
-    body_texel = np.empty(W, dtype=np.int64)
-    has_head = np.empty(W, dtype=np.bool_)
-    subject_light = np.empty(W)
     for u in range(W):
         cx, sy = cos_az[u], sin_az[u]
         d = dist[u]
@@ -265,61 +396,138 @@ def _compose(
             wall_light[u] *= 1.0 + gradient * (
                 (eye_x + d * cx - grad_cx) * grad_ux + (eye_y + d * sy - grad_cy) * grad_uy
             )
+    return wall_rgb, wall_light, wall_texel
+
+
+@njit(cache=True, nogil=True)
+def _person_columns(
+    cos_az: np.ndarray,
+    sin_az: np.ndarray,
+    dist: np.ndarray,
+    subject_dist: np.ndarray,
+    subject_offset: np.ndarray,
+    P0: int,
+    eye_x: float,
+    eye_y: float,
+    subject_radius: float,
+    gain: float,
+    gradient: float,
+    grad_cx: float,
+    grad_cy: float,
+    grad_ux: float,
+    grad_uy: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The columns whose ray meets the person before the wall (n,) and, per such column, the body's curvature
+    shade, its texel column, whether the narrower head is in it, and the person's light (each (n,))."""
+    lit = gradient != 0.0
+    columns = np.flatnonzero(subject_dist < dist)
+    n = columns.shape[0]
+    body_shade = np.empty(n)
+    body_texel = np.empty(n, dtype=np.int64)
+    has_head = np.empty(n, dtype=np.bool_)
+    subject_light = np.empty(n)
+    for i in range(n):
+        u = columns[i]
         ts = subject_dist[u]
         b = subject_offset[u] / subject_radius  # -1 … 1 across the body
-        body_shade[u] = 0.55 + 0.45 * math.sqrt(max(0.0, 1.0 - b * b))
-        body_texel[u] = min(int((b + 1.0) * 0.5 * P0), P0 - 1)
-        has_head[u] = abs(b) < 0.55
-        subject_light[u] = gain
-        if lit and ts < d:
-            subject_light[u] *= 1.0 + gradient * (
-                (eye_x + ts * cx - grad_cx) * grad_ux + (eye_y + ts * sy - grad_cy) * grad_uy
+        body_shade[i] = 0.55 + 0.45 * math.sqrt(max(0.0, 1.0 - b * b))
+        body_texel[i] = min(int((b + 1.0) * 0.5 * P0), P0 - 1)
+        has_head[i] = abs(b) < 0.55
+        subject_light[i] = gain
+        if lit:
+            subject_light[i] *= 1.0 + gradient * (
+                (eye_x + ts * cos_az[u] - grad_cx) * grad_ux + (eye_y + ts * sin_az[u] - grad_cy) * grad_uy
             )
-    row = np.empty((W, 3))
-    for v in range(H):
-        te = tan_elev[v]
-        # Where the floor and the ceiling are met along this row's rays (m), inf where the row never meets them.
-        floor_range = -eye_z / te if te < 0.0 else np.inf
-        ceiling_range = (ceiling - eye_z) / te if te > 0.0 else np.inf
-        for u in range(W):
-            d = dist[u]
-            ts = subject_dist[u]
-            if ts < d:
-                z = eye_z + ts * te
-                if 0.0 <= z <= subject_height:
-                    part = 0 if z < trousers_top else (1 if z < head_bottom else 2)
-                    if part < 2 or has_head[u]:
-                        k = body_shade[u] * person_texture[body_texel[u], min(int(z / subject_height * P1), P1 - 1)]
-                        _put(
-                            row, u, person_colors[part, 0] * k, person_colors[part, 1] * k,
-                            person_colors[part, 2] * k, subject_light[u],
-                        )  # fmt: skip
-                        continue
-            if ceiling_range < d:
-                light = gain
-                if lit:
-                    px, py = eye_x + ceiling_range * cos_az[u], eye_y + ceiling_range * sin_az[u]
-                    light *= 1.0 + gradient * ((px - grad_cx) * grad_ux + (py - grad_cy) * grad_uy)
-                _put(row, u, ceiling_color[0], ceiling_color[1], ceiling_color[2], light)
-            elif floor_range < d:
-                px, py = eye_x + floor_range * cos_az[u], eye_y + floor_range * sin_az[u]
-                fx, fy = math.floor(px / _TEXEL_M), math.floor(py / _TEXEL_M)
-                tile = (int(math.floor(px / _FLOOR_TILE_M)) + int(math.floor(py / _FLOOR_TILE_M))) & 1
-                texel = surface_textures[0, int(fx) & mask, int(fy) & mask]
-                light = gain
-                if lit:
-                    light *= 1.0 + gradient * ((px - grad_cx) * grad_ux + (py - grad_cy) * grad_uy)
+    return columns, body_shade, body_texel, has_head, subject_light
+
+
+@njit(cache=True, nogil=True)
+def _room_row(
+    row: np.ndarray,
+    te: float,
+    cos_az: np.ndarray,
+    sin_az: np.ndarray,
+    dist: np.ndarray,
+    surface: np.ndarray,
+    wall_rgb: np.ndarray,
+    wall_light: np.ndarray,
+    wall_texel: np.ndarray,
+    surface_textures: np.ndarray,
+    floor_colors: np.ndarray,
+    ceiling_color: np.ndarray,
+    eye_x: float,
+    eye_y: float,
+    eye_z: float,
+    ceiling: float,
+    gain: float,
+    gradient: float,
+    grad_cx: float,
+    grad_cy: float,
+    grad_ux: float,
+    grad_uy: float,
+) -> None:
+    """Shade one row (tan(elevation) ``te``) of the room, without the person, into the (W, 3) float ``row``."""
+    mask = surface_textures.shape[1] - 1
+    lit = gradient != 0.0
+    # Where the floor and the ceiling are met along this row's rays (m), inf where the row never meets them.
+    floor_range = -eye_z / te if te < 0.0 else np.inf
+    ceiling_range = (ceiling - eye_z) / te if te > 0.0 else np.inf
+    for u in range(row.shape[0]):
+        d = dist[u]
+        if ceiling_range < d:
+            light = gain
+            if lit:
+                px, py = eye_x + ceiling_range * cos_az[u], eye_y + ceiling_range * sin_az[u]
+                light *= 1.0 + gradient * ((px - grad_cx) * grad_ux + (py - grad_cy) * grad_uy)
+            _put(row, u, ceiling_color[0], ceiling_color[1], ceiling_color[2], light)
+        elif floor_range < d:
+            px, py = eye_x + floor_range * cos_az[u], eye_y + floor_range * sin_az[u]
+            fx, fy = math.floor(px / _TEXEL_M), math.floor(py / _TEXEL_M)
+            tile = (int(math.floor(px / _FLOOR_TILE_M)) + int(math.floor(py / _FLOOR_TILE_M))) & 1
+            texel = surface_textures[0, int(fx) & mask, int(fy) & mask]
+            light = gain
+            if lit:
+                light *= 1.0 + gradient * ((px - grad_cx) * grad_ux + (py - grad_cy) * grad_uy)
+            _put(
+                row, u, floor_colors[tile, 0] * texel[0], floor_colors[tile, 1] * texel[1],
+                floor_colors[tile, 2] * texel[2], light,
+            )  # fmt: skip
+        else:
+            texel = surface_textures[surface[u], wall_texel[u], int(math.floor((eye_z + d * te) / _TEXEL_M)) & mask]
+            _put(
+                row, u, wall_rgb[u, 0] * texel[0], wall_rgb[u, 1] * texel[1], wall_rgb[u, 2] * texel[2],
+                wall_light[u],
+            )  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def _subject_row(
+    row: np.ndarray,
+    te: float,
+    subject_dist: np.ndarray,
+    person: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    person_colors: np.ndarray,
+    person_texture: np.ndarray,
+    eye_z: float,
+    subject_height: float,
+) -> None:
+    """Shade the person over the room in one row (tan(elevation) ``te``) of ``row`` (W, 3), in the columns of
+    ``person`` (:func:`_person_columns`) where the row's ray passes below the top of their body or head."""
+    columns, body_shade, body_texel, has_head, subject_light = person
+    P1 = person_texture.shape[1]
+    trousers_top = 0.46 * subject_height
+    head_bottom = 0.83 * subject_height
+    for i in range(columns.shape[0]):
+        u = columns[i]
+        z = eye_z + subject_dist[u] * te
+        if 0.0 <= z <= subject_height:
+            part = 0 if z < trousers_top else (1 if z < head_bottom else 2)
+            if part < 2 or has_head[i]:
+                k = body_shade[i] * person_texture[body_texel[i], min(int(z / subject_height * P1), P1 - 1)]
                 _put(
-                    row, u, floor_colors[tile, 0] * texel[0], floor_colors[tile, 1] * texel[1],
-                    floor_colors[tile, 2] * texel[2], light,
+                    row, u, person_colors[part, 0] * k, person_colors[part, 1] * k, person_colors[part, 2] * k,
+                    subject_light[i],
                 )  # fmt: skip
-            else:
-                texel = surface_textures[surface[u], wall_texel[u], int(math.floor((eye_z + d * te) / _TEXEL_M)) & mask]
-                _put(
-                    row, u, wall_rgb[u, 0] * texel[0], wall_rgb[u, 1] * texel[1], wall_rgb[u, 2] * texel[2],
-                    wall_light[u],
-                )  # fmt: skip
-        _expose(out, v, row, noise, (v + noise_dy) % H, noise_dx)
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -535,6 +743,8 @@ class PanoramaRenderer:
         self._surface = np.empty(W, dtype=np.int16)
         self._across_x = np.empty(W, dtype=np.bool_)
         self._along = np.empty(W)
+        # Views seen lately (most recent last), for rendering a still camera from its cached room (see render).
+        self._views: list[_View] = []
 
     def render(
         self,
@@ -555,38 +765,113 @@ class PanoramaRenderer:
         cal = self.calibration
         azimuth = yaw + self._headings
         cos_az, sin_az = np.cos(azimuth), np.sin(azimuth)
-        grid = self.scene.grid
         occupied = np.ascontiguousarray(occupied, dtype=np.bool_)
-        # Cells occupied in the live map but by no scene obstacle (edits) take the edited colour; cleared ones vanish.
-        ids = np.where(occupied & (self._surface_ids == 0), self._edited, self._surface_ids)
-        _trace_columns(
-            occupied, ids, grid.origin[0], grid.origin[1], grid.resolution, eye[0], eye[1], cos_az, sin_az,
-            self._dist, self._surface, self._across_x, self._along,
-        )  # fmt: skip
+        light = self.lighting
+        key = (float(eye[0]), float(eye[1]), float(yaw), float(eye_height))
+        view = self._view(key, occupied, cos_az, sin_az) if light.gradient == 0.0 and self._shade is _compose else None
+        if view is None:
+            self._trace(eye, occupied, cos_az, sin_az, self._dist, self._surface, self._across_x, self._along)
+            dist, surface, across_x, along = self._dist, self._surface, self._across_x, self._along
+        else:
+            dist, surface, across_x, along = view.dist, view.surface, view.across_x, view.along
         spec = self.scene.subject
         if subject is None:
             subject_dist, subject_offset = np.full(cal.width, np.inf), np.zeros(cal.width)
         else:
             subject_dist, subject_offset = _subject_hits(eye, subject, spec.radius, cos_az, sin_az)
-        light = self.lighting
         direction = light.gradient_direction(t)
         out = np.empty(cal.shape, dtype=np.uint8)
         k = int(rng.integers(_NOISE_FIELDS))
         dy, dx = int(rng.integers(cal.height)), int(rng.integers(cal.width))
-        self._shade(
-            out, self._tan_elev, cos_az, sin_az, self._dist, self._surface, self._across_x, self._along,
-            subject_dist, subject_offset, self._surface_colors, self._surface_textures, self._stripes,
-            self._floor_colors, self._ceiling_color, self._person_colors, self._person_texture,
-            float(eye[0]), float(eye[1]), float(eye_height), self.ceiling, spec.height, spec.radius,
-            light.gain(t), light.gradient / self._room_half_diagonal, self._room_centre[0], self._room_centre[1],
-            math.cos(direction), math.sin(direction), self._noise[k], dy, dx,
-        )  # fmt: skip
+        if view is not None and view.room is not None:
+            _compose_from_room(
+                out, view.room, self._tan_elev, cos_az, sin_az, dist, subject_dist, subject_offset,
+                self._person_colors, self._person_texture, float(eye[0]), float(eye[1]), float(eye_height),
+                spec.height, spec.radius, light.gain(t), self._noise[k], dy, dx,
+            )  # fmt: skip
+        else:
+            self._shade(
+                out, self._tan_elev, cos_az, sin_az, dist, surface, across_x, along, subject_dist, subject_offset,
+                self._surface_colors, self._surface_textures, self._stripes, self._floor_colors, self._ceiling_color,
+                self._person_colors, self._person_texture, float(eye[0]), float(eye[1]), float(eye_height),
+                self.ceiling, spec.height, spec.radius, light.gain(t), light.gradient / self._room_half_diagonal,
+                self._room_centre[0], self._room_centre[1], math.cos(direction), math.sin(direction), self._noise[k],
+                dy, dx,
+            )  # fmt: skip
         if self._donut_maps is None:
             return out
         map_x, map_y = self._donut_maps
         # One wrapped column each side, so donut pixels near the 360° seam interpolate across it.
         padded = np.concatenate([out[:, -1:], out, out[:, :1]], axis=1)
         return cv2.remap(padded, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+
+    def _trace(
+        self,
+        eye: tuple[float, float],
+        occupied: np.ndarray,
+        cos_az: np.ndarray,
+        sin_az: np.ndarray,
+        dist: np.ndarray,
+        surface: np.ndarray,
+        across_x: np.ndarray,
+        along: np.ndarray,
+    ) -> None:
+        """Cast every column's ray from ``eye`` through the live map ``occupied`` into the four (W,) outputs."""
+        grid = self.scene.grid
+        # Cells occupied in the live map but by no scene obstacle (edits) take the edited colour; cleared ones vanish.
+        ids = np.where(occupied & (self._surface_ids == 0), self._edited, self._surface_ids)
+        _trace_columns(
+            occupied, ids, grid.origin[0], grid.origin[1], grid.resolution, eye[0], eye[1], cos_az, sin_az,
+            dist, surface, across_x, along,
+        )  # fmt: skip
+
+    def _view(
+        self, key: tuple[float, float, float, float], occupied: np.ndarray, cos_az: np.ndarray, sin_az: np.ndarray
+    ) -> _View:
+        """The view for camera pose ``key`` (x, y, yaw, height) on map ``occupied``: cached, or traced now.
+
+        A camera that stands still (the stationary one always, the robot's while it holds) sees the same room frame
+        after frame; only the light's gain, the person and the noise change. The first frame of a pose is shaded
+        in full and the pose remembered; the second builds the room's radiance (:func:`_room_radiance`, about one
+        frame's cost), and from then on frames are composed from it (:func:`_compose_from_room`, bit-for-bit the
+        image :func:`_compose` shades). The last ``_VIEWS`` poses are kept; only uniform light (no gradient) is
+        cached, and only with the fast kernel (the reference shades every frame)."""
+        for i, view in enumerate(self._views):
+            if view.key == key and np.array_equal(view.occupied, occupied):
+                if view.room is None:
+                    view.room = np.empty(self.calibration.shape)
+                    _room_radiance(
+                        view.room, self._tan_elev, cos_az, sin_az, view.dist, view.surface, view.across_x,
+                        view.along, self._surface_colors, self._surface_textures, self._stripes,
+                        self._floor_colors, self._ceiling_color, key[0], key[1], key[3], self.ceiling,
+                    )  # fmt: skip
+                self._views.append(self._views.pop(i))
+                return view
+        W = self.calibration.width
+        view = _View(key, occupied.copy(), np.empty(W), np.empty(W, dtype=np.int16), np.empty(W, dtype=np.bool_),
+                     np.empty(W))
+        self._trace((key[0], key[1]), occupied, cos_az, sin_az, view.dist, view.surface, view.across_x, view.along)
+        self._views = self._views[-(_VIEWS - 1) :] + [view]
+        return view
+
+
+#: Camera poses whose rays (and, once seen twice, room radiance: 12 MB at 1440×360) a renderer keeps: both cameras.
+_VIEWS = 2
+
+
+@dataclass(slots=True, eq=False)
+class _View:
+    """One camera pose's traced rays on one map (each (W,), see :func:`_trace_columns`) and, once built, its unlit
+    room radiance ``room`` (H, W, 3) float64. Mutable: the room is filled in on the pose's second frame."""
+
+    key: tuple[float, float, float, float]
+    occupied: np.ndarray
+    dist: np.ndarray
+    surface: np.ndarray
+    across_x: np.ndarray
+    along: np.ndarray
+    room: np.ndarray | None = None
 
 
 def _donut_maps(calibration: PanoramaCalibration) -> tuple[np.ndarray, np.ndarray]:
@@ -680,4 +965,5 @@ def warmup() -> None:
         "[subject]\nwaypoints_m = [[1.5, 2.5]]\n"
     )
     renderer = PanoramaRenderer(scene, PanoramaCalibration(width=16, height=8))
-    renderer.render((0.5, 0.5), 0.0, 1.0, (1.5, 2.5), 0.0, scene.obstacle_mask(), np.random.default_rng(0))
+    for _ in range(3):  # in full, then the still camera's room built, then composed from it
+        renderer.render((0.5, 0.5), 0.0, 1.0, (1.5, 2.5), 0.0, scene.obstacle_mask(), np.random.default_rng(0))

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from support import signatures_beyond_warmup
 
 from core.histogram import RgSpec, intersection, normalise, rg_bins, rg_counts, rg_histogram
-from core.window_search import SearchArea, full_area, naive_search, search, tracking_area
+from core.window_search import SearchArea, full_area, naive_search, search, search_image, tracking_area
 
 PALETTE = np.array(
     [(0, 0, 0), (10, 12, 8), (200, 40, 40), (40, 180, 60), (50, 60, 190), (128, 128, 128), (220, 200, 30)],
@@ -72,6 +72,46 @@ def test_tracking_search_equals_naive_exactly(
     full = search(bins, model, window).scores
     columns = (area.x0 + np.arange(area.nx)) % W
     assert np.array_equal(fast.scores, full[area.y0 : area.y0 + area.ny][:, columns])
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    shape=st.tuples(st.integers(2, 14), st.integers(2, 30)),
+    last=st.tuples(st.integers(0, 60), st.integers(0, 20)),
+    size=st.tuples(st.integers(1, 40), st.integers(1, 20)),
+    full=st.booleans(),
+)
+def test_search_image_bins_only_the_area_and_equals_search(
+    seed: int, shape: tuple[int, int], last: tuple[int, int], size: tuple[int, int], full: bool
+) -> None:
+    H, W = shape
+    rng = np.random.default_rng(seed)
+    image = PALETTE[rng.integers(0, len(PALETTE), (H, W))]
+    image = np.clip(image.astype(int) + rng.integers(-20, 21, image.shape), 0, 255).astype(np.uint8)
+    spec = RgSpec(bins=8)
+    window = (int(rng.integers(1, W + 1)), int(rng.integers(1, H + 1)))
+    model = rg_counts(image[: max(1, H // 2), : max(1, W // 3)], spec=spec)
+    model[spec.bins // 2] += 1
+    area = None if full else tracking_area(W, H, (last[0] % W, min(last[1], H - window[1])), window, size)
+    expected = search(rg_bins(image, spec), model, window, area)
+    found = search_image(image, model, window, area, spec)
+    assert np.array_equal(found.scores, expected.scores)
+    assert (found.x, found.y, found.score, found.area, found.image_width) == (
+        expected.x, expected.y, expected.score, expected.area, expected.image_width
+    )
+    assert found.scores.shape == (found.area.ny, found.area.nx)
+
+
+def test_search_image_refuses_an_area_off_the_image() -> None:
+    image = np.full((20, 40, 3), 120, np.uint8)
+    model = rg_counts(image)
+    with pytest.raises(ValueError, match="does not fit"):
+        search_image(image, model, (5, 5), SearchArea(0, 10, 4, 8))
+    with pytest.raises(ValueError, match="does not fit"):
+        search_image(image, model, (5, 5), SearchArea(45, 0, 4, 4))
+    with pytest.raises(ValueError, match="does not fit"):
+        search_image(image, model, (50, 5))
 
 
 def _scene(width: int = 360, height: int = 120, seed: int = 4) -> np.ndarray:

@@ -242,3 +242,25 @@ def test_a_frame_renders_in_a_few_ms() -> None:
         renderer.render(SCENE.camera.position, 0.0, 1.2, (5.4, 3.9), 0.0, occupied, rng)
         best = min(best, time.perf_counter() - start)
     assert best < 0.015  # about 4 ms on an idle core (9 ms before issue 11); generous for a loaded CI runner
+
+
+def test_a_still_camera_rendered_from_its_cached_room_gives_the_same_pixels() -> None:
+    """Frames of an unmoving camera are composed from its cached room: the same images as shading each in full,
+    while the light drifts, the person walks, the map is edited and a second camera renders in between."""
+    lighting = Lighting(period=4.0)  # the gain moves a lot from frame to frame
+    cached = PanoramaRenderer(SCENE, CAL, lighting=lighting, seed=3)
+    reference = PanoramaRenderer(SCENE, CAL, lighting=lighting, seed=3, shade=_compose_reference)
+    occupied = SCENE.obstacle_mask()
+    still = (SCENE.camera.position, SCENE.camera.yaw, 1.3)
+    mover = ((4.35, 0.9), 1.5708, 1.0)
+    frames = [(still, (5.4, 3.9), 0.0), (still, (5.2, 3.7), 0.4), (mover, (5.2, 3.7), 0.4), (still, (5.0, 3.5), 0.8),
+              (still, None, 1.1), ((mover[0], mover[1] + 1e-9, 1.0), (4.8, 3.3), 1.5), (still, (4.6, 3.1), 1.9)]
+    for k, ((eye, yaw, height), subject, t) in enumerate(frames):
+        if k == 4:
+            occupied = occupied.copy()
+            occupied[9, 6:10] = True  # an edit: the still camera's room is traced and shaded again
+        image = cached.render(eye, yaw, height, subject, t, occupied, np.random.default_rng(k))
+        expected = reference.render(eye, yaw, height, subject, t, occupied, np.random.default_rng(k))
+        assert np.array_equal(image, expected), f"frame {k}"
+    assert cached._views[-1].room is not None  # the last frames came from the cache
+
