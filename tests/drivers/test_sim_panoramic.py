@@ -237,10 +237,10 @@ def test_a_frame_renders_in_a_few_ms() -> None:
     rng = np.random.default_rng(0)
     occupied = SCENE.obstacle_mask()
     best = math.inf
-    for _ in range(7):
-        start = time.perf_counter()
-        renderer.render(SCENE.camera.position, 0.0, 1.2, (5.4, 3.9), 0.0, occupied, rng)
-        best = min(best, time.perf_counter() - start)
+    for k in range(7):  # a moving camera: every frame shaded in full (CPU time: the machine is shared)
+        start = time.process_time()
+        renderer.render(SCENE.camera.position, 0.1 * k, 1.2, (5.4, 3.9), 0.0, occupied, rng)
+        best = min(best, time.process_time() - start)
     assert best < 0.015  # about 4 ms on an idle core (9 ms before issue 11); generous for a loaded CI runner
 
 
