@@ -21,6 +21,7 @@ import functools
 import math
 import types
 import typing
+from collections.abc import Callable
 from typing import Any, Union
 
 #: Non-finite floats as JSON strings (JSON's own grammar has no spelling for them).
@@ -30,6 +31,7 @@ FLOAT_SCHEMA: dict[str, Any] = {"anyOf": [{"type": "number"}, {"enum": list(NON_
 
 
 def _float_out(value: float) -> float | str:
+    value = float(value)
     if math.isfinite(value):
         return value
     return "NaN" if math.isnan(value) else ("Infinity" if value > 0 else "-Infinity")
@@ -60,32 +62,52 @@ def _options(hint: Any) -> tuple[Any, ...] | None:
 
 def encode(value: Any, hint: Any, exclude: frozenset[str] = frozenset()) -> Any:
     """``value`` (of type ``hint``) as JSON-ready data; ``exclude`` names top-level dataclass fields left out."""
+    return _encoder(hint, exclude)(value)
+
+
+@functools.cache
+def _encoder(hint: Any, exclude: frozenset[str] = frozenset()) -> Callable[[Any], Any]:
+    """The encoding function of ``hint``, built once per hint (the recorder encodes every cycle: no dispatch on
+    the type hints at run time)."""
     options = _options(hint)
     if options is not None:
-        if value is None:
-            return None
-        for option in options:
-            if _matches(value, option):
-                return encode(value, option)
-        raise TypeError(f"{value!r} matches none of {hint}")
+        return _union_encoder(options)
     if hint is float:
-        return _float_out(float(value))
+        return _float_out
     if hint in (bool, int, str):
-        return hint(value)
+        return typing.cast(Callable[[Any], Any], hint)
     if hint is type(None):
-        return None
+        return lambda value: None
     if isinstance(hint, type) and issubclass(hint, enum.Enum):
-        return value.value
+        return lambda value: value.value
     if dataclasses.is_dataclass(hint) and isinstance(hint, type):
-        return {name: encode(getattr(value, name), h) for name, h in _fields(hint, exclude)}
+        parts = tuple((name, _encoder(h)) for name, h in _fields(hint, exclude))
+        return lambda value: {name: part(getattr(value, name)) for name, part in parts}
     origin, args = typing.get_origin(hint), typing.get_args(hint)
     if origin is tuple:
         if len(args) == 2 and args[1] is Ellipsis:
-            return [encode(v, args[0]) for v in value]
-        return [encode(v, a) for v, a in zip(value, args, strict=True)]
+            item = _encoder(args[0])
+            return lambda value: [item(v) for v in value]
+        items = tuple(_encoder(a) for a in args)
+        return lambda value: [part(v) for part, v in zip(items, value, strict=True)]
     if origin is dict:
-        return {str(k): encode(v, args[1]) for k, v in value.items()}
+        item = _encoder(args[1])
+        return lambda value: {str(k): item(v) for k, v in value.items()}
     raise TypeError(f"cannot encode type {hint}")
+
+
+def _union_encoder(options: tuple[Any, ...]) -> Callable[[Any], Any]:
+    parts = tuple((option, _encoder(option)) for option in options)
+
+    def encode_union(value: Any) -> Any:
+        if value is None:
+            return None
+        for option, part in parts:
+            if _matches(value, option):
+                return part(value)
+        raise TypeError(f"{value!r} matches none of {options}")
+
+    return encode_union
 
 
 def _matches(value: Any, hint: Any) -> bool:

@@ -78,6 +78,24 @@ def _finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
+def covariance_disc(x: float, y: float, cov: tuple[tuple[float, float], tuple[float, float]] | None,
+                    ok: bool) -> dict[str, Any]:
+    """A disc of the estimate's 2-sigma ellipse (a 0.2 m disc without a usable covariance)."""
+    colour = fg.color(0.9, 0.3, 0.1, 0.6) if ok else fg.color(0.6, 0.6, 0.6, 0.6)
+    if cov is not None and _finite(*cov[0], *cov[1]):
+        # Eigen-decomposition of the symmetric 2x2 [[a, b], [b, c]] in closed form.
+        a, b, c = cov[0][0], 0.5 * (cov[0][1] + cov[1][0]), cov[1][1]
+        mean, spread = 0.5 * (a + c), math.hypot(0.5 * (a - c), b)
+        major, minor = mean + spread, mean - spread
+        if minor >= 0.0 and math.isfinite(major):
+            yaw = 0.5 * math.atan2(2.0 * b, a - c)  # direction of the major axis
+            # 2 sigma each side: a diameter of 4 sigma along each axis (capped: a lost track's is huge)
+            return fg.sphere(x, y, min(4.0 * math.sqrt(major), 1e3), min(4.0 * math.sqrt(minor), 1e3), yaw,
+                             colour)
+    return fg.sphere(x, y, 0.2, 0.2, 0.0, colour)
+
+
+
 class Recorder:
     """Encodes and writes one run's topics to ``sink`` on the calling thread.
 
@@ -191,8 +209,8 @@ class Recorder:
         if estimate is not None and estimate.position is not None and _finite(*estimate.position):
             x, y = estimate.position
             self._write("/target/estimate", ns, fg.pose_in_frame(ns, x, y, 0.0))
-            entities.append(fg.entity(ns, "estimate", spheres=[self._ellipse(x, y, estimate.covariance,
-                                                                             estimate.ok)]))
+            entities.append(fg.entity(ns, "estimate", spheres=[covariance_disc(x, y, estimate.covariance,
+                                                                              estimate.ok)]))
         if snap.truth_subject is not None and _finite(*snap.truth_subject):
             tx, ty = snap.truth_subject
             self._write("/target/truth", ns, fg.pose_in_frame(ns, tx, ty, 0.0))
@@ -201,18 +219,6 @@ class Recorder:
         rays = [self._ray(b) for b in bearings if b is not None and _finite(b.bearing, *b.origin)]
         entities.append(fg.entity(ns, "bearings", lines=rays))
         self._write("/scene", ns, {"deletions": [], "entities": entities})
-
-    def _ellipse(self, x: float, y: float, cov: tuple[tuple[float, float], tuple[float, float]] | None,
-                 ok: bool) -> dict[str, Any]:
-        """A disc of the estimate's 2-sigma ellipse (a 0.2 m disc without a usable covariance)."""
-        colour = fg.color(0.9, 0.3, 0.1, 0.6) if ok else fg.color(0.6, 0.6, 0.6, 0.6)
-        if cov is not None and _finite(*cov[0], *cov[1]):
-            values, vectors = np.linalg.eigh(np.asarray(cov, dtype=np.float64))
-            if np.all(values >= 0) and np.all(np.isfinite(values)):
-                a, b = 4.0 * np.sqrt(values)  # 2 sigma each side: diameter 4 sigma
-                yaw = float(math.atan2(vectors[1, 1], vectors[0, 1]))
-                return fg.sphere(x, y, float(min(b, 1e3)), float(min(a, 1e3)), yaw, colour)
-        return fg.sphere(x, y, 0.2, 0.2, 0.0, colour)
 
     def _ray(self, b: Bearing) -> dict[str, Any]:
         g = self.scene.grid

@@ -5,6 +5,7 @@ writer is an Event the test releases)."""
 from __future__ import annotations
 
 import json
+import math
 import threading
 from pathlib import Path
 
@@ -147,3 +148,29 @@ def test_the_threaded_recorder_never_blocks_the_caller_on_a_hung_disk() -> None:
     threaded.close()
     assert sink.writes == 1 + QUEUE_SIZE + 2  # the first, the queue, the "dropped" note and the closing entry
     assert not sink.open
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(1e-6, 1e3), st.floats(1e-6, 1e3), st.floats(-math.pi, math.pi))
+def test_the_covariance_disc_has_the_ellipses_axes_and_direction(major: float, minor: float, angle: float) -> None:
+    import numpy as np
+
+    from app.recording.recorder import covariance_disc
+
+    big, small = max(major, minor), min(major, minor)
+    rotation = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
+    cov = rotation @ np.diag([big, small]) @ rotation.T
+    disc = covariance_disc(1.0, 2.0, ((cov[0, 0], cov[0, 1]), (cov[1, 0], cov[1, 1])), True)
+    assert disc["size"]["x"] == pytest.approx(4 * math.sqrt(big), rel=1e-6)
+    assert disc["size"]["y"] == pytest.approx(4 * math.sqrt(small), rel=1e-4, abs=1e-6)
+    if big > small * (1 + 1e-3):  # the direction is defined: the disc's x axis is the major axis (mod pi)
+        q = disc["pose"]["orientation"]
+        yaw = 2 * math.atan2(q["z"], q["w"])
+        assert abs(math.sin(yaw - angle)) < 1e-3
+
+
+def test_a_covariance_that_is_not_one_gives_the_plain_disc() -> None:
+    from app.recording.recorder import covariance_disc
+
+    for cov in (None, ((math.nan, 0.0), (0.0, 1.0)), ((1.0, 0.0), (0.0, -1.0)), ((math.inf, 0.0), (0.0, 1.0))):
+        assert covariance_disc(0.0, 0.0, cov, False)["size"] == {"x": 0.2, "y": 0.2, "z": 0.05}
