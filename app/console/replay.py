@@ -21,18 +21,22 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
 import viser
 
+from app.console.app import Console
 from app.console.gate import Role
 from app.pipeline import Snapshot
 from app.runtime import LoopStats
 from core.errors import ViewpointError
 from core.limits import REPLAY_LIMITS
-from core.scene import Scene
+from core.scene import Scene, parse_scene
+
+if TYPE_CHECKING:
+    from app.recording.reader import Recording
 
 log = logging.getLogger("viewpoint")
 
@@ -263,7 +267,7 @@ class ReplayControls:
     ``console`` (``Console.queue``); the actions run on its updater thread, which also moves the slider with the
     clock (``sync``, called from the console's status tick through ``on_tick``)."""
 
-    def __init__(self, console: Any, source: ReplaySource):
+    def __init__(self, console: Console, source: ReplaySource):
         self.console = console
         self.source = source
         clock = source.clock
@@ -273,8 +277,9 @@ class ReplayControls:
         with gui.add_folder("Replay", order=3):
             self.play = gui.add_button("Play", color="green", icon=viser.Icon.PLAYER_PLAY)
             self.pause = gui.add_button("Pause", color="gray", icon=viser.Icon.PLAYER_PAUSE)
-            self.position = gui.add_slider("Time (s)", min=0.0, max=round(span, 1) + SLIDER_STEP_S,
-                                           step=SLIDER_STEP_S, initial_value=0.0,
+            # Any: viser's stubs make ``value`` read-only, and the updater moves the slider with the clock.
+            top = math.ceil(span / SLIDER_STEP_S) * SLIDER_STEP_S
+            self.position: Any = gui.add_slider("Time (s)", min=0.0, max=top, step=SLIDER_STEP_S, initial_value=0.0,
                                            hint="recorded seconds since the first control cycle; drag to seek")
             self.speed = gui.add_dropdown("Speed", tuple(speed_label(s) for s in SPEEDS),
                                           initial_value=speed_label(1.0))
@@ -282,10 +287,18 @@ class ReplayControls:
         for handle in (self.play, self.pause, self.position, self.speed):
             console.gate.declare(handle, Role.VIEW)
         self._shown_position = 0.0
-        self.play.on_click(lambda e: console.queue(self.do_play))
-        self.pause.on_click(lambda e: console.queue(self.do_pause))
-        self.position.on_update(lambda e: console.queue(functools.partial(self.do_seek, e.target.value)))
-        self.speed.on_update(lambda e: console.queue(functools.partial(self.do_speed, e.target.value)))
+        self.play.on_click(self._queued(lambda value: self.do_play()))
+        self.pause.on_click(self._queued(lambda value: self.do_pause()))
+        self.position.on_update(self._queued(self.do_seek))
+        self.speed.on_update(self._queued(self.do_speed))
+
+    def _queued(self, action: Callable[[Any], object]) -> Callable[[Any], None]:
+        """A viser callback (pool thread) that queues ``action(value of the control)`` for the updater thread."""
+
+        def callback(event: Any) -> None:
+            self.console.queue(functools.partial(action, event.target.value))
+
+        return callback
 
     # ---- actions (updater thread)
 
@@ -333,3 +346,62 @@ class ReplayControls:
         state = "playing" if clock.playing else "at the end" if clock.position() >= clock.end_s else "paused"
         return (f"**{state}** at {clock.position() - clock.start_s:.1f} / {clock.end_s - clock.start_s:.1f} s, "
                 f"{speed_label(clock.speed)} · {Path(self.source.name).name}")
+
+
+#: The oldest recording format a replay reads (``app.recording.messages.FORMAT_VERSION`` is the newest; the reader
+#: refuses newer ones).
+OLDEST_REPLAYABLE = 1
+#: The recorded camera names as the live console labels their views.
+CAMERA_LABELS = {"stationary": "stationary camera", "mobile": "robot camera"}
+
+
+def recorded_events(entries: Iterable[dict[str, Any]], start_s: float) -> list[RecordedEvent]:
+    """Event-log entries placed on the recording's clock: an entry's numeric ``run_s`` (s) if it has one; entries
+    without one (an event log written before runs carried it) are shown from ``start_s`` on."""
+    out = []
+    for entry in entries:
+        t = entry.get("run_s")
+        ok = isinstance(t, (int, float)) and not isinstance(t, bool) and math.isfinite(t)
+        out.append(RecordedEvent(float(t) if ok else start_s, entry))  # type: ignore[arg-type]  # checked just above
+    return out
+
+
+def source_from_recording(rec: Recording, now: Callable[[], float] = time.monotonic) -> ReplaySource:
+    """A ``ReplaySource`` on an opened ``app.recording.reader.Recording`` (one-line ViewpointErrors: a format older
+    than ``OLDEST_REPLAYABLE``, a scene that does not load, no control cycle)."""
+    from app.recording.reader import camera_frames, snapshots
+
+    if rec.format_version < OLDEST_REPLAYABLE:
+        raise ViewpointError(f"{rec.path}: recorded in format {rec.format_version}, older than the oldest this "
+                             f"viewpoint replays ({OLDEST_REPLAYABLE})")
+    if not rec.scene_text.strip():
+        raise ViewpointError(f"{rec.path}: the recording holds no scene")
+    scene = parse_scene(rec.scene_text, source=rec.path)
+    frames = ((t, CAMERA_LABELS.get(name, name), image) for t, name, image in camera_frames(rec))
+    return ReplaySource(scene, snapshots(rec), frames, recorded_events(rec.events, rec.start_s), name=str(rec.path),
+                        now=now)
+
+
+def serve_replay(args: Any) -> int:
+    """``viewpoint replay FILE``: serve the console on a recording until interrupted."""
+    from app.recording.reader import open_recording
+
+    source = source_from_recording(open_recording(args.path))
+    console = Console(source.scene, None, host=args.host, port=args.port, allowed_hosts=tuple(args.allow_host),
+                      allowed_origins=tuple(args.allow_origin), source=source)
+    controls = ReplayControls(console, source)
+    console.on_tick = controls.sync
+    source.clock.set_speed(args.speed)
+    if args.play:
+        source.clock.play()
+    console.start()
+    span = source.clock.end_s - source.clock.start_s
+    print(f"viewpoint replay: {console.url}  ({source.name}, {span:.1f} s, scene {source.scene.name})", flush=True)
+    try:
+        while True:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        console.stop()
+    return 0

@@ -1,0 +1,134 @@
+"""``viewpoint replay`` in a real headless Chromium (Debian's ``/usr/bin/chromium`` driven by Playwright).
+
+Shows: the replay console loads and draws the room; it has no control that acts on a robot (no E-STOP, no tracking,
+teleop, map or settings control, no Run, Planner, Map or Drive tab); Play moves the robot along its recorded path;
+typing a time into the timeline seeks there, with the recorded pose; Pause holds it; the camera views show the
+recorded frames. Screenshots go to the test's tmp path (printed with -s). Skips cleanly without Playwright or
+Chromium. WebGL renders in software here (2-7 FPS), so waits are generous.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from support import wait_for
+
+sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")
+CHROMIUM = "/usr/bin/chromium"
+if not Path(CHROMIUM).exists():
+    pytest.skip(f"{CHROMIUM} is missing (apt-get install -y chromium)", allow_module_level=True)
+
+from app.console import Console  # noqa: E402
+from app.console.replay import ReplayControls, ReplaySource  # noqa: E402
+from app.headless import run_headless  # noqa: E402
+from core.scene import load_scene  # noqa: E402
+
+ARGS = [
+    "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+    "--disable-component-update", "--disable-sync", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+]
+#: Text of controls that would act on a robot: none may be on the page.
+ROBOT_BUTTONS = ("E-STOP", "Start tracking", "Stop tracking", "Reset E-STOP", "Forward", "Turn left", "Turn right",
+                 "Back", "Save scene file", "Load scene", "Undo last edit", "Unlock controls")
+ROBOT_TABS = ("Run", "Planner", "Map", "Drive")
+
+
+def _frame(t: float, colour: tuple[int, int, int]) -> np.ndarray:
+    """A recorded camera view stand-in: a coloured panorama with its time written on it (BGR)."""
+    image = np.full((120, 480, 3), colour, np.uint8)
+    cv2.putText(image, f"t = {t:.1f} s", (10, 80), cv2.FONT_HERSHEY_SIMPLEX, 2.0, (255, 255, 255), 3)
+    return image
+
+
+@pytest.fixture(scope="module")
+def recording():
+    """A 30 s headless run's snapshots, with a camera view every second."""
+    scene = load_scene("paper_room")
+    snaps = []
+    run_headless(scene, duration=30.0, seed=0, progress=False, observations="simulated",
+                 on_cycle=lambda p, w: snaps.append(p.snapshot))
+    frames = [(float(t), "robot camera", _frame(t, (40 + 6 * t, 90, 160))) for t in range(31)]
+    return scene, tuple(snaps), frames
+
+
+@pytest.fixture
+def replay(recording):
+    scene, snaps, frames = recording
+    source = ReplaySource(scene, snaps, frames, name="paper_room test run")
+    console = Console(scene, None, port=0, source=source)
+    controls = ReplayControls(console, source)
+    console.on_tick = controls.sync
+    console.start()
+    yield console, source
+    console.stop()
+
+
+@pytest.fixture(scope="module")
+def browser(tmp_path_factory):
+    sync_api.expect.set_options(timeout=30_000)
+    with sync_api.sync_playwright() as p:
+        context = p.chromium.launch_persistent_context(
+            str(tmp_path_factory.mktemp("chromium-profile")), executable_path=CHROMIUM, headless=True, args=ARGS,
+            viewport={"width": 1600, "height": 1000},
+        )
+        yield context
+        context.close()
+
+
+def _robot_x(page) -> float:
+    return float(page.evaluate("() => window.__viserMutable.nodeRefFromName['/robot'].position.x"))
+
+
+def test_replay_plays_seeks_and_pauses_without_any_robot_control(browser, replay, tmp_path):
+    console, source = replay
+    page = browser.new_page()
+    page.goto(f"http://127.0.0.1:{console.port}/")
+    page.wait_for_function("() => document.body && !document.body.innerText.includes('Connecting')", timeout=30_000)
+    page.wait_for_function("() => window.__viserMutable && window.__viserMutable.nodeRefFromName['/robot']",
+                           timeout=30_000)
+    page.wait_for_function("() => window.__viserMutable.nodeRefFromName['/ground']", timeout=30_000)
+    assert wait_for(lambda: len(console.panels) == 1, 10.0)
+    sync_api.expect(page.get_by_text("Replay of paper_room test run")).to_be_visible()
+    for name in ROBOT_BUTTONS:
+        assert page.get_by_role("button", name=name, exact=True).count() == 0, name
+    for name in ROBOT_TABS:
+        assert page.get_by_role("tab", name=name, exact=True).count() == 0, name
+    assert page.get_by_role("tab", name="Layers").count() == 1
+    start_x = snaps_x = source.timeline.snapshots[0].pose.x
+    page.screenshot(path=str(tmp_path / "replay_start.png"))
+
+    page.get_by_role("button", name="Play").click()
+    assert wait_for(lambda: source.clock.position() - source.clock.start_s > 3.0, 20.0)
+    # The browser's robot follows the recorded path (the paper room's robot starts at x = 4.35 m and moves).
+    assert wait_for(lambda: abs(_robot_x(page) - start_x) > 0.05, 20.0)
+    page.screenshot(path=str(tmp_path / "replay_playing.png"))
+
+    page.get_by_role("button", name="Pause").click()
+    assert wait_for(lambda: not source.clock.playing, 10.0)
+    held = source.clock.position()
+
+    # The slider's number box (typing there seeks; arrow keys on the slider would also orbit the 3-D camera).
+    box = page.locator("xpath=//label[text()='Time (s)']/ancestor::div[contains(@class, 'mantine-Flex-root')][1]"
+                       "//input[contains(@class, 'NumberInput-input')]")
+    box.fill("20")
+    box.press("Enter")
+    target = source.clock.start_s + 20.0
+    assert wait_for(lambda: abs(source.clock.position() - target) < 1e-6, 20.0), (held, source.clock.position())
+    pose = source.timeline.at(target).pose
+    assert wait_for(lambda: abs(_robot_x(page) - pose.x) < 1e-3, 20.0), (_robot_x(page), pose.x, snaps_x)
+    sync_api.expect(page.get_by_text("at 20.0 / 30.0 s")).to_be_visible()
+    # The camera view is the frame recorded at 20 s (its blue-green-red colour, RGB here).
+    sync_api.expect(page.get_by_text("robot camera", exact=True)).to_be_visible()
+    shown = source.camera_images(480)["robot camera"]
+    assert tuple(int(c) for c in shown[5, 5]) == (160, 90, 40 + 6 * 20)
+    page.wait_for_timeout(1500)  # let the software renderer draw the ground and trails before the screenshot
+    page.screenshot(path=str(tmp_path / "replay_seek.png"))
+    page.mouse.move(1400, 700)  # over the control panel, which scrolls on its own
+    page.mouse.wheel(0, 1300)
+    page.wait_for_timeout(800)
+    page.screenshot(path=str(tmp_path / "replay_camera.png"))
+    print(f"replay screenshots in {tmp_path}")
+    page.close()
