@@ -764,6 +764,11 @@ def serve(args: Any) -> int:
               "the network unencrypted; put it behind a TLS reverse proxy (README, Security)", flush=True)
     for note in console.session.notes:
         print(f"viewpoint console: note: {note}", flush=True)
+    return serve_until_interrupted(console)
+
+
+def serve_until_interrupted(console: Console) -> int:
+    """Keep a started console serving until Ctrl-C, then stop it; the exit status (0)."""
     try:
         while True:
             time.sleep(1.0)

@@ -27,7 +27,7 @@ import cv2
 import numpy as np
 import viser
 
-from app.console.app import Console
+from app.console.app import Console, serve_until_interrupted
 from app.console.gate import Role
 from app.pipeline import Snapshot
 from app.runtime import LoopStats
@@ -397,11 +397,4 @@ def serve_replay(args: Any) -> int:
     console.start()
     span = source.clock.end_s - source.clock.start_s
     print(f"viewpoint replay: {console.url}  ({source.name}, {span:.1f} s, scene {source.scene.name})", flush=True)
-    try:
-        while True:
-            time.sleep(1.0)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        console.stop()
-    return 0
+    return serve_until_interrupted(console)

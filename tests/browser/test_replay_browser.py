@@ -9,27 +9,25 @@ Chromium. WebGL renders in software here (2-7 FPS), so waits are generous.
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
-from support import wait_for
 
-sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")
-CHROMIUM = "/usr/bin/chromium"
-if not Path(CHROMIUM).exists():
-    pytest.skip(f"{CHROMIUM} is missing (apt-get install -y chromium)", allow_module_level=True)
+_spec = importlib.util.spec_from_file_location("_console_browser", Path(__file__).with_name("test_console_browser.py"))
+_base = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_base)  # skips this module too when Playwright or Chromium is missing
 
-from app.console import Console  # noqa: E402
+from app.console import Console  # noqa: E402 (after the base module's skips)
 from app.console.replay import ReplayControls, ReplaySource  # noqa: E402
 from app.headless import run_headless  # noqa: E402
 from core.scene import load_scene  # noqa: E402
 
-ARGS = [
-    "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-    "--disable-component-update", "--disable-sync", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-]
+browser = _base.browser
+wait_for = _base.wait_for
+sync_api = _base.sync_api
 #: Text of controls that would act on a robot: none may be on the page.
 ROBOT_BUTTONS = ("E-STOP", "Start tracking", "Stop tracking", "Reset E-STOP", "Forward", "Turn left", "Turn right",
                  "Back", "Save scene file", "Load scene", "Undo last edit", "Unlock controls")
@@ -66,31 +64,13 @@ def replay(recording):
     console.stop()
 
 
-@pytest.fixture(scope="module")
-def browser(tmp_path_factory):
-    sync_api.expect.set_options(timeout=30_000)
-    with sync_api.sync_playwright() as p:
-        context = p.chromium.launch_persistent_context(
-            str(tmp_path_factory.mktemp("chromium-profile")), executable_path=CHROMIUM, headless=True, args=ARGS,
-            viewport={"width": 1600, "height": 1000},
-        )
-        yield context
-        context.close()
-
-
 def _robot_x(page) -> float:
     return float(page.evaluate("() => window.__viserMutable.nodeRefFromName['/robot'].position.x"))
 
 
 def test_replay_plays_seeks_and_pauses_without_any_robot_control(browser, replay, tmp_path):
     console, source = replay
-    page = browser.new_page()
-    page.goto(f"http://127.0.0.1:{console.port}/")
-    page.wait_for_function("() => document.body && !document.body.innerText.includes('Connecting')", timeout=30_000)
-    page.wait_for_function("() => window.__viserMutable && window.__viserMutable.nodeRefFromName['/robot']",
-                           timeout=30_000)
-    page.wait_for_function("() => window.__viserMutable.nodeRefFromName['/ground']", timeout=30_000)
-    assert wait_for(lambda: len(console.panels) == 1, 10.0)
+    page, _ = _base._open(browser, console)  # loaded: the room, the robot and the ground drawn, one panel
     sync_api.expect(page.get_by_text("Replay of paper_room test run")).to_be_visible()
     for name in ROBOT_BUTTONS:
         assert page.get_by_role("button", name=name, exact=True).count() == 0, name
