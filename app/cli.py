@@ -23,7 +23,7 @@ from app.log import configure as configure_logging
 from app.observations import Observations
 from app.robots import ROBOT_KINDS
 from core.errors import ViewpointError
-from core.limits import CLI_LIMITS, Limit
+from core.limits import CLI_LIMITS, REPLAY_LIMITS, Limit
 from core.scene import DEFAULT_SCENE, Ordering, load_scene
 from core.toml_fields import one_line
 
@@ -206,6 +206,19 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_report(args: argparse.Namespace) -> int:
+    from app.report import report_paths
+
+    report_paths([Path(p) for p in args.paths], Path(args.out) if args.out else None, sys.stdout, args.json)
+    return 0
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from app.console.replay import serve_replay
+
+    return serve_replay(args)
+
+
 def _cmd_console(args: argparse.Namespace) -> int:
     from app.console import serve
 
@@ -352,7 +365,42 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--allow-origin", type=_origin, action="append", default=[], metavar="URL",
                    help="also give control to pages of this origin, e.g. https://robot.lab; repeatable")
     k.set_defaults(func=_cmd_console)
+    _add_replay_and_report(sub)
     return parser
+
+
+def _add_replay_and_report(sub: argparse._SubParsersAction[_Parser]) -> None:
+    from app.console.replay import SPEEDS
+
+    p = _subcommand(sub, "replay", "open the console on a recorded run",
+                    "Serves the console's view of a recording (a run directory or its run.mcap): every layer, plot\n"
+                    "and camera view as it was, with Play, Pause, a timeline and the speed. Nothing in it acts on a\n"
+                    "robot: there is no E-STOP, no tracking, drive, map or settings control.")
+    p.add_argument("path", metavar="FILE", help="a run directory (runs/<UTC>-<scene>/) or its run.mcap")
+    p.add_argument("--host", type=_host, default="127.0.0.1",
+                   help="interface to bind: an IP address or a host name (default: %(default)s)")
+    p.add_argument("--port", type=_bounded(CLI_LIMITS["port"]), default=8080,
+                   help=f"TCP port, {CLI_LIMITS['port'].describe()}; 0 picks any free port (default: %(default)s)")
+    p.add_argument("--allow-host", type=_host, action="append", default=[], metavar="NAME",
+                   help="also accept this name in the Host header; repeatable")
+    p.add_argument("--allow-origin", type=_origin, action="append", default=[], metavar="URL",
+                   help="also accept pages of this origin; repeatable")
+    p.add_argument("--speed", type=_bounded(REPLAY_LIMITS["speed"]), default=1.0,
+                   help=f"playback speed, {REPLAY_LIMITS['speed'].describe()}; the console offers "
+                        f"{', '.join(f'{s:g}' for s in SPEEDS)} (default: %(default)s)")
+    p.add_argument("--play", action="store_true", help="start playing at once (default: paused at the start)")
+    p.set_defaults(func=_cmd_replay)
+
+    r = _subcommand(sub, "report", "print a recorded run's metrics and write its plots",
+                    "For each run (a run directory, its run.mcap, or a folder of run directories): the metrics on\n"
+                    "stdout (one 'key  value' line each, values as JSON) and PNG plots: trajectory.png (the path\n"
+                    "over the final kappa field), timeline.png (kappa, V, speed, target state) and, in simulation,\n"
+                    "errors.png (heading and triangulation error). Plots go to RUN/report/ unless --out is given.")
+    r.add_argument("paths", nargs="+", metavar="FILE|DIR", help="run directories, run.mcap files or folders of runs")
+    r.add_argument("--out", default=None, metavar="DIR",
+                   help="write the plots here (a folder per run when there are several) instead of RUN/report/")
+    r.add_argument("--json", action="store_true", help="one JSON object per run on stdout instead of the table")
+    r.set_defaults(func=_cmd_report)
 
 
 def _version() -> str:

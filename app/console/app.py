@@ -753,23 +753,29 @@ def serve(args: Any) -> int:
     record = RecordSpec.from_args(args)
     console = Console(scene, make_setup, host=args.host, port=args.port, allowed_hosts=tuple(args.allow_host),
                       allowed_origins=tuple(args.allow_origin), record=record)
+
+    def announce() -> None:
+        print(f"viewpoint console: {console.url}  (scene {scene.name})", flush=True)
+        print(f"viewpoint console: event log {console.session.events.path}", flush=True)
+        if record.enabled:
+            print(f"viewpoint console: recording to {console.session.dir}", flush=True)
+        if console.access.required:
+            print(f"viewpoint console: bound to {args.host}; controls need the token: {console.access.token}",
+                  flush=True)
+            print("viewpoint console: warning: off loopback this is plain HTTP: the token and everything shown cross "
+                  "the network unencrypted; put it behind a TLS reverse proxy (README, Security)", flush=True)
+        for note in console.session.notes:
+            print(f"viewpoint console: note: {note}", flush=True)
+
+    return serve_until_interrupted(console, announce)
+
+
+def serve_until_interrupted(console: Console, announce: Callable[[], None]) -> int:
+    """Start ``console``, ``announce`` it (what to print), and serve until Ctrl-C; then stop it. A Ctrl-C at any
+    moment after the start, the announcement included, still stops it cleanly. The exit status (0)."""
     console.start()
-    print(f"viewpoint console: {console.url}  (scene {scene.name})", flush=True)
-    print(f"viewpoint console: event log {console.session.events.path}", flush=True)
-    if record.enabled:
-        print(f"viewpoint console: recording to {console.session.dir}", flush=True)
-    if console.access.required:
-        print(f"viewpoint console: bound to {args.host}; controls need the token: {console.access.token}", flush=True)
-        print("viewpoint console: warning: off loopback this is plain HTTP: the token and everything shown cross "
-              "the network unencrypted; put it behind a TLS reverse proxy (README, Security)", flush=True)
-    for note in console.session.notes:
-        print(f"viewpoint console: note: {note}", flush=True)
-    return serve_until_interrupted(console)
-
-
-def serve_until_interrupted(console: Console) -> int:
-    """Keep a started console serving until Ctrl-C, then stop it; the exit status (0)."""
     try:
+        announce()
         while True:
             time.sleep(1.0)
     except KeyboardInterrupt:

@@ -394,7 +394,9 @@ def serve_replay(args: Any) -> int:
     source.clock.set_speed(args.speed)
     if args.play:
         source.clock.play()
-    console.start()
     span = source.clock.end_s - source.clock.start_s
-    print(f"viewpoint replay: {console.url}  ({source.name}, {span:.1f} s, scene {source.scene.name})", flush=True)
-    return serve_until_interrupted(console)
+
+    def announce() -> None:
+        print(f"viewpoint replay: {console.url}  ({source.name}, {span:.1f} s, scene {source.scene.name})", flush=True)
+
+    return serve_until_interrupted(console, announce)

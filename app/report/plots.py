@@ -91,7 +91,7 @@ def timeline_plot(series: RunSeries, scene: Scene, path: Path) -> Path:
     v_ax.set_ylabel("V (1)")
     s_ax.plot(t, series.speed, "-", color=ROBOT, lw=1.4,
               label="base (true)" if series.has_truth else "base (commanded, no ground truth)")
-    s_ax.plot(t, series.command, "-", color="#7f7f7f", lw=0.9, label="command |v|")
+    s_ax.plot(t, series.command, "--", color="#555555", lw=0.9, label="command |v|")
     s_ax.set_ylabel("speed (m/s)")
     for state_index, state in enumerate(STATES):
         on = series.state == state_index
@@ -112,9 +112,11 @@ def errors_plot(series: RunSeries, scene: Scene, path: Path) -> Path:
     fig = Figure(figsize=(9.0, 5.5), layout="constrained")
     h_ax, e_ax = fig.subplots(2, 1, sharex=True)
     t = series.t
-    h_ax.plot(t, np.degrees(series.heading_error_stationary), "-", color=CAMERA, lw=1.0, label="stationary camera")
-    h_ax.plot(t, np.degrees(series.heading_error_mobile), "-", color=ROBOT, lw=1.0, label="robot camera")
-    h_ax.set_ylabel("heading error (°)")
+    # The angle, at each camera, between its directions to the estimate and to the true person.
+    h_ax.plot(t, np.degrees(series.heading_error_stationary), "-", color=CAMERA, lw=1.0,
+              label="from the stationary camera")
+    h_ax.plot(t, np.degrees(series.heading_error_mobile), "-", color=ROBOT, lw=1.0, label="from the robot camera")
+    h_ax.set_ylabel("heading error of\nthe estimate (°)")
     h_ax.set_title(f"{scene.name}: errors against the simulation's ground truth")
     e_ax.plot(t, series.triangulation_error * 100.0, ".", color=TARGET, ms=2.5, label="|estimate − true| (OK fixes)")
     e_ax.set_ylabel("triangulation error (cm)")

@@ -10,6 +10,7 @@ trails and plots.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -21,6 +22,7 @@ from app.benchmarks.console import WireClient
 from app.clock import ManualClock
 from app.console import Console
 from app.console.replay import (
+    CAMERA_LABELS,
     SPEEDS,
     CameraTrack,
     RecordedEvent,
@@ -28,9 +30,13 @@ from app.console.replay import (
     ReplayControls,
     ReplaySource,
     Timeline,
+    recorded_events,
+    source_from_recording,
     speed_label,
 )
 from app.headless import run_headless
+from app.recording.reader import open_recording
+from app.recording.run import RecordSpec
 from core.errors import ViewpointError
 from core.scene import load_scene
 
@@ -79,6 +85,54 @@ def test_seeking_to_every_recorded_stamp_gives_that_cycles_pose(live):
         got = source.snapshot
         assert got is snap
         assert (got.pose.x, got.pose.y, got.pose.yaw) == pose  # the world's pose in that cycle, exactly
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """A recorded 6 s vision run (camera views at 2 Hz) with every live snapshot kept."""
+    directory = tmp_path_factory.mktemp("rec") / "run"
+    live = []
+    run_headless(load_scene("paper_room"), duration=6.0, progress=False, observations="vision",
+                 record=RecordSpec(path=directory, camera_hz=2.0),
+                 on_cycle=lambda pipeline, world: live.append(pipeline.snapshot))
+    return directory, tuple(live)
+
+
+def test_a_recorded_run_replays_with_the_live_runs_poses_exactly(recorded):
+    directory, live = recorded
+    source = source_from_recording(open_recording(directory), now=ManualClock())
+    replayed = source.timeline.snapshots
+    assert len(replayed) == len(live)
+    for got, want in zip(replayed, live, strict=True):
+        assert got.stamp == want.stamp
+        assert repr(got.pose) == repr(want.pose)  # exactly: every float's repr
+        assert repr(got.estimate) == repr(want.estimate) and got.command == want.command
+    # Played on the replay clock, each moment shows the pose the live run had then.
+    source.clock.play()
+    clock = source.clock._now
+    for want in live[::7]:
+        clock.advance(want.stamp - source.clock.position() + 1e-6)
+        assert source.snapshot.pose == want.pose
+    # The camera views come back under the live console's labels, and show at their time.
+    assert set(source.cameras) == {CAMERA_LABELS["stationary"], CAMERA_LABELS["mobile"]}
+    images = source.camera_images(480)
+    assert images is not None and all(im.shape[1] == 480 and im.dtype == np.uint8 for im in images.values())
+
+
+def test_a_recording_older_than_replay_reads_is_refused_in_one_line(recorded):
+    directory, _ = recorded
+    rec = open_recording(directory)
+    with pytest.raises(ViewpointError, match="older than the oldest this viewpoint replays") as info:
+        source_from_recording(replace(rec, format_version=0))
+    assert "\n" not in str(info.value)
+    with pytest.raises(ViewpointError, match="holds no scene"):
+        source_from_recording(replace(rec, scene_text="  "))
+
+
+def test_events_are_placed_by_their_run_time_or_shown_from_the_start():
+    entries = [{"t": "a", "run_s": 4.0}, {"t": "b"}, {"t": "c", "run_s": math.nan}, {"t": "d", "run_s": True},
+               {"t": "e", "run_s": "5"}]
+    assert [e.t for e in recorded_events(entries, 1.5)] == [4.0, 1.5, 1.5, 1.5, 1.5]
 
 
 def test_play_pause_seek_and_speed_on_a_manual_clock():
