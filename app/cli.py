@@ -352,21 +352,31 @@ def build_parser() -> argparse.ArgumentParser:
                     "the camera views, settings and the E-STOP. In simulation by default; with --rig, on the real\n"
                     "robot and cameras the rig file names.")
     k.add_argument("--scene", default=DEFAULT_SCENE, help="scene name or path (default: %(default)s)")
-    k.add_argument("--host", type=_host, default="127.0.0.1",
-                   help="interface to bind: an IP address or a host name (default: %(default)s)")
-    k.add_argument("--port", type=_bounded(CLI_LIMITS["port"]), default=8080,
-                   help=f"TCP port, {CLI_LIMITS['port'].describe()}; 0 picks any free port (default: %(default)s)")
+    _add_address(k)
     _add_robot(k)
     k.add_argument("--rig", default=None, help="a rig file (TOML): run on the real robot and cameras it names")
     _add_observations(k)
     _add_record(k)
-    k.add_argument("--allow-host", type=_host, action="append", default=[], metavar="NAME",
-                   help="also accept this name in the Host header (e.g. a TLS reverse proxy's); repeatable")
-    k.add_argument("--allow-origin", type=_origin, action="append", default=[], metavar="URL",
-                   help="also give control to pages of this origin, e.g. https://robot.lab; repeatable")
+    _add_allowed(k, "give control to")
     k.set_defaults(func=_cmd_console)
     _add_replay_and_report(sub)
     return parser
+
+
+def _add_address(parser: argparse.ArgumentParser) -> None:
+    """Where a console (live or replay) serves: ``--host`` and ``--port``."""
+    parser.add_argument("--host", type=_host, default="127.0.0.1",
+                        help="interface to bind: an IP address or a host name (default: %(default)s)")
+    parser.add_argument("--port", type=_bounded(CLI_LIMITS["port"]), default=8080,
+                        help=f"TCP port, {CLI_LIMITS['port'].describe()}; 0 picks any free port (default: %(default)s)")
+
+
+def _add_allowed(parser: argparse.ArgumentParser, what: str) -> None:
+    """The gate's extra names: ``--allow-host`` and ``--allow-origin`` (whose pages it will ``what``)."""
+    parser.add_argument("--allow-host", type=_host, action="append", default=[], metavar="NAME",
+                        help="also accept this name in the Host header (e.g. a TLS reverse proxy's); repeatable")
+    parser.add_argument("--allow-origin", type=_origin, action="append", default=[], metavar="URL",
+                        help=f"also {what} pages of this origin, e.g. https://robot.lab; repeatable")
 
 
 def _add_replay_and_report(sub: argparse._SubParsersAction[_Parser]) -> None:
@@ -377,14 +387,8 @@ def _add_replay_and_report(sub: argparse._SubParsersAction[_Parser]) -> None:
                     "and camera view as it was, with Play, Pause, a timeline and the speed. Nothing in it acts on a\n"
                     "robot: there is no E-STOP, no tracking, drive, map or settings control.")
     p.add_argument("path", metavar="FILE", help="a run directory (runs/<UTC>-<scene>/) or its run.mcap")
-    p.add_argument("--host", type=_host, default="127.0.0.1",
-                   help="interface to bind: an IP address or a host name (default: %(default)s)")
-    p.add_argument("--port", type=_bounded(CLI_LIMITS["port"]), default=8080,
-                   help=f"TCP port, {CLI_LIMITS['port'].describe()}; 0 picks any free port (default: %(default)s)")
-    p.add_argument("--allow-host", type=_host, action="append", default=[], metavar="NAME",
-                   help="also accept this name in the Host header; repeatable")
-    p.add_argument("--allow-origin", type=_origin, action="append", default=[], metavar="URL",
-                   help="also accept pages of this origin; repeatable")
+    _add_address(p)
+    _add_allowed(p, "serve")
     p.add_argument("--speed", type=_bounded(REPLAY_LIMITS["speed"]), default=1.0,
                    help=f"playback speed, {REPLAY_LIMITS['speed'].describe()}; the console offers "
                         f"{', '.join(f'{s:g}' for s in SPEEDS)} (default: %(default)s)")
