@@ -1,7 +1,10 @@
 """Benchmark of ``core.harmonic.solve`` (both methods) against pyamg and scipy's direct solve, on issue 11's maps.
 
 Every time comes with its ratio to an anchor measured in the same run: a cold solve against pyamg (Ruge-Stuben on
-the ``v`` form, setup included) and against spsolve; a warm re-solve against a cold solve of the same changed map.
+the ``v`` form, setup included) and against spsolve; a warm re-solve against a cold solve of the same changed map,
+timed in turn with it. Ratios are of the best wall times and, as ``cpu_ratio_*``, of the smallest process CPU times,
+which a loaded machine disturbs less (the solvers timed here run on one thread, but for any BLAS call inside
+pyamg).
 Every field comes with accuracy columns against spsolve on the goal-connected cells (see :func:`accuracy`).
 
 Maps (int8 labels indexed ``[iy, ix]``, see ``core.grid``): ``rects_map(n)`` is an open ``n x n`` room with six
@@ -183,23 +186,31 @@ def add_obstacle(labels: np.ndarray, size: int = 3) -> np.ndarray:
     return changed
 
 
+def _timed(fn):
+    """Run ``fn`` once; return its wall time (s), the process's CPU time during it (s) and its result."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    out = fn()
+    return time.perf_counter() - t0, time.process_time() - c0, out
+
+
 def _best(fn, repeats: int):
-    """Run ``fn`` ``repeats`` times; return the fastest wall time (s) and the last result."""
-    best = np.inf
-    out = None
+    """Run ``fn`` ``repeats`` times; return the fastest wall time (s), the smallest CPU time (s), the last result.
+
+    CPU time is the steadier figure on a shared machine: a kernel that waits for a core is not charged for it.
+    """
+    wall, cpu, out = np.inf, np.inf, None
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
+        w, c, out = _timed(fn)
+        wall, cpu = min(wall, w), min(cpu, c)
+    return wall, cpu, out
 
 
 def _cold_rows(kind: str, n: int, labels: np.ndarray, repeats: int, methods: tuple[harmonic.Method, ...]) -> list[dict]:
     """Anchors (spsolve, pyamg) and cold solves of ``labels``, each with accuracy columns and ratios to the anchors."""
     base = {"map": kind, "grid": f"{n}x{n}", "repeats": repeats}
     connected = goal_connected(labels)
-    t_ref, ref = _best(lambda: reference_v(labels), repeats)
-    t_amg, amg = _best(lambda: pyamg_v(labels), repeats)
+    t_ref, _, ref = _best(lambda: reference_v(labels), repeats)
+    t_amg, c_amg, amg = _best(lambda: pyamg_v(labels), repeats)
     v_min = float(ref[connected & (ref > 0)].min())
     rows = [
         {
@@ -220,7 +231,7 @@ def _cold_rows(kind: str, n: int, labels: np.ndarray, repeats: int, methods: tup
     ]
     for method in methods:
         runs = 1 if method == "sor" and n >= _BIG else repeats
-        t, field = _best(functools.partial(harmonic.solve, labels, method=method), runs)
+        t, c, field = _best(functools.partial(harmonic.solve, labels, method=method), runs)
         rows.append(
             {
                 **base,
@@ -229,6 +240,7 @@ def _cold_rows(kind: str, n: int, labels: np.ndarray, repeats: int, methods: tup
                 "unit": "ms",
                 "repeats": runs,
                 "ratio_vs_pyamg": t / t_amg,
+                "cpu_ratio_vs_pyamg": c / c_amg,
                 "ratio_vs_spsolve": t / t_ref,
                 "method": field.method,
                 "cycles": field.cycles,
@@ -248,8 +260,13 @@ def _warm_rows(kind: str, n: int, labels: np.ndarray, repeats: int, method: harm
     previous = harmonic.solve(labels, method=method)
     rows = []
     for change, changed in (("goal moved 1 cell", move_goal(labels, 0, 1)), ("obstacle added", add_obstacle(labels))):
-        t_cold, cold = _best(functools.partial(harmonic.solve, changed, method=method), repeats)
-        t_warm, warm = _best(functools.partial(harmonic.solve, changed, init=previous, method=method), repeats)
+        # Interleaved, so that a change of the machine's load between the two series cannot bias the ratio.
+        t_cold = c_cold = t_warm = c_warm = np.inf
+        for _ in range(repeats):
+            w, c, cold = _timed(functools.partial(harmonic.solve, changed, method=method))
+            t_cold, c_cold = min(t_cold, w), min(c_cold, c)
+            w, c, warm = _timed(functools.partial(harmonic.solve, changed, init=previous, method=method))
+            t_warm, c_warm = min(t_warm, w), min(c_warm, c)
         rows.append(
             {
                 **base,
@@ -257,6 +274,7 @@ def _warm_rows(kind: str, n: int, labels: np.ndarray, repeats: int, method: harm
                 "value": t_warm * 1e3,
                 "unit": "ms",
                 "ratio_vs_cold": t_warm / t_cold,
+                "cpu_ratio_vs_cold": c_warm / c_cold,
                 "cold_ms": t_cold * 1e3,
                 "cycles": warm.cycles,
                 "cold_cycles": cold.cycles,

@@ -65,3 +65,17 @@ def test_missing_pyamg_is_a_one_line_error(monkeypatch):
     monkeypatch.setitem(sys.modules, "pyamg", None)  # makes ``import pyamg`` raise ImportError
     with pytest.raises(ViewpointError, match="pip install pyamg"):
         pyamg_v(rooms_map(16))
+
+
+def test_warm_rows_carry_their_cold_anchor_and_accuracy():
+    from app.benchmarks.harmonic import _warm_rows
+
+    rows = _warm_rows("rooms", 128, rooms_map(128), 1, "multigrid")  # big enough for local sweeps (1/16 rule)
+    assert [r["name"] for r in rows] == [
+        "harmonic warm multigrid (goal moved 1 cell) rooms 128",
+        "harmonic warm multigrid (obstacle added) rooms 128",
+    ]
+    for row in rows:
+        assert row["converged"] and row["cycles"] <= row["cold_cycles"] and row["local_cells"] > 0
+        assert 0 < row["ratio_vs_cold"] < np.inf and 0 < row["cpu_ratio_vs_cold"] < np.inf
+        assert row["error_decades"] < 1e-6 and row["nonpositive_cells"] == 0 and row["stuck_cells"] == 0
