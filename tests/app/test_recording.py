@@ -4,6 +4,7 @@ size cap stopping with a message, and hostile inputs (unwritable places, NaN, hu
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import math
@@ -23,6 +24,7 @@ from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 
 from app.headless import run_headless
+from app.pipeline import Snapshot
 from app.recording.messages import FORMAT_VERSION, all_schemas
 from app.recording.reader import camera_frames, open_recording, snapshots
 from app.recording.run import NO_RECORD, RecordSpec, start_recorder
@@ -71,10 +73,11 @@ def test_snapshots_read_back_equal_the_live_ones(recorded) -> None:
     directory, live, _ = recorded
     back = list(snapshots(open_recording(directory / "run.mcap")))
     assert len(back) == len(live) == round(DURATION_S * 10) + 1
+    recorded_fields = [f.name for f in dataclasses.fields(Snapshot) if f.name not in ("plan", "occupied")]
+    assert {"pose", "estimate", "decision", "command", "robot_status", "health"} <= set(recorded_fields)
     for a, b in zip(live, back, strict=True):
         assert a.pose == b.pose and a.command == b.command and a.stamp == b.stamp
-        for name in ("estimate", "decision", "estop", "robot_status", "settings", "aim", "timings_ms",
-                     "truth_subject", "true_speed", "tracking", "teleop", "map_version"):
+        for name in recorded_fields:  # every field, health and whatever is added later included
             assert _same(getattr(a, name), getattr(b, name)), name
         assert np.array_equal(a.occupied, b.occupied)
     plans = {b.plan.stamp: b.plan for b in back if b.plan is not None}
@@ -262,7 +265,6 @@ def test_non_finite_and_huge_values_are_recorded_exactly_and_left_out_of_the_vie
 
 
 def _a_snapshot(scene):
-    from app.pipeline import Snapshot
     from drivers.robot import RobotStatus
 
     return Snapshot(stamp=0.0, pose=Pose2D(1.0, 2.0, 0.5), estimate=None, plan=None, decision=None,
@@ -310,3 +312,38 @@ def test_the_cli_records_where_asked_and_not_at_all_with_no_record(tmp_path, mon
     assert main(["headless", "--duration", "0.5", "--no-progress"]) == 0  # the default: runs/<UTC>-<scene>/
     (run,) = (tmp_path / "runs").iterdir()
     assert run.name.endswith("-paper_room") and (run / "run.mcap").is_file()
+
+
+class FullDisk:
+    """A file that takes ``room`` bytes and then fails every write as a full disk does (ENOSPC)."""
+
+    def __init__(self, real, room: int) -> None:
+        self.real, self.room = real, room
+
+    def write(self, data: bytes) -> int:
+        if self.real.tell() + len(data) > self.room:
+            raise OSError(28, "No space left on device")
+        return self.real.write(data)
+
+    def __getattr__(self, name: str):
+        return getattr(self.real, name)
+
+
+def test_a_full_disk_stops_recording_with_a_message_and_the_run_goes_on(tmp_path, monkeypatch, capsys) -> None:
+    real_open = Path.open
+
+    def open_on_a_small_disk(self, mode="r", *args, **kwargs):
+        handle = real_open(self, mode, *args, **kwargs)
+        return FullDisk(handle, 60_000) if self.name == "run.mcap" else handle
+
+    monkeypatch.setattr(Path, "open", open_on_a_small_disk)
+    directory = tmp_path / "full"
+    summary = run_headless(load_scene("paper_room"), duration=20.0, progress=False, record=RecordSpec(path=directory))
+    monkeypatch.undo()
+    assert summary["cycles"] == 201, "the run went on"
+    assert "viewpoint: recording stopped: write failed: OSError: [Errno 28] No space left on device" in \
+        capsys.readouterr().err
+    events = [json.loads(line) for line in (directory / "events.jsonl").read_text().splitlines()]
+    assert any(e["kind"] == "fault" and "No space left" in e["message"] for e in events)
+    rec = open_recording(directory)  # what reached the disk reads, up to the last whole chunk
+    assert 0 < rec.end_s < 20.0 and sum(1 for _ in snapshots(rec)) > 0
