@@ -347,3 +347,19 @@ def test_a_full_disk_stops_recording_with_a_message_and_the_run_goes_on(tmp_path
     assert any(e["kind"] == "fault" and "No space left" in e["message"] for e in events)
     rec = open_recording(directory)  # what reached the disk reads, up to the last whole chunk
     assert 0 < rec.end_s < 20.0 and sum(1 for _ in snapshots(rec)) > 0
+
+
+@pytest.mark.parametrize("command", ["headless", "console"])
+def test_both_commands_take_the_recording_flags_with_their_bounds(command: str, capsys) -> None:
+    from app.cli import build_parser
+
+    args = build_parser().parse_args([command, "--record", "/tmp/x", "--record-max-mb", "5", "--record-camera-hz", "0",
+                                      "--record-grid-hz", "0.5"])
+    spec = RecordSpec.from_args(args)
+    assert (spec.enabled, spec.path, spec.max_mb, spec.camera_hz, spec.grid_hz) == (True, Path("/tmp/x"), 5, 0, 0.5)
+    assert not RecordSpec.from_args(build_parser().parse_args([command, "--no-record"])).enabled
+    for flag, value in (("--record-max-mb", "-1"), ("--record-camera-hz", "nan"), ("--record-grid-hz", "1e9")):
+        with pytest.raises(SystemExit):
+            build_parser().parse_args([command, flag, value])
+        err = capsys.readouterr().err
+        assert f"argument {flag}: must be a finite number" in err and len(err.splitlines()) == 1
