@@ -40,8 +40,9 @@ from core.planner import Plan
 @dataclass(frozen=True, slots=True)
 class Recording:
     """An opened run: its ``run.mcap`` path, format version, the scene text as it was at the start, the headless
-    ``metrics`` (None for a console run or a run cut short), the event-log entries, and the run times (s) of the
-    first and last recorded control cycles (0, 0 when none was recorded)."""
+    ``metrics`` (None for a console run or a run cut short), the event-log entries (each with ``run_s``, its run
+    time in s, when the recording holds it: entries logged before recording began have none), and the run times
+    (s) of the first and last recorded control cycles (0, 0 when none was recorded)."""
 
     path: Path
     format_version: int
@@ -105,7 +106,9 @@ def open_recording(path: str | Path) -> Recording:
                     first = stamp if first is None else first
                     last = stamp
                 elif topic == "/events":
-                    log_events.append(json.loads(record.data))
+                    entry = json.loads(record.data)
+                    entry["log_time"] = record.log_time
+                    log_events.append(entry)
     except FileNotFoundError:
         raise ViewpointError(f"{mcap}: no recording there (no {MCAP_NAME})") from None
     except (OSError, json.JSONDecodeError, KeyError, TypeError, UnicodeDecodeError) as exc:
@@ -114,11 +117,36 @@ def open_recording(path: str | Path) -> Recording:
         raise ViewpointError(f"{mcap}: not a viewpoint recording (no 'viewpoint' metadata record)")
     directory = mcap.parent
     scene = _read_text(directory / SCENE_NAME) or scene
-    events = _read_events(directory / EVENTS_NAME)
-    if events is None:  # no event log beside it: the recording's own copy (kind and message only)
-        events = tuple({"kind": e["name"].removeprefix("viewpoint."), "message": e["message"]} for e in log_events)
+    epoch = _int(metadata.get("epoch_ns", "0"))
+    recorded = [{"kind": e["name"].removeprefix("viewpoint."), "message": e["message"],
+                 "run_s": (e["log_time"] - epoch) / 1e9} for e in log_events]
+    logged = _read_events(directory / EVENTS_NAME)
+    # No event log beside it: the recording's own copy (kind, message, run time). Else the log's entries (every
+    # field), each given the run time of its copy in the recording where there is one.
+    events = tuple(recorded) if logged is None else _with_run_times(logged, recorded)
     return Recording(mcap, version, scene, _read_metrics(directory / METRICS_NAME), events,
                      first if first is not None else 0.0, last if last is not None else 0.0)
+
+
+def _with_run_times(logged: tuple[dict, ...], recorded: list[dict]) -> tuple[dict, ...]:
+    """The log's entries with ``run_s`` (s) from the recording's ``/events``, matched in order by kind and message
+    (the recording holds the entries from its start on, in the log's order, plus its own last one)."""
+    out, k = [], 0
+    for entry in logged:
+        for j in range(k, len(recorded)):
+            if (recorded[j]["kind"], recorded[j]["message"]) == (entry.get("kind"), entry.get("message")):
+                entry = {**entry, "run_s": recorded[j]["run_s"]}
+                k = j + 1
+                break
+        out.append(entry)
+    return tuple(out)
+
+
+def _int(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        return 0
 
 
 def _version(path: Path, metadata: dict[str, str]) -> int:
@@ -236,8 +264,5 @@ def camera_frames(rec: Recording) -> Iterator[tuple[float, str, np.ndarray]]:
 def _epoch_ns(rec: Recording) -> int:
     for record in _records(rec.path):
         if isinstance(record, Metadata) and record.name == "viewpoint":
-            try:
-                return int(record.metadata.get("epoch_ns", "0"))
-            except ValueError:
-                return 0
+            return _int(record.metadata.get("epoch_ns", "0"))
     return 0

@@ -363,3 +363,17 @@ def test_both_commands_take_the_recording_flags_with_their_bounds(command: str, 
             build_parser().parse_args([command, flag, value])
         err = capsys.readouterr().err
         assert f"argument {flag}: must be a finite number" in err and len(err.splitlines()) == 1
+
+
+def test_event_log_entries_carry_the_run_time_they_were_recorded_at(tmp_path) -> None:
+    directory = tmp_path / "timed"
+    run_headless(load_scene("paper_room"), duration=3.0, progress=False, start_tracking_at=2.0,
+                 record=RecordSpec(path=directory))
+    events = open_recording(directory).events
+    assert events[0]["run_s"] == 0.0 and "headless run" in events[0]["message"]
+    (start,) = [e for e in events if e["kind"] == "mode" and e.get("after") == "tracking"]
+    assert start["run_s"] == 2.0 and "t" in start, "the log's own fields are kept beside the run time"
+    (directory / "events.jsonl").unlink()  # without the log, the recording's own copy
+    copy = open_recording(directory).events
+    assert [(e["kind"], e["run_s"]) for e in copy][:2] == [("session", 0.0), ("mode", 2.0)]
+    assert copy[-1]["message"] == "recording ends: run ended"
