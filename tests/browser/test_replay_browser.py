@@ -21,8 +21,10 @@ _base = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(_base)  # skips this module too when Playwright or Chromium is missing
 
 from app.console import Console  # noqa: E402 (after the base module's skips)
-from app.console.replay import ReplayControls, ReplaySource  # noqa: E402
+from app.console.replay import ReplayControls, source_from_recording  # noqa: E402
 from app.headless import run_headless  # noqa: E402
+from app.recording.reader import camera_frames, open_recording  # noqa: E402
+from app.recording.run import RecordSpec  # noqa: E402
 from core.scene import load_scene  # noqa: E402
 
 browser = _base.browser
@@ -34,29 +36,19 @@ ROBOT_BUTTONS = ("E-STOP", "Start tracking", "Stop tracking", "Reset E-STOP", "F
 ROBOT_TABS = ("Run", "Planner", "Map", "Drive")
 
 
-def _frame(t: float, colour: tuple[int, int, int]) -> np.ndarray:
-    """A recorded camera view stand-in: a coloured panorama with its time written on it (BGR)."""
-    image = np.full((120, 480, 3), colour, np.uint8)
-    cv2.putText(image, f"t = {t:.1f} s", (10, 80), cv2.FONT_HERSHEY_SIMPLEX, 2.0, (255, 255, 255), 3)
-    return image
-
-
 @pytest.fixture(scope="module")
-def recording():
-    """A 30 s headless run's snapshots, with a camera view every second."""
-    scene = load_scene("paper_room")
-    snaps = []
-    run_headless(scene, duration=30.0, seed=0, progress=False, observations="simulated",
-                 on_cycle=lambda p, w: snaps.append(p.snapshot))
-    frames = [(float(t), "robot camera", _frame(t, (40 + 6 * t, 90, 160))) for t in range(31)]
-    return scene, tuple(snaps), frames
+def recording(tmp_path_factory):
+    """A recorded 25 s vision run of the paper room (camera views at 2 Hz), opened as a replay source."""
+    directory = tmp_path_factory.mktemp("rec") / "run"
+    run_headless(load_scene("paper_room"), duration=25.0, progress=False, observations="vision",
+                 record=RecordSpec(path=directory, camera_hz=2.0))
+    return directory
 
 
 @pytest.fixture
 def replay(recording):
-    scene, snaps, frames = recording
-    source = ReplaySource(scene, snaps, frames, name="paper_room test run")
-    console = Console(scene, None, port=0, source=source)
+    source = source_from_recording(open_recording(recording))
+    console = Console(source.scene, None, port=0, source=source)
     controls = ReplayControls(console, source)
     console.on_tick = controls.sync
     console.start()
@@ -68,10 +60,10 @@ def _robot_x(page) -> float:
     return float(page.evaluate("() => window.__viserMutable.nodeRefFromName['/robot'].position.x"))
 
 
-def test_replay_plays_seeks_and_pauses_without_any_robot_control(browser, replay, tmp_path):
+def test_replay_plays_seeks_and_pauses_without_any_robot_control(browser, recording, replay, tmp_path):
     console, source = replay
     page, _ = _base._open(browser, console)  # loaded: the room, the robot and the ground drawn, one panel
-    sync_api.expect(page.get_by_text("Replay of paper_room test run")).to_be_visible()
+    sync_api.expect(page.get_by_text("Replay of ")).to_be_visible()
     for name in ROBOT_BUTTONS:
         assert page.get_by_role("button", name=name, exact=True).count() == 0, name
     for name in ROBOT_TABS:
@@ -99,15 +91,19 @@ def test_replay_plays_seeks_and_pauses_without_any_robot_control(browser, replay
     assert wait_for(lambda: abs(source.clock.position() - target) < 1e-6, 20.0), (held, source.clock.position())
     pose = source.timeline.at(target).pose
     assert wait_for(lambda: abs(_robot_x(page) - pose.x) < 1e-3, 20.0), (_robot_x(page), pose.x, snaps_x)
-    sync_api.expect(page.get_by_text("at 20.0 / 30.0 s")).to_be_visible()
-    # The camera view is the frame recorded at 20 s (its blue-green-red colour, RGB here).
-    sync_api.expect(page.get_by_text("robot camera", exact=True)).to_be_visible()
-    shown = source.camera_images(480)["robot camera"]
-    assert tuple(int(c) for c in shown[5, 5]) == (160, 90, 40 + 6 * 20)
+    sync_api.expect(page.get_by_text("at 20.0 / 25.0 s")).to_be_visible()
+    # Both recorded camera views are on the page, as the frames of that time.
+    for name in ("stationary camera", "robot camera"):
+        sync_api.expect(page.get_by_text(name, exact=True)).to_be_visible()
+    # What the page is sent is the robot camera's last frame recorded by then, read here straight from the file.
+    recorded = [(t, image) for t, name, image in camera_frames(open_recording(recording)) if name == "mobile"]
+    _, frame = max(((t, image) for t, image in recorded if t <= target), key=lambda item: item[0])
+    expected = cv2.resize(frame, (480, round(frame.shape[0] * 480 / frame.shape[1])), interpolation=cv2.INTER_AREA)
+    assert wait_for(lambda: np.array_equal(console.camera_images["robot camera"].image, expected[..., ::-1]), 10.0)
     page.wait_for_timeout(1500)  # let the software renderer draw the ground and trails before the screenshot
     page.screenshot(path=str(tmp_path / "replay_seek.png"))
     page.mouse.move(1400, 700)  # over the control panel, which scrolls on its own
-    page.mouse.wheel(0, 1300)
+    page.mouse.wheel(0, 900)
     page.wait_for_timeout(800)
     page.screenshot(path=str(tmp_path / "replay_camera.png"))
     print(f"replay screenshots in {tmp_path}")
