@@ -271,6 +271,7 @@ class ThreadedRecorder:
         self._clock = clock
         self._queue: queue.Queue[tuple[str, Any, Any] | None] = queue.Queue(maxsize=QUEUE_SIZE)
         self.dropped = 0
+        self._abandoned: str | None = None
         self._thread = threading.Thread(target=self._run, name="viewpoint-recorder", daemon=True)
         self._thread.start()
 
@@ -300,6 +301,8 @@ class ThreadedRecorder:
                 self.recorder.sink.tick(self._clock())  # flush on time even when no cycle comes (a stall)
                 continue
             if item is None:
+                if self._abandoned is not None:
+                    self.recorder.close(self._abandoned)
                 return
             kind, a, b = item
             if kind == "cycle":
@@ -308,15 +311,19 @@ class ThreadedRecorder:
                 self.recorder.event(a, b)
 
     def close(self, reason: str = "run ended", timeout: float = 5.0) -> None:
-        """Record what is queued, then finish the file (idempotent)."""
-        if not self._thread.is_alive():
-            self.recorder.close(reason)
-            return
-        try:
-            self._queue.put(None, timeout=timeout)
-        except queue.Full:
-            pass
-        self._thread.join(timeout)
+        """Record what is queued, then finish the file (idempotent). A writer still stuck after ``timeout`` s (a hung
+        disk) is left to finish on its own: the file is never written from two threads, and what reached it reads."""
+        if self._thread.is_alive():
+            try:
+                self._queue.put(None, timeout=timeout)
+            except queue.Full:
+                pass
+            self._thread.join(timeout)
+            if self._thread.is_alive():
+                self._abandoned = reason  # the writer finishes the file itself once it gets past the hang
+                log.error("recording: the writer did not finish within %g s; it finishes the file when it can",
+                          timeout)
+                return
         if self.dropped:
             self.recorder.event({"kind": "fault", "message": f"recorder queue full: {self.dropped} items dropped"})
         self.recorder.close(reason)

@@ -174,3 +174,16 @@ def test_a_covariance_that_is_not_one_gives_the_plain_disc() -> None:
 
     for cov in (None, ((math.nan, 0.0), (0.0, 1.0)), ((1.0, 0.0), (0.0, -1.0)), ((math.inf, 0.0), (0.0, 1.0))):
         assert covariance_disc(0.0, 0.0, cov, False)["size"] == {"x": 0.2, "y": 0.2, "z": 0.05}
+
+
+def test_a_writer_stuck_past_the_close_timeout_finishes_the_file_itself() -> None:
+    sink = BlockingSink()
+    recorder = Recorder(sink, load_scene("paper_room"), 0, Rates(0.0, 1.0))  # type: ignore[arg-type]
+    threaded = ThreadedRecorder(recorder, clock=lambda: 0.0)
+    threaded.event({"kind": "operator", "message": "first"})
+    assert sink.entered.wait(5.0)
+    threaded.close(timeout=0.05)  # returns although the writer hangs; nothing else touches the file meanwhile
+    assert sink.open and sink.writes == 0
+    sink.release.set()
+    threaded._thread.join(5.0)
+    assert not sink.open and sink.writes == 2, "the first entry, then the closing one, from the writer's thread"
