@@ -9,11 +9,18 @@ estimate, the robot's position, the map and the settings. That trace is then rep
 Each replay runs several times and every plan keeps its fastest time (the machine is shared). Both report mean and p95
 in milliseconds, and the warm figures come with their ratio to the cold ones. The control cycle is timed on the last
 plan of the trace.
+
+**The control cycle with vision** is a headless run with rendered cameras (seed 0) in which every stage call is timed in
+CPU time (``time.process_time``: the load of other processes on the shared machine does not count, OpenCV's worker
+threads do): a cycle's time is its sense + plan (when it plans, at the plan rate) + control, the figure the issue
+bounds. It is reported with its breakdown (per-stage mean and p95, and each stage's share of the total).
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,6 +43,10 @@ QUICK_DURATION_S = 12.0
 COLD_EVERY = 3
 # Replays of the trace; every plan keeps its fastest time. More in a full run, whose figures go in the README.
 REPEATS, QUICK_REPEATS = 5, 2
+# The headless runs with vision whose control cycles are timed (scene, simulated seconds), full and quick.
+VISION_RUNS = (("paper_room", 30.0), ("office", 30.0))
+QUICK_VISION_RUNS = (("paper_room", 6.0),)
+STAGES = ("sense", "plan", "control")
 
 
 @dataclass(frozen=True, slots=True)
@@ -94,6 +105,58 @@ def _control_ms(scene: Scene, step: PlanInput, repeats: int) -> float:
     return best * 1e3
 
 
+@contextmanager
+def _stage_cpu_ms(spent: dict[str, list[tuple[int, float]]]) -> Iterator[None]:
+    """While open, every call of a :class:`Pipeline` stage appends (control cycle index, CPU ms) to ``spent[stage]``;
+    the cycle index counts control calls, so a plan is charged to the cycle it ran in."""
+    originals = {name: getattr(Pipeline, name) for name in STAGES}
+    cycle = [0]
+
+    def timed(name: str, stage: Callable[..., object]) -> Callable[..., object]:
+        def call(self: Pipeline, *args: object, **kwargs: object) -> object:
+            t0 = time.process_time()
+            try:
+                return stage(self, *args, **kwargs)
+            finally:
+                spent[name].append((cycle[0], (time.process_time() - t0) * 1e3))
+                if name == "control":
+                    cycle[0] += 1
+
+        return call
+
+    try:
+        for name, stage in originals.items():
+            setattr(Pipeline, name, timed(name, stage))
+        yield
+    finally:
+        for name, stage in originals.items():
+            setattr(Pipeline, name, stage)
+
+
+def vision_cycle_figures(name: str, duration: float) -> list[dict]:
+    """CPU time of every control cycle of a headless run of scene ``name`` with vision: mean, p95, the breakdown."""
+    spent: dict[str, list[tuple[int, float]]] = {stage: [] for stage in STAGES}
+    with _stage_cpu_ms(spent):
+        run_headless(load_scene(name), duration=duration, seed=0, progress=False, observations="vision")
+    cycles = len(spent["control"])
+    per_stage = {stage: np.zeros(cycles) for stage in STAGES}
+    for stage, calls in spent.items():
+        for index, ms in calls:
+            per_stage[stage][min(index, cycles - 1)] += ms
+    total = per_stage["sense"] + per_stage["plan"] + per_stage["control"]
+    common = {"cycles": cycles, "cpu": True, "simulated_s": duration}
+    rows = [
+        {"name": f"vision cycle mean {name}", "value": float(total.mean()), "unit": "ms", **common},
+        {"name": f"vision cycle p95 {name}", "value": float(np.percentile(total, 95)), "unit": "ms", **common},
+    ]
+    for stage in STAGES:
+        times = np.array([ms for _, ms in spent[stage]])
+        rows.append({"name": f"vision cycle {stage} {name}", "value": float(times.mean()), "unit": "ms",
+                     "p95_ms": float(np.percentile(times, 95)), "calls": int(times.shape[0]),
+                     "share": round(float(per_stage[stage].sum() / total.sum()), 3)})
+    return rows
+
+
 def run(quick: bool = False) -> list[dict]:
     warmup()
     results = []
@@ -117,4 +180,6 @@ def run(quick: bool = False) -> list[dict]:
             ]
         results.append({"name": f"control cycle {name}", "value": _control_ms(scene, trace[-1], 20), "unit": "ms",
                         "cells": cells})
+    for name, duration in QUICK_VISION_RUNS if quick else VISION_RUNS:
+        results += vision_cycle_figures(name, duration)
     return results

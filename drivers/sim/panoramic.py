@@ -30,8 +30,9 @@ Sensor noise is Gaussian (``noise_sigma`` grey levels): drawing 1.5 M normal sam
 the whole render, so each frame takes one of a few pre-drawn seeded noise fields at a random circular offset.
 
 A camera that stands still (the stationary one, the robot's while it holds) sees the same room frame after frame:
-in uniform light the renderer keeps the room's unlit radiance per pose and map, and composes later frames from it
-(gain, person, noise), bit-for-bit the images it would shade in full, in about 0.6 of the time.
+in uniform light the renderer keeps, per pose and map, what each pixel sees (ceiling, floor tile and texel, wall
+texel row: one int32 a pixel) and composes later frames from it (gain, person, noise), bit-for-bit the images it
+would shade in full, without working out the floor's and walls' geometry again.
 
 Output is the unwarped cylinder (``calibration.shape``) or, when the calibration has a :class:`DonutGeometry`, a raw
 donut image (``calibration.source_shape``) made by forward-mapping the cylinder with ``cv2.remap``, the exact inverse
@@ -252,26 +253,36 @@ def _compose(
         gain, gradient, grad_cx, grad_cy, grad_ux, grad_uy,
     )  # fmt: skip
     row = np.empty((W, 3))
+    code_row = np.empty(W, dtype=np.int32)
+    light_row = np.empty(W)
     for v in range(H):
         _room_row(
-            row, tan_elev[v], cos_az, sin_az, dist, surface, wall_rgb, wall_light, wall_texel, surface_textures,
-            floor_colors, ceiling_color, eye_x, eye_y, eye_z, ceiling, gain, gradient, grad_cx, grad_cy, grad_ux,
-            grad_uy,
+            row, code_row, light_row, tan_elev[v], cos_az, sin_az, dist, surface, wall_rgb, wall_light, wall_texel,
+            surface_textures, floor_colors, ceiling_color, eye_x, eye_y, eye_z, ceiling, gain, gradient, grad_cx,
+            grad_cy, grad_ux, grad_uy,
         )  # fmt: skip
         _subject_row(row, tan_elev[v], subject_dist, person, person_colors, person_texture, eye_z, subject_height)
         _expose(out, v, row, noise, (v + noise_dy) % H, noise_dx)
 
 
 @njit(cache=True, nogil=True)
-def _compose_from_room(
+def _compose_from_codes(
     out: np.ndarray,
-    room: np.ndarray,
+    codes: np.ndarray,
     tan_elev: np.ndarray,
     cos_az: np.ndarray,
     sin_az: np.ndarray,
     dist: np.ndarray,
+    surface: np.ndarray,
+    across_x: np.ndarray,
+    along: np.ndarray,
     subject_dist: np.ndarray,
     subject_offset: np.ndarray,
+    surface_colors: np.ndarray,
+    surface_textures: np.ndarray,
+    stripe_wavelengths: np.ndarray,
+    floor_colors: np.ndarray,
+    ceiling_color: np.ndarray,
     person_colors: np.ndarray,
     person_texture: np.ndarray,
     eye_x: float,
@@ -284,76 +295,124 @@ def _compose_from_room(
     noise_dy: int,
     noise_dx: int,
 ) -> None:
-    """:func:`_compose` in uniform light (no gradient) from the view's unlit room radiance ``room`` (H, W, 3)
-    float64 (:func:`_room_radiance`): each room pixel is ``room × gain``, the same product :func:`_compose` forms,
-    so the image is bit-for-bit the one it would shade; the person is shaded as there. Same other arguments."""
+    """:func:`_compose` in uniform light (no gradient) for a view whose room pixels are already classified:
+    ``codes`` (H, W) int32 from :func:`_room_codes` says what each pixel sees (ceiling, floor tile and texel, wall
+    texel row), so the floor's and walls' geometry is not worked out again; the products that make a pixel are the
+    ones :func:`_room_row` forms, so the image is bit-for-bit the one :func:`_compose` shades. Same other arguments.
+    """
     H, W = out.shape[0], out.shape[1]
+    wall_rgb, wall_light, wall_texel = _wall_columns(
+        cos_az, sin_az, dist, surface, across_x, along, surface_colors, stripe_wavelengths,
+        surface_textures.shape[1] - 1, eye_x, eye_y, gain, 0.0, 0.0, 0.0, 0.0, 0.0,
+    )  # fmt: skip
     person = _person_columns(
         cos_az, sin_az, dist, subject_dist, subject_offset, person_texture.shape[0], eye_x, eye_y, subject_radius,
         gain, 0.0, 0.0, 0.0, 0.0, 0.0,
     )  # fmt: skip
-    columns = person[0]
     row = np.empty((W, 3))
-    shift = noise_dx % W
+    light_row = np.full(W, gain)
     for v in range(H):
-        room_row, out_row, noise_row = room[v], out[v], noise[(v + noise_dy) % H]
-        # The room, exposed as _expose does, in two runs so the noise offset needs no wrap test per pixel.
-        _expose_room(out_row, room_row, noise_row, gain, 0, W - shift, shift)
-        _expose_room(out_row, room_row, noise_row, gain, W - shift, W, shift - W)
-        # The person over it: shaded into the row buffer where the room was, and those columns exposed again.
-        for i in range(columns.shape[0]):
-            u = columns[i]
-            _put(row, u, room_row[u, 0], room_row[u, 1], room_row[u, 2], gain)
+        _shade_room_row(row, codes[v], light_row, wall_light, surface, wall_rgb, wall_texel, surface_textures,
+                        floor_colors, ceiling_color)
         _subject_row(row, tan_elev[v], subject_dist, person, person_colors, person_texture, eye_z, subject_height)
-        for i in range(columns.shape[0]):
-            u = columns[i]
-            nu = (u + shift) % W
-            for c in range(3):
-                out_row[u, c] = min(max(row[u, c] + noise_row[nu, c] + 0.5, 0.0), 255.0)
+        _expose(out, v, row, noise, (v + noise_dy) % H, noise_dx)
 
 
 @njit(cache=True, nogil=True)
-def _expose_room(
-    out_row: np.ndarray, room_row: np.ndarray, noise_row: np.ndarray, gain: float, u0: int, u1: int, offset: int
-) -> None:
-    """Columns ``u0`` … ``u1``−1 of one row of ``out`` (W, 3) uint8: the room radiance (W, 3) × ``gain`` plus the
-    noise of column u + ``offset``, rounded and saturated exactly as :func:`_put` then :func:`_expose` do."""
-    for u in range(u0, u1):
-        for c in range(3):
-            out_row[u, c] = min(max(room_row[u, c] * gain + noise_row[u + offset, c] + 0.5, 0.0), 255.0)
-
-
-@njit(cache=True, nogil=True)
-def _room_radiance(
-    room: np.ndarray,
+def _room_codes(
+    codes: np.ndarray,
     tan_elev: np.ndarray,
     cos_az: np.ndarray,
     sin_az: np.ndarray,
     dist: np.ndarray,
-    surface: np.ndarray,
-    across_x: np.ndarray,
-    along: np.ndarray,
-    surface_colors: np.ndarray,
-    surface_textures: np.ndarray,
-    stripe_wavelengths: np.ndarray,
-    floor_colors: np.ndarray,
-    ceiling_color: np.ndarray,
+    texture_size: int,
     eye_x: float,
     eye_y: float,
     eye_z: float,
     ceiling: float,
 ) -> None:
-    """Fill ``room`` (H, W, 3) float64 with the view's room radiance at light 1 (no person, no noise, no rounding):
-    what :func:`_room_row` puts in the row buffer before the light is applied. Arguments as :func:`_compose`."""
-    wall_rgb, wall_light, wall_texel = _wall_columns(
-        cos_az, sin_az, dist, surface, across_x, along, surface_colors, stripe_wavelengths,
-        surface_textures.shape[1] - 1, eye_x, eye_y, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-    )  # fmt: skip
-    for v in range(room.shape[0]):
-        _room_row(
-            room[v], tan_elev[v], cos_az, sin_az, dist, surface, wall_rgb, wall_light, wall_texel, surface_textures,
-            floor_colors, ceiling_color, eye_x, eye_y, eye_z, ceiling, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-        )  # fmt: skip
+    """Fill ``codes`` (H, W) int32 with what each pixel of the view sees (:func:`_room_code`), person left out."""
+    for v in range(codes.shape[0]):
+        te = tan_elev[v]
+        floor_range, ceiling_range = _row_ranges(te, eye_z, ceiling)
+        for u in range(codes.shape[1]):
+            codes[v, u] = _room_code(te, floor_range, ceiling_range, dist[u], cos_az[u], sin_az[u], eye_x, eye_y,
+                                     eye_z, texture_size)
+
+
+#: What a room pixel sees, in the low two bits of its code (:func:`_room_code`).
+_CEILING, _FLOOR, _WALL = 0, 1, 2
+
+
+@njit(cache=True, nogil=True)
+def _row_ranges(te: float, eye_z: float, ceiling: float) -> tuple[float, float]:
+    """Where a row's rays (tan(elevation) ``te``) meet the floor and the ceiling (m), inf where they never do."""
+    floor_range = -eye_z / te if te < 0.0 else np.inf
+    ceiling_range = (ceiling - eye_z) / te if te > 0.0 else np.inf
+    return floor_range, ceiling_range
+
+
+@njit(cache=True, nogil=True)
+def _room_code(
+    te: float,
+    floor_range: float,
+    ceiling_range: float,
+    d: float,
+    cx: float,
+    sy: float,
+    eye_x: float,
+    eye_y: float,
+    eye_z: float,
+    texture_size: int,
+) -> int:
+    """What the ray of a pixel (row ``te``, column with wall range ``d`` and direction (``cx``, ``sy``)) sees:
+    ``_CEILING``; ``_FLOOR`` | tile << 2 | texel i << 3 | texel j << 11; ``_WALL`` | texel row << 3 (T ≤ 256)."""
+    mask = texture_size - 1
+    if ceiling_range < d:
+        return _CEILING
+    if floor_range < d:
+        px, py = eye_x + floor_range * cx, eye_y + floor_range * sy
+        fx, fy = math.floor(px / _TEXEL_M), math.floor(py / _TEXEL_M)
+        tile = (int(math.floor(px / _FLOOR_TILE_M)) + int(math.floor(py / _FLOOR_TILE_M))) & 1
+        return _FLOOR | (tile << 2) | ((int(fx) & mask) << 3) | ((int(fy) & mask) << 11)
+    return _WALL | ((int(math.floor((eye_z + d * te) / _TEXEL_M)) & mask) << 3)
+
+
+@njit(cache=True, nogil=True)
+def _shade_room_row(
+    row: np.ndarray,
+    code_row: np.ndarray,
+    light_row: np.ndarray,
+    wall_light: np.ndarray,
+    surface: np.ndarray,
+    wall_rgb: np.ndarray,
+    wall_texel: np.ndarray,
+    surface_textures: np.ndarray,
+    floor_colors: np.ndarray,
+    ceiling_color: np.ndarray,
+) -> None:
+    """Put the room's radiance in ``row`` (W, 3) from the row's pixel codes (W,) (:func:`_room_code`): times
+    ``light_row`` (W,) on the ceiling and floor, times ``wall_light`` (W,) on the walls (per-column terms from
+    :func:`_wall_columns`). A whole row per call: a call per pixel, even inlined, costs ten times the shading."""
+    for u in range(row.shape[0]):
+        code = code_row[u]
+        kind = code & 3
+        if kind == _CEILING:
+            _put(row, u, ceiling_color[0], ceiling_color[1], ceiling_color[2], light_row[u])
+        elif kind == _FLOOR:
+            tile, i, j = (code >> 2) & 1, (code >> 3) & 0xFF, (code >> 11) & 0xFF
+            _put(
+                row, u, floor_colors[tile, 0] * surface_textures[0, i, j, 0],
+                floor_colors[tile, 1] * surface_textures[0, i, j, 1],
+                floor_colors[tile, 2] * surface_textures[0, i, j, 2], light_row[u],
+            )  # fmt: skip
+        else:
+            sid, i, j = surface[u], wall_texel[u], code >> 3
+            _put(
+                row, u, wall_rgb[u, 0] * surface_textures[sid, i, j, 0],
+                wall_rgb[u, 1] * surface_textures[sid, i, j, 1], wall_rgb[u, 2] * surface_textures[sid, i, j, 2],
+                wall_light[u],
+            )  # fmt: skip
 
 
 @njit(cache=True, nogil=True)
@@ -444,6 +503,8 @@ def _person_columns(
 @njit(cache=True, nogil=True)
 def _room_row(
     row: np.ndarray,
+    code_row: np.ndarray,
+    light_row: np.ndarray,
     te: float,
     cos_az: np.ndarray,
     sin_az: np.ndarray,
@@ -466,38 +527,22 @@ def _room_row(
     grad_ux: float,
     grad_uy: float,
 ) -> None:
-    """Shade one row (tan(elevation) ``te``) of the room, without the person, into the (W, 3) float ``row``."""
-    mask = surface_textures.shape[1] - 1
+    """Shade one row (tan(elevation) ``te``) of the room, without the person, into the (W, 3) float ``row``;
+    ``code_row`` (W,) int32 and ``light_row`` (W,) float are scratch (the pixels' codes and ceiling/floor light)."""
+    T = surface_textures.shape[1]
     lit = gradient != 0.0
-    # Where the floor and the ceiling are met along this row's rays (m), inf where the row never meets them.
-    floor_range = -eye_z / te if te < 0.0 else np.inf
-    ceiling_range = (ceiling - eye_z) / te if te > 0.0 else np.inf
+    floor_range, ceiling_range = _row_ranges(te, eye_z, ceiling)
     for u in range(row.shape[0]):
-        d = dist[u]
-        if ceiling_range < d:
-            light = gain
-            if lit:
-                px, py = eye_x + ceiling_range * cos_az[u], eye_y + ceiling_range * sin_az[u]
-                light *= 1.0 + gradient * ((px - grad_cx) * grad_ux + (py - grad_cy) * grad_uy)
-            _put(row, u, ceiling_color[0], ceiling_color[1], ceiling_color[2], light)
-        elif floor_range < d:
-            px, py = eye_x + floor_range * cos_az[u], eye_y + floor_range * sin_az[u]
-            fx, fy = math.floor(px / _TEXEL_M), math.floor(py / _TEXEL_M)
-            tile = (int(math.floor(px / _FLOOR_TILE_M)) + int(math.floor(py / _FLOOR_TILE_M))) & 1
-            texel = surface_textures[0, int(fx) & mask, int(fy) & mask]
-            light = gain
-            if lit:
-                light *= 1.0 + gradient * ((px - grad_cx) * grad_ux + (py - grad_cy) * grad_uy)
-            _put(
-                row, u, floor_colors[tile, 0] * texel[0], floor_colors[tile, 1] * texel[1],
-                floor_colors[tile, 2] * texel[2], light,
-            )  # fmt: skip
-        else:
-            texel = surface_textures[surface[u], wall_texel[u], int(math.floor((eye_z + d * te) / _TEXEL_M)) & mask]
-            _put(
-                row, u, wall_rgb[u, 0] * texel[0], wall_rgb[u, 1] * texel[1], wall_rgb[u, 2] * texel[2],
-                wall_light[u],
-            )  # fmt: skip
+        code = _room_code(te, floor_range, ceiling_range, dist[u], cos_az[u], sin_az[u], eye_x, eye_y, eye_z, T)
+        code_row[u] = code
+        light = gain
+        if lit and (code & 3) != _WALL:
+            r = ceiling_range if (code & 3) == _CEILING else floor_range
+            px, py = eye_x + r * cos_az[u], eye_y + r * sin_az[u]
+            light *= 1.0 + gradient * ((px - grad_cx) * grad_ux + (py - grad_cy) * grad_uy)
+        light_row[u] = light
+    _shade_room_row(row, code_row, light_row, wall_light, surface, wall_rgb, wall_texel, surface_textures,
+                    floor_colors, ceiling_color)
 
 
 @njit(cache=True, nogil=True)
@@ -783,11 +828,12 @@ class PanoramaRenderer:
         out = np.empty(cal.shape, dtype=np.uint8)
         k = int(rng.integers(_NOISE_FIELDS))
         dy, dx = int(rng.integers(cal.height)), int(rng.integers(cal.width))
-        if view is not None and view.room is not None:
-            _compose_from_room(
-                out, view.room, self._tan_elev, cos_az, sin_az, dist, subject_dist, subject_offset,
-                self._person_colors, self._person_texture, float(eye[0]), float(eye[1]), float(eye_height),
-                spec.height, spec.radius, light.gain(t), self._noise[k], dy, dx,
+        if view is not None and view.codes is not None:
+            _compose_from_codes(
+                out, view.codes, self._tan_elev, cos_az, sin_az, dist, surface, across_x, along, subject_dist,
+                subject_offset, self._surface_colors, self._surface_textures, self._stripes, self._floor_colors,
+                self._ceiling_color, self._person_colors, self._person_texture, float(eye[0]), float(eye[1]),
+                float(eye_height), spec.height, spec.radius, light.gain(t), self._noise[k], dy, dx,
             )  # fmt: skip
         else:
             self._shade(
@@ -833,19 +879,16 @@ class PanoramaRenderer:
 
         A camera that stands still (the stationary one always, the robot's while it holds) sees the same room frame
         after frame; only the light's gain, the person and the noise change. The first frame of a pose is shaded
-        in full and the pose remembered; the second builds the room's radiance (:func:`_room_radiance`, about one
-        frame's cost), and from then on frames are composed from it (:func:`_compose_from_room`, bit-for-bit the
-        image :func:`_compose` shades). The last ``_VIEWS`` poses are kept; only uniform light (no gradient) is
-        cached, and only with the fast kernel (the reference shades every frame)."""
+        in full and the pose remembered; the second classifies its pixels (:func:`_room_codes`), and from then on
+        frames are composed from them (:func:`_compose_from_codes`, bit-for-bit the image :func:`_compose` shades,
+        in about 0.8 of its time). The last ``_VIEWS`` poses are kept; only uniform light (no gradient) is cached,
+        and only with the fast kernel (the reference shades every frame)."""
         for i, view in enumerate(self._views):
             if view.key == key and np.array_equal(view.occupied, occupied):
-                if view.room is None:
-                    view.room = np.empty(self.calibration.shape)
-                    _room_radiance(
-                        view.room, self._tan_elev, cos_az, sin_az, view.dist, view.surface, view.across_x,
-                        view.along, self._surface_colors, self._surface_textures, self._stripes,
-                        self._floor_colors, self._ceiling_color, key[0], key[1], key[3], self.ceiling,
-                    )  # fmt: skip
+                if view.codes is None:
+                    view.codes = np.empty(self.calibration.shape[:2], dtype=np.int32)
+                    _room_codes(view.codes, self._tan_elev, cos_az, sin_az, view.dist, self._surface_textures.shape[1],
+                                key[0], key[1], key[3], self.ceiling)
                 self._views.append(self._views.pop(i))
                 return view
         W = self.calibration.width
@@ -856,14 +899,14 @@ class PanoramaRenderer:
         return view
 
 
-#: Camera poses whose rays (and, once seen twice, room radiance: 12 MB at 1440×360) a renderer keeps: both cameras.
+#: Camera poses whose rays (and, once seen twice, pixel codes: 2 MB at 1440×360) a renderer keeps: both cameras.
 _VIEWS = 2
 
 
 @dataclass(slots=True, eq=False)
 class _View:
-    """One camera pose's traced rays on one map (each (W,), see :func:`_trace_columns`) and, once built, its unlit
-    room radiance ``room`` (H, W, 3) float64. Mutable: the room is filled in on the pose's second frame."""
+    """One camera pose's traced rays on one map (each (W,), see :func:`_trace_columns`) and, once built, its pixel
+    ``codes`` (H, W) int32 (:func:`_room_codes`). Mutable: the codes are filled in on the pose's second frame."""
 
     key: tuple[float, float, float, float]
     occupied: np.ndarray
@@ -871,7 +914,7 @@ class _View:
     surface: np.ndarray
     across_x: np.ndarray
     along: np.ndarray
-    room: np.ndarray | None = None
+    codes: np.ndarray | None = None
 
 
 def _donut_maps(calibration: PanoramaCalibration) -> tuple[np.ndarray, np.ndarray]:
