@@ -122,7 +122,10 @@ Warm starts
 ``init`` (a previous :class:`HarmonicField`, or its ``v`` array) only seeds the iteration. Its values are used on the
 cells that are free and goal-connected *now*, clipped to ``[0, 1]``; cells that are now obstacles, goals or cut off
 from every goal are reset to their exact values (0, 1, 0). For the multigrid, seeded cells below 1e-300 (former
-obstacles, newly connected regions) start at 1 like a cold start: a multiplicative correction cannot lift them. The
+obstacles, newly connected regions) take the value of a nearest seeded cell or goal (``_fill_unseeded``), since a
+multiplicative correction cannot lift a 0; on the planner's office trace (a warm solve there finds ~10 % of its
+cells changed, and cells up to 300 decades off) this took the warm solves from 14.5 to 13.9 cycles on average,
+against 1 on those cells, a cold start's value. The
 stopping test is the same relative per-cell test as for a cold start, so a stale or even wildly wrong seed (zeros,
 values above 1, negative, huge or subnormal: a property test draws any finite array) can only cost iterations,
 never change the answer beyond ``tol``; a seed that disagrees with the labels nearly everywhere gets no local
@@ -134,11 +137,12 @@ Measured on the 256**2 office map with direct solves, ``w = v_new / v_old`` chan
 ``log10 w`` still changes by ~1e-4 from one cell to the next in every room of the map, the farthest included: the
 goal's move shifts the balance between the paths through the doors, so it is not one constant factor that a coarse
 level could apply, and every cell needs ~8 decades of relative correction. A cold start gets to that size of error
-in its first ~4 cycles (its multiplicative corrections remove decades per cycle); from there both solves contract
-by the same ~0.2-0.4 per cycle down to ``tol``. So a warm solve saves those ~4 cycles and no more: 12 against 15
-cycles after a goal move on the 256**2 office map (18 against 22 at 1024**2), 11 against 15 after an added 3x3
-obstacle (12 against 22 at 1024**2, where the rooms between the goal and the obstacle keep their values to 1e-14
-and only the far side moves). A time of 0.3x a cold solve would need a contraction of ~0.01 per cycle. The local
+in its first ~4.5 cycles (39, 12, 5.8, 2.3, 0.47 decades: its multiplicative corrections remove decades per
+cycle); from there both solves contract by the same ~0.15-0.4 per cycle down to ``tol``. So a warm solve saves
+those ~4 cycles and no more: 12 against 15 cycles after a goal move on the 256**2 office map (18 against 22 at
+1024**2), 11 against 15 after an added 3x3 obstacle (12 against 22 at 1024**2, where the rooms between the goal
+and the obstacle keep their values to 1e-14 and only the far side moves). A warm solve at 0.3x a cold one would
+have to gain those 8 decades in under 2 cycles, a contraction near 1e-5 per cycle. The local
 sweeps around the changed cells are what a warm start gains beyond the seed itself (21 to 12 cycles); a local solve
 around the change before the global cycles was measured earlier and saved nothing beyond them. Re-solving
 unchanged labels from their own field takes 1-2 cycles.
@@ -239,6 +243,42 @@ def _setup(labels: np.ndarray, v: np.ndarray, active: np.ndarray) -> int:
             if labels[iy, ix] == FREE and active[iy + 1, ix + 1] == 0:
                 v[iy + 1, ix + 1] = 0.0
     return n_active
+
+
+@numba.njit(cache=True, nogil=True)
+def _fill_unseeded(v: np.ndarray, active: np.ndarray) -> None:
+    """Give every active cell of the padded ``v`` whose seed is below ``TINY`` the value of a nearest seeded cell or
+    goal (breadth first from them, each cell taking the value of the neighbour that reached it first).
+
+    The multiplicative correction needs a positive start; flat extension of the neighbouring field is positive, at
+    most 1, and on a region that opened beside the field nearer its value than 1 (a cold start's value).
+    """
+    h, w = v.shape
+    queue = np.empty(h * w, dtype=np.int64)
+    tail = 0
+    for iy in range(1, h - 1):
+        for ix in range(1, w - 1):
+            if active[iy, ix] and v[iy, ix] < harmonic_mg.TINY:
+                v[iy, ix] = 0.0
+    for iy in range(1, h - 1):
+        for ix in range(1, w - 1):
+            if v[iy, ix] > 0.0 and (active[iy, ix] or v[iy, ix] == 1.0):  # a seeded cell or a goal
+                for jy, jx in ((iy - 1, ix), (iy + 1, ix), (iy, ix - 1), (iy, ix + 1)):
+                    if active[jy, jx] and v[jy, jx] == 0.0:
+                        queue[tail] = iy * w + ix
+                        tail += 1
+                        break
+    head = 0
+    while head < tail:
+        c = queue[head]
+        head += 1
+        iy = c // w
+        ix = c - iy * w
+        for jy, jx in ((iy - 1, ix), (iy + 1, ix), (iy, ix - 1), (iy, ix + 1)):
+            if active[jy, jx] and v[jy, jx] == 0.0:
+                v[jy, jx] = v[iy, ix]
+                queue[tail] = jy * w + jx
+                tail += 1
 
 
 # Source marks for the multigrid's local sweeps (harmonic_mg.hot_cells): near a goal, near a changed cell.
@@ -384,8 +424,10 @@ def solve(
     local_cells = 0
     if method == "multigrid":
         budget = _default_max_cycles(labels.shape) if max_cycles is None else _check_count("max_cycles", max_cycles)
-        inner = v[1 : ny + 1, 1 : nx + 1]
-        inner[(active[1 : ny + 1, 1 : nx + 1] == 1) & (inner < harmonic_mg.TINY)] = 1.0
+        if seeded:
+            _fill_unseeded(v, active)
+        else:
+            v[active == 1] = 1.0
         omega = 1.0
         if n_active == 0:
             cycles, sweeps, converged, max_update = 0, 0, True, 0.0

@@ -285,6 +285,29 @@ def test_local_sweeps_cover_the_goals_and_the_cells_that_changed():
     assert np.all(np.diff(rows * v.shape[1] + cols) > 0)  # row-major, no repeats
 
 
+def test_unseeded_cells_take_a_nearest_seeded_value():
+    labels = rooms_map(64)
+    previous = harmonic.solve(labels)
+    opened = labels.copy()
+    opened[32:34, 0:30] = FREE  # most of a wall goes: its cells were 0 in the seed
+    ny, nx = labels.shape
+    for seed, expect_one in ((previous.v, False), (np.zeros(labels.shape), True)):
+        v = np.zeros(harmonic_mg.padded_shape(ny, nx))
+        v[1 : ny + 1, 1 : nx + 1] = seed
+        active = np.zeros(v.shape, dtype=np.uint8)
+        harmonic._setup(opened, v, active)
+        seeded = (active == 1) & (v >= harmonic_mg.TINY)
+        known = set(v[seeded].tolist())
+        harmonic._fill_unseeded(v, active)
+        filled = (active == 1) & ~seeded
+        assert filled.any() and (v[active == 1] > 0).all() and (v <= 1).all()
+        if expect_one:  # nothing seeded: every cell takes the goals' value, as a cold start would
+            assert (v[filled] == 1.0).all()
+        else:  # flat extension: each opened cell holds a value of the seed
+            assert set(v[filled].tolist()) <= known
+            assert (v[filled] < 0.05).all()  # the values beside the wall, far below a cold start's 1
+
+
 def test_too_many_local_cells_fall_back_to_the_changed_ones_then_to_none():
     labels = rooms_map(128)
     crowded = labels.copy()
