@@ -7,8 +7,8 @@ comparable. Chromaticity is invariant to a uniform intensity scale, so a target 
 up to 8-bit rounding.
 
 Images are (H, W, 3) uint8 in **RGB** order, indexed ``[row, col]``. Bins are computed in integer arithmetic
-(``bin = (R·B) // (R+G+B)``), so every path that needs them (blob model, window search, its naive reference) gets
-exactly the same bins.
+(``bin = (R·B) // (R+G+B)``) by one kernel, so every path that needs them (blob model, window search, its naive
+reference) gets exactly the same bins.
 """
 
 from __future__ import annotations
@@ -54,20 +54,35 @@ DEFAULT_SPEC = RgSpec()
 
 
 @njit(cache=True, nogil=True)
-def _rg_bins_kernel(image: np.ndarray, bins: int, dark_threshold: int, out: np.ndarray) -> None:
-    H, W = image.shape[0], image.shape[1]
-    for y in range(H):
-        for x in range(W):
-            r = np.int32(image[y, x, 0])
-            g = np.int32(image[y, x, 1])
-            total = r + g + np.int32(image[y, x, 2])
-            if total < dark_threshold:
-                out[y, x, 0] = DARK
-                out[y, x, 1] = DARK
-            else:
-                # r == total (pure red) would land one past the last bin
-                out[y, x, 0] = min(int((r * bins) // total), bins - 1)
-                out[y, x, 1] = bins + min(int((g * bins) // total), bins - 1)
+def _rg_bins_kernel(image: np.ndarray, bins: int, dark_threshold: int, x0: int, y0: int, out: np.ndarray) -> None:
+    """Bin the pixels of ``image`` (H, W, 3) in rows y0 … y0 + h − 1 and columns x0 … x0 + w − 1 modulo W (the ring
+    wraps) into ``out`` (h, w, 2), in integer arithmetic."""
+    W = image.shape[1]
+    h, w = out.shape[0], out.shape[1]
+    first = min(w, W - x0)  # the columns in at most two runs of the ring, so the inner loop has no wrap test
+    for row in range(h):
+        pixels = image[y0 + row]
+        binned = out[row]
+        _bin_run(pixels, binned, 0, first, x0, bins, dark_threshold)
+        _bin_run(pixels, binned, first, w, x0 - W, bins, dark_threshold)
+
+
+@njit(cache=True, nogil=True)
+def _bin_run(
+    pixels: np.ndarray, binned: np.ndarray, start: int, stop: int, offset: int, bins: int, dark_threshold: int
+) -> None:
+    """Bins ``binned[start:stop]`` (., 2) of the pixels ``pixels[start + offset : stop + offset]`` (., 3)."""
+    for c in range(start, stop):
+        r = np.int32(pixels[c + offset, 0])
+        g = np.int32(pixels[c + offset, 1])
+        total = r + g + np.int32(pixels[c + offset, 2])
+        if total < dark_threshold:
+            binned[c, 0] = DARK
+            binned[c, 1] = DARK
+        else:
+            # r == total (pure red) would land one past the last bin
+            binned[c, 0] = min(int((r * bins) // total), bins - 1)
+            binned[c, 1] = bins + min(int((g * bins) // total), bins - 1)
 
 
 def rg_bins(image: np.ndarray, spec: RgSpec = DEFAULT_SPEC) -> np.ndarray:
@@ -76,8 +91,19 @@ def rg_bins(image: np.ndarray, spec: RgSpec = DEFAULT_SPEC) -> np.ndarray:
     Dark pixels (R+G+B < ``spec.dark_threshold``) are :data:`DARK` in both planes.
     """
     image = _check_rgb(image)
-    out = np.empty(image.shape[:2] + (2,), dtype=np.int16)
-    _rg_bins_kernel(image, spec.bins, spec.dark_threshold, out)
+    return rg_bins_rect(image, (0, 0, image.shape[1], image.shape[0]), spec)
+
+
+def rg_bins_rect(image: np.ndarray, rect: tuple[int, int, int, int], spec: RgSpec = DEFAULT_SPEC) -> np.ndarray:
+    """:func:`rg_bins` of the pixels of ``rect`` = (x, y, w, h) px only, as (h, w, 2) int16: columns x … x+w−1
+    modulo the image width (a rectangle may cross the 360° seam), rows y … y+h−1, read in place."""
+    image = _check_rgb(image)
+    H, W = image.shape[:2]
+    x, y, w, h = (int(v) for v in rect)
+    if not (0 <= x < W and 1 <= w <= W and y >= 0 and h >= 1 and y + h <= H):
+        raise ValueError(f"rectangle {rect} does not fit a {W}×{H} image")
+    out = np.empty((h, w, 2), dtype=np.int16)
+    _rg_bins_kernel(image, spec.bins, spec.dark_threshold, x, y, out)
     return out
 
 

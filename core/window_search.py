@@ -30,7 +30,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numba import njit
 
-from core.histogram import DARK, DEFAULT_SPEC, RgSpec, rg_bins
+from core.histogram import DARK, DEFAULT_SPEC, RgSpec, rg_bins, rg_bins_rect
 
 #: A float model histogram is quantised to integers with this total mass (resolution 6e-8 per bin).
 MODEL_SCALE = 1 << 24
@@ -146,8 +146,7 @@ def search_image(
         return search(rg_bins(image, spec), model, window, area)
     if not (0 <= x0 < W and y0 >= 0 and y0 + n_rows <= H and area.nx >= 1 and area.ny >= 1):
         raise ValueError(f"search area {area} does not fit a {W}×{H} panorama with {w}×{h} windows")
-    columns = (x0 + np.arange(n_columns)) % W
-    strip = rg_bins(image[y0 : y0 + n_rows][:, columns], spec)  # (n_rows, nx + w − 1, 2): no window wraps
+    strip = rg_bins_rect(image, (x0, y0, n_columns, n_rows), spec)  # (n_rows, nx + w − 1, 2): no window wraps
     found = search(strip, model, window, SearchArea(0, 0, area.nx, area.ny))
     return replace(found, x=(x0 + found.x) % W, y=y0 + found.y, area=area, image_width=W)
 

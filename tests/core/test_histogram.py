@@ -5,8 +5,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from core.histogram import DARK, RgSpec, intersection, rg_bins, rg_counts, rg_histogram
+from core.histogram import DARK, RgSpec, intersection, rg_bins, rg_bins_rect, rg_counts, rg_histogram
 
 
 def test_bins_follow_chromaticity() -> None:
@@ -87,3 +89,29 @@ def test_bad_inputs_are_rejected() -> None:
         rg_bins(np.zeros((4, 4, 3), np.float32))
     with pytest.raises(ValueError):
         RgSpec(bins=0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    shape=st.tuples(st.integers(1, 12), st.integers(1, 20)),
+    rect=st.tuples(st.integers(0, 40), st.integers(0, 12), st.integers(1, 20), st.integers(1, 12)),
+    bins=st.sampled_from([1, 3, 16, 128]),
+)
+def test_rg_bins_rect_is_the_rectangle_of_rg_bins_across_the_seam(seed, shape, rect, bins) -> None:
+    H, W = shape
+    image = np.random.default_rng(seed).integers(0, 256, (H, W, 3), dtype=np.uint8)
+    x, y, w, h = rect[0] % W, min(rect[1], H - 1), min(rect[2], W), rect[3]
+    h = min(h, H - y)
+    spec = RgSpec(bins=bins)
+    columns = (x + np.arange(w)) % W
+    expected = rg_bins(image, spec)[y : y + h][:, columns]
+    assert np.array_equal(rg_bins_rect(image, (x, y, w, h), spec), expected)
+
+
+@pytest.mark.parametrize(
+    "rect", [(-1, 0, 2, 2), (10, 0, 2, 2), (0, 0, 11, 2), (0, 3, 2, 3), (0, 0, 0, 1), (0, -1, 1, 1)]
+)
+def test_rg_bins_rect_refuses_a_rectangle_off_the_image(rect) -> None:
+    with pytest.raises(ValueError, match="does not fit"):
+        rg_bins_rect(np.zeros((5, 10, 3), np.uint8), rect)
