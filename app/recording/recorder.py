@@ -3,9 +3,9 @@ topics of ``app.recording.messages`` in a run's ``run.mcap``.
 
 Two ways to drive it, one encoder:
 
-* ``Recorder`` writes on the caller's thread. The headless runner calls ``cycle`` after every control cycle, so what a
-  recording holds is deterministic for a seed (but for the measured timings and the wall-clock epoch) and costs the loop only its encoding and writing (measured in
-  docs/architecture.md, Recordings).
+* ``Recorder`` writes on the caller's thread. The headless runner calls ``cycle`` after every control cycle, so
+  what a recording holds is deterministic for a seed (but for the measured timings and the wall-clock epoch) and
+  costs the loop only its encoding and writing (measured in docs/architecture.md, Recordings).
 * ``ThreadedRecorder`` (the console) only queues: ``cycle`` and ``event`` put a reference on a bounded queue and
   return at once; the recorder's own thread encodes and writes. A full queue drops the item and counts it, so a
   slow disk can never stall the control stage.
