@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 
 from core.frames import Frame
-from core.histogram import DARK, DEFAULT_SPEC, RgSpec, counts_from_bins, normalise, rg_bins
+from core.histogram import DARK, DEFAULT_SPEC, RgSpec, counts_from_bins, normalise, rg_bins_rect
 from core.motion import Blob, MotionDetector
 from core.panorama import PanoramaCalibration, Unwarper
 from core.sight import Sight, arc_columns, constrain, ray_arc
@@ -429,8 +429,7 @@ def refine_column(
     span = min(W, 3 * w)
     while True:
         start = x - (span - w) // 2
-        columns = np.arange(start, start + span) % W
-        patch = rg_bins(image[y : y + h][:, columns], spec)  # (h, span, 2): only the pixels looked at are binned
+        patch = rg_bins_rect(image, (start % W, y, span, h), spec)  # (h, span, 2): only the pixels looked at
         region = normalise(counts_from_bins(patch, spec.n_bins))
         ratio = np.minimum(np.divide(model, region, out=np.zeros_like(model), where=region > 0), 1.0)
         usable = patch[..., 0] != DARK
