@@ -6,7 +6,8 @@ several runs, in milliseconds, measured after :func:`warmup`. Every figure that 
 against it, measured in the same run: the renderer (a moving camera, and one standing still, composed from its
 cached room) against its bit-identical reference kernel (the renderer before issue 11), the motion step against the
 same detector on the full-size frame (``scale=1``), the search against the naive per-window count, whose full-ring
-time is extrapolated from a band of window rows (it would take tens of seconds).
+time is extrapolated from a band of window rows (it would take tens of seconds), and a tracking search from the
+frame (only the area's pixels binned) against binning the whole frame first.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from core.histogram import rg_bins, rg_counts
 from core.motion import MotionDetector
 from core.panorama import DonutGeometry, PanoramaCalibration, Unwarper
 from core.scene import SCENES_DIR, load_scene
-from core.window_search import SearchArea, full_area, naive_search, search, tracking_area, warmup
+from core.window_search import SearchArea, full_area, naive_search, search, search_image, tracking_area, warmup
 from drivers.sim import panoramic
 
 WINDOW = (50, 50)
@@ -142,6 +143,12 @@ def run(quick: bool = False) -> list[dict]:
             },
             {"name": f"vision.search.{label}.speedup", "value": naive_ms / fast_ms[label], "unit": "x", **size},
         ]
+
+    # What a tracking step costs from the frame: the area's pixels binned alone (search_image), against binning the
+    # whole frame first (the search before issue 11's binning change); the same result.
+    from_frame_ms = _best_ms(partial(search_image, image, model, WINDOW, tracking), repeats)
+    whole_ms = _best_ms(lambda: search(rg_bins(image), model, WINDOW, tracking), repeats)
+    results += _ratio("vision.search.tracking.from_frame", from_frame_ms, whole_ms, "whole_frame_binned", **size)
 
     calchist_ms = _best_ms(lambda: _calchist_search(bins, model, tracking), 1)
     results += [
