@@ -217,3 +217,24 @@ search(bins, rg_counts(image[60:110, 300:350]), (50, 50))
 search(bins, rg_histogram(image[60:140, 300:340]), (40, 80), tracking_area(720, 180, (300, 60), (40, 80)))
 """)
     assert warm > 0 and new == {}
+
+
+def test_exact_at_the_cameras_size_across_the_seam() -> None:
+    """At 1440×360 with 50×50 windows: a 200×150 tracking area across the seam, searched from the binned frame and
+    from the frame itself, and two window rows of the whole ring, equal the naive count score for score."""
+    rng = np.random.default_rng(11)
+    image = _scene(1440, 360, seed=5)
+    person = np.clip(_person(80, 40).astype(int) + rng.integers(-12, 13, (80, 40, 3)), 0, 255).astype(np.uint8)
+    columns = np.arange(1425, 1465) % 1440
+    image[120:200][:, columns] = person
+    bins, model = rg_bins(image), rg_counts(person)
+    area = tracking_area(1440, 360, (1415, 120), (50, 50), (200, 150))
+    assert area.x0 + area.nx > 1440  # the area straddles the seam
+    slow = naive_search(bins, model, (50, 50), area)
+    for fast in (search(bins, model, (50, 50), area), search_image(image, model, (50, 50), area)):
+        assert np.array_equal(fast.scores, slow.scores)
+        assert (fast.x, fast.y, fast.score) == (slow.x, slow.y, slow.score)
+    assert slow.score > 0.7
+    ring = search(bins, model, (50, 50))
+    band = SearchArea(0, 119, 1440, 2)
+    assert np.array_equal(ring.scores[119:121], naive_search(bins, model, (50, 50), band).scores)
