@@ -1,14 +1,132 @@
-"""Shared test set-up: makes ``tests/support.py`` importable as ``support`` (tests run in importlib mode)."""
+"""Shared test set-up: makes ``tests/support.py`` importable as ``support`` (tests run in importlib mode), and keeps
+real time out of the unit tests.
+
+A test not marked ``wallclock`` (the marker is registered in pyproject.toml) fails if the thread running it calls
+``time.sleep``: unit tests run on ``app.clock.ManualClock`` or wait on events, so a sleep there is either a hidden
+dependence on timing or wasted suite time. Only end-to-end tests over real threads, sockets, ptys or browsers carry
+the marker. Threads the code under test starts may sleep, and so may a library on the test's thread;
+``support.wait_for`` polls with ``time.sleep``, so it counts as a sleep whenever its predicate is not already true.
+"""
 
 from __future__ import annotations
 
+import itertools
 import sys
+import threading
+import time
 from pathlib import Path
+
+import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+_REAL_SLEEP = time.sleep
+TESTS_DIR = str(Path(__file__).resolve().parent)
 
-def pytest_configure(config) -> None:
-    config.addinivalue_line(
-        "markers", "wallclock: an end-to-end timing test on the wall clock (real threads, real time, timing slack)"
-    )
+#: Fixtures that put a test on the wall clock end to end: a console served by viser with its runtime's threads
+#: (``console``, and the wire ``client`` on it) or a started session (``session``). A test using one is marked
+#: ``wallclock`` at collection: it waits for threads and sockets, which only real time moves.
+WALLCLOCK_FIXTURES = frozenset({"console", "client", "session"})
+
+
+#: Every test in tests/browser drives a real Chromium against a served console: wall clock by nature.
+BROWSER_DIR = Path(__file__).resolve().parent / "browser"
+
+
+#: The long tests, as nodeid prefixes with rough seconds (from ``pytest --durations``, on a loaded two-core machine:
+#: only their order matters). The tests one prefix matches share a module fixture, so they stay together on one
+#: worker. Every other module in tests/browser counts ``BROWSER_DEFAULT_S``; any other test is light.
+LONG_TESTS: dict[str, float] = {
+    "tests/app/test_scenarios.py::test_scenario_meets_the_criteria[l_room_late_120]": 200.0,
+    "tests/app/test_scenarios.py::test_scenario_meets_the_criteria[two_rooms_occluder]": 180.0,
+    "tests/app/test_scenarios.py::test_scenario_meets_the_criteria[office_hide]": 155.0,
+    "tests/app/test_scenarios.py::test_scenario_meets_the_criteria[paper_late_60]": 105.0,
+    "tests/app/test_scenarios.py::test_scenario_meets_the_criteria[paper_hide_pv]": 95.0,
+    "tests/app/test_scenarios.py::test_scenario_meets_the_criteria[paper_distractor]": 85.0,
+    "tests/app/test_scenarios.py::test_scenario_meets_the_criteria[paper_hide_v]": 65.0,
+    "tests/app/test_scenarios.py::test_scenario_meets_the_criteria[paper_hide_p]": 45.0,
+    "tests/app/test_scenarios.py::test_scenario_meets_the_criteria[paper_hide_vp]": 35.0,
+    "tests/browser/test_console_browser.py": 250.0,
+    "tests/browser/test_console_drag_browser.py": 110.0,
+    "tests/app/test_vision_loop.py::test_paper_scene_": 110.0,
+    "tests/test_packaging.py": 110.0,
+    "tests/app/test_headless.py::test_scene_meets_the_criteria[office]": 100.0,
+    "tests/app/test_headless.py::test_scene_meets_the_criteria[l_room]": 37.0,
+    "tests/app/test_headless.py::test_scene_meets_the_criteria[two_rooms]": 25.0,
+    "tests/app/test_sim_rflex.py": 80.0,
+    "tests/app/test_bench.py::test_quick_json_stdout_is_pure_json": 50.0,
+    "tests/app/test_warmup.py": 25.0,
+}
+BROWSER_DEFAULT_S = 60.0
+
+
+def _long_key(item: pytest.Item) -> str | None:
+    """The LONG_TESTS prefix ``item`` belongs to (its browser module if unlisted), or None for a light test."""
+    for prefix in LONG_TESTS:
+        if item.nodeid.startswith(prefix):
+            return prefix
+    if BROWSER_DIR in Path(str(item.path)).parents:
+        return item.nodeid.split("::", 1)[0]
+    return None
+
+
+def balance(items: list[pytest.Item], workers: int) -> list[pytest.Item]:
+    """``items`` reordered for ``--dist worksteal`` on ``workers`` workers.
+
+    worksteal hands each worker an equal contiguous share by count and lets an idle one steal the tail of a busy
+    one's queue. Left in collection order the long tests bunch up in one share and finish last. Here the long blocks
+    are dealt to the shares longest first, each to the share with the least long work so far (LPT), and lead their
+    share; the light tests keep their order and fill the shares to equal counts, so the tails are light.
+    """
+    blocks: dict[str, list[pytest.Item]] = {}
+    light: list[pytest.Item] = []
+    for item in items:
+        key = _long_key(item)
+        (blocks.setdefault(key, []) if key is not None else light).append(item)
+    shares: list[list[pytest.Item]] = [[] for _ in range(workers)]
+    load = [0.0] * workers
+    for key in sorted(blocks, key=lambda k: -LONG_TESTS.get(k, BROWSER_DEFAULT_S)):
+        share = min(range(workers), key=load.__getitem__)
+        shares[share].extend(blocks[key])
+        load[share] += LONG_TESTS.get(key, BROWSER_DEFAULT_S)
+    quota = [len(items) // workers + (1 if w < len(items) % workers else 0) for w in range(workers)]
+    rest = iter(light)
+    for w, share in enumerate(shares):
+        share.extend(itertools.islice(rest, max(0, quota[w] - len(share))))
+    shares[-1].extend(rest)
+    return [item for share in shares for item in share]
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        in_browser = BROWSER_DIR in Path(str(item.path)).parents
+        if in_browser or WALLCLOCK_FIXTURES.intersection(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.wallclock)
+    # In an xdist worker (each collects, in the same order, and the controller deals by index).
+    workers = int(getattr(config, "workerinput", {}).get("workercount", 1))
+    if workers > 1:
+        items[:] = balance(items, workers)
+
+
+@pytest.fixture(autouse=True)
+def _no_real_sleep(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch):
+    """Fail an unmarked test whose own thread sleeps in real time (see the module doc)."""
+    if request.node.get_closest_marker("wallclock") is not None:
+        yield
+        return
+    test_thread = threading.current_thread()
+    slept: list[float] = []
+
+    def sleep(seconds: float) -> None:
+        # Only the test's own code counts (a test module or tests/support.py), not a library's wait on the test's
+        # thread (subprocess's wait with a timeout polls with sleep).
+        caller = sys._getframe(1).f_code.co_filename
+        if threading.current_thread() is test_thread and caller.startswith(TESTS_DIR):
+            slept.append(seconds)
+        _REAL_SLEEP(seconds)
+
+    monkeypatch.setattr(time, "sleep", sleep)
+    yield
+    if slept:
+        pytest.fail(f"slept {len(slept)} times ({sum(slept):.2f} s) of real time: run it on app.clock.ManualClock, "
+                    "wait on an event, or mark it wallclock if it is an end-to-end timing test", pytrace=False)

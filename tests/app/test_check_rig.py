@@ -13,6 +13,9 @@ from app.rig import check_rig
 from core.scene import SCENES_DIR
 from drivers.rflex.sim_base import SimRflexBase
 
+# End to end on the wall clock: check-rig opens a real pty to the simulated base and waits for its reports.
+pytestmark = pytest.mark.wallclock
+
 SHIPPED_RIG = SCENES_DIR / "rigs" / "atrv_mini.rig.toml"
 
 

@@ -125,6 +125,7 @@ def test_read_only_tab_is_refused_controls_but_may_estop(console, client):
     assert wait_for(lambda: console.runtime.snapshot.estopped, 2.0), "E-STOP works for every client"
 
 
+@pytest.mark.wallclock  # its own served console, with a wire client: end to end on real threads and sockets
 def test_token_unlocks_the_controls_for_that_tab(scene, tmp_path, make_setup):
     c = Console(scene, make_setup, host="127.0.0.1", port=0, save_dir=tmp_path, runs_dir=tmp_path)
     c.access = Access("192.0.2.1", token="s3cret-token")  # the gate as off loopback, still bound to 127.0.0.1

@@ -29,6 +29,9 @@ from app.console.security import Access
 from app.pipeline import ResetEStop, SetTracking
 from core.limits import PLANNER_LIMITS
 
+# End to end on the wall clock: raw websocket clients against a served console (its runtime on real threads).
+pytestmark = pytest.mark.wallclock
+
 
 def gui_update(handle, updates: dict) -> dict:
     return {"type": "GuiUpdateMessage", "uuid": handle._impl.uuid, "updates": updates}

@@ -61,14 +61,15 @@ def test_paper_room_forces_the_robot_to_move_to_keep_sight():
     assert line_of_sight(scene.obstacle_mask(), scene.grid, scene.camera.position, scene.subject.waypoints[-1])
 
 
-def test_same_seed_same_run_and_seed_matters(runs):
-    first = runs("paper_room")
-    again = run_headless(load_scene("paper_room"), duration=120.0, seed=0, progress=False, observations="ideal")
+def test_same_seed_same_run_and_seed_matters():
+    """30 s runs: long enough for the person to walk, be tracked and the robot to move (so the noise matters)."""
+    first = run_headless(load_scene("paper_room"), duration=30.0, seed=0, progress=False, observations="ideal")
+    again = run_headless(load_scene("paper_room"), duration=30.0, seed=0, progress=False, observations="ideal")
     strip = lambda d: {k: v for k, v in d.items() if k not in TIMING_KEYS}  # noqa: E731
+    assert first["distance_m"] > 0.5 and first["triangulation_rmse_m"] is not None
     assert strip(again) == strip(first)
     other = run_headless(load_scene("paper_room"), duration=30.0, seed=1, progress=False, observations="ideal")
-    short = run_headless(load_scene("paper_room"), duration=30.0, seed=0, progress=False, observations="ideal")
-    assert other["triangulation_rmse_m"] != short["triangulation_rmse_m"]
+    assert other["triangulation_rmse_m"] != first["triangulation_rmse_m"]
 
 
 def test_cli_prints_one_json_object():

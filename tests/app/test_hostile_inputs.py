@@ -13,6 +13,7 @@ import os
 import re
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -330,17 +331,23 @@ def run_subprocess(argv: list[str], tmp_path: Path) -> tuple[int, str, int]:
     err_path = tmp_path / "stderr.txt"
     with err_path.open("w") as err_file:
         proc = subprocess.Popen([sys.executable, "-m", "app.cli", *argv], stdout=subprocess.DEVNULL, stderr=err_file)
-    deadline = time.monotonic() + SUBPROCESS_SECONDS
-    while True:
-        pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
-        if pid:
-            break
-        if time.monotonic() > deadline:
-            proc.kill()
-            proc.wait()
-            pytest.fail(f"viewpoint {' '.join(argv)[:80]} did not finish within {SUBPROCESS_SECONDS} s")
-        time.sleep(0.05)
+    # A timer kills a child that runs too long; the test blocks in wait4 (which also gives the child's peak memory)
+    # until the child ends either way, instead of polling.
+    overdue = threading.Event()
+
+    def kill() -> None:
+        overdue.set()
+        proc.kill()
+
+    timer = threading.Timer(SUBPROCESS_SECONDS, kill)
+    timer.start()
+    try:
+        _, status, usage = os.wait4(proc.pid, 0)
+    finally:
+        timer.cancel()
     proc.returncode = os.waitstatus_to_exitcode(status)
+    if overdue.is_set():
+        pytest.fail(f"viewpoint {' '.join(argv)[:80]} did not finish within {SUBPROCESS_SECONDS} s")
     return proc.returncode, err_path.read_text(), usage.ru_maxrss * 1024  # ru_maxrss is in KiB on Linux
 
 

@@ -19,6 +19,9 @@ from app.robots import RealTimePacer, SimRflexRobot, SimRflexWorld, make_robot, 
 from core.messages import Command
 from core.scene import load_scene
 
+# End to end on the wall clock: the closed loop runs in real time through the rFLEX driver, a pty, the sim base.
+pytestmark = pytest.mark.wallclock
+
 DURATION_S = 60.0
 UNPLUG_AT_S = 35.0
 UNPLUG_FOR_S = 1.0

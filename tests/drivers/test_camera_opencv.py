@@ -29,6 +29,7 @@ def test_missing_source_raises_link_error(tmp_path: Path) -> None:
         OpenCVCamera(str(tmp_path / "nowhere.avi"), name="mobile")
 
 
+@pytest.mark.wallclock  # the driver's reader thread plays the file at its own rate, in real time
 def test_file_frames_end_of_file_and_vanishing_source(tmp_path: Path) -> None:
     path = tmp_path / "clip.avi"
     _write_video(path)
@@ -58,6 +59,7 @@ def test_file_frames_end_of_file_and_vanishing_source(tmp_path: Path) -> None:
         assert wait_for(lambda: camera.latest().seq > seq_before and camera.status().ok)
 
 
+@pytest.mark.wallclock  # the driver's reader thread plays the file at its own rate, in real time
 def test_stale_frames_report_the_camera_down(tmp_path: Path) -> None:
     path = tmp_path / "one.avi"
     _write_video(path, n=2, fps=1.0)  # the second frame is a second away: long enough to look stale first

@@ -20,6 +20,9 @@ from drivers.rflex.framing import MAX_FRAME_WIRE, START, Frame, FrameDecoder, en
 from drivers.rflex.protocol import AxisVelocity, DioReport, MotionReport, MotOp, Port, SystemStatus
 from drivers.robot import command_fault
 
+# End to end on the wall clock: the test plays the base on a raw pty against the driver's reader thread, in real time.
+pytestmark = pytest.mark.wallclock
+
 FRONT = ATRV_MINI.bumper_panels[0][0]
 
 

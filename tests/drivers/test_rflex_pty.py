@@ -22,6 +22,9 @@ from drivers.rflex.framing import Frame
 from drivers.rflex.protocol import DioOp, Port, brake, dio, odometry, velocity_commands
 from drivers.rflex.sim_base import LOG_FRAMES, FaultConfig, SimRflexBase, SimRflexModel
 
+# End to end on the wall clock: a real pty and pyserial between the driver's threads and the simulated base.
+pytestmark = pytest.mark.wallclock
+
 STARTUP_OPS = [(2, 34), (5, 0), (2, 10), (2, 12), (2, 7), (2, 7), (4, 0), (1, 1)]
 SHUTDOWN_OPS = [(2, 7), (2, 7), (2, 11), (2, 10), (2, 34), (5, 0), (4, 0)]
 
