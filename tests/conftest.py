@@ -24,9 +24,9 @@ _REAL_SLEEP = time.sleep
 TESTS_DIR = str(Path(__file__).resolve().parent)
 
 #: Fixtures that put a test on the wall clock end to end: a console served by viser with its runtime's threads
-#: (``console``, and the wire ``client`` on it) or a started session (``session``). A test using one is marked
-#: ``wallclock`` at collection: it waits for threads and sockets, which only real time moves.
-WALLCLOCK_FIXTURES = frozenset({"console", "client", "session"})
+#: (``console``, the wire ``client`` on it, ``replay_console``) or a started session (``session``). A test using one
+#: is marked ``wallclock`` at collection: it waits for threads and sockets, which only real time moves.
+WALLCLOCK_FIXTURES = frozenset({"console", "client", "session", "replay_console"})
 
 
 #: Every test in tests/browser drives a real Chromium against a served console: wall clock by nature.

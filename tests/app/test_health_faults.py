@@ -146,6 +146,7 @@ def bench():
         close()
 
 
+@pytest.mark.wallclock  # the rFLEX driver and the simulated base over a pty, in real time
 def test_healthy_link_shows_its_round_trip_odometry_age_and_battery(bench: Bench) -> None:
     snap = bench.cycle()
     health = snap.health
@@ -157,6 +158,7 @@ def test_healthy_link_shows_its_round_trip_odometry_age_and_battery(bench: Bench
           f"{health.odometry.value * 1e3:.0f} ms, battery {health.battery.value:.2f} V")
 
 
+@pytest.mark.wallclock  # the rFLEX driver and the simulated base over a pty, in real time
 def test_unplug_turns_the_link_red_at_once_and_the_status_recovers_after_the_replug(bench: Bench) -> None:
     bench.robot.base.unplug(1.5)
     took, snap = bench.until(lambda s: s.health.link.level is Level.RED, 0.5 + JITTER_S, "the link RED")
@@ -171,6 +173,7 @@ def test_unplug_turns_the_link_red_at_once_and_the_status_recovers_after_the_rep
           f"OK again {back:.2f} s after that")
 
 
+@pytest.mark.wallclock  # the rFLEX driver and the simulated base over a pty, in real time
 def test_silence_turns_the_status_amber_on_odometry_then_red(bench: Bench) -> None:
     bench.robot.base.silence(1.2)
     seen: list[tuple[float, Level]] = []
@@ -193,6 +196,7 @@ def test_silence_turns_the_status_amber_on_odometry_then_red(bench: Bench) -> No
     print(f"\nsilence: AMBER after {amber[0] * 1e3:.0f} ms, RED after {took * 1e3:.0f} ms, OK {back:.2f} s later")
 
 
+@pytest.mark.wallclock  # the rFLEX driver and the simulated base over a pty, in real time
 def test_a_low_battery_from_the_simulated_base_turns_the_status_amber_then_red(bench: Bench) -> None:
     base = bench.robot.base
     base.set_battery(23.0)

@@ -190,10 +190,12 @@ def run_cli(argv: list[str]) -> int:
 
 
 def assert_refused(argv: list[str], capsys: pytest.CaptureFixture[str], *expected: str) -> None:
-    """The CLI exits 2 within CASE_SECONDS with one stderr line containing each ``expected`` and no traceback."""
-    start = time.perf_counter()
+    """The CLI exits 2 within CASE_SECONDS of CPU time with one stderr line containing each ``expected`` and no
+    traceback. CPU time, not wall time: on two cores shared with the rest of the suite the wall time of the same work
+    varied several-fold."""
+    start = time.process_time()
     status = run_cli(argv)
-    elapsed = time.perf_counter() - start
+    elapsed = time.process_time() - start
     out, err = capsys.readouterr()
     lines = err.splitlines()
     assert status == 2, (out, err)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 from types import SimpleNamespace
 
+import pytest
 from mcap.reader import make_reader
 from support import wait_for
 
@@ -54,6 +55,7 @@ def test_the_runtime_records_every_control_cycle_through_its_recorder_thread(sce
         assert make_reader(f).get_summary() is not None, "stopping the runtime finishes the file"
 
 
+@pytest.mark.wallclock  # a started session: its runtime's threads on the wall clock
 def test_a_scene_load_starts_a_new_run_directory_that_the_event_log_follows(scene, tmp_path, make_setup) -> None:
     runs = tmp_path / "runs"
     session = Session(scene, make_setup, save_dir=tmp_path, runs_dir=runs)
@@ -99,6 +101,7 @@ def test_an_early_stop_is_told_to_every_tab_and_logged(console) -> None:
     assert any(e["message"] == "recording stopped: size cap of 1 MB reached" for e in console.session.events.recent())
 
 
+@pytest.mark.wallclock  # a started session: its runtime's threads on the wall clock
 def test_no_record_keeps_the_event_log_and_nothing_else(scene, tmp_path, make_setup) -> None:
     session = Session(scene, make_setup, save_dir=tmp_path,
                       record=RecordSpec(enabled=False, root=tmp_path / "runs"))
