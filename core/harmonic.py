@@ -65,10 +65,11 @@ Figures below: 2-core machine shared with other jobs, office ("rooms") maps of `
   ``_mark_sources``), unless those are more than 1/16 of the active cells; then only those near a changed cell,
   or, if those are too many as well, none. Measured on the 256**2 office map after a one-cell goal move, once the
   first cycles have removed the large errors the slowest error sits beside the goal: the far field follows the
-  goal room's values, so it decays only as fast as they converge. Local sweeps there cut the cycles from 25 to 17
-  cold and from 21 to 12 warm (open map 27 to 18 and 24 to 11; after an added obstacle 20 to 17 and 14 to 11) for
-  2 % of a cycle's work (256 cells x 8 sweeps, against 2 x 65 536 for the fine sweeps and as much again on the
-  coarse levels). Radius 4 or 16 and 4 or 16 sweeps did no better, or worse at fewer sweeps. Sweeps near every
+  goal room's values, so it decays only as fast as they converge. Local sweeps there (radius 16, 16 sweeps, power
+  1.8) cut the cycles from 25 to 17 cold and from 21 to 12 warm (open map 27 to 18 and 24 to 11; after an added
+  obstacle 20 to 17 and 14 to 11); radius 8 with 8 sweeps did as well (17 and 13 on the first pair) for under 1 %
+  of a cycle's work (256 cells x 8 sweeps, against 2 x 65 536 for the fine sweeps and as much again on the coarse
+  levels). Radius 4 or 2, or 4 sweeps, left 1-8 more cycles on some maps. Sweeps near every
   door's corners (re-entrant corners, the textbook place for local relaxation) saved nothing more, nor did more
   coarse work (three level-1 solves per cycle: 26 cycles instead of 25), nor a second fine sweep before or after
   the correction (at most 1 cycle): what remains is the two-grid rate of block-constant aggregation.
