@@ -40,8 +40,8 @@ class Threshold:
     rising: bool = True
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.amber, (int, float)) and isinstance(self.red, (int, float))
-                and math.isfinite(self.amber) and math.isfinite(self.red)):
+        if not all(isinstance(limit, (int, float)) and not isinstance(limit, bool) and math.isfinite(limit)
+                   for limit in (self.amber, self.red)):
             raise ValueError(f"amber and red must be finite numbers, got {self.amber!r} and {self.red!r}")
         if self.rising and not self.amber < self.red:
             raise ValueError(f"amber ({self.amber:g}) must be below red ({self.red:g})")

@@ -117,9 +117,11 @@ class SimRflexModel:
     ticks_per_rad) and are reported as wrapped int32. The rFLEX failsafe (§4.8) zeroes the targets when no
     AXIS_SET_DIR has arrived for ``failsafe_timeout_s``; the brake (§4.2) holds the base still. ``contact``, when
     given, puts the base in a world: a blocked step halts it where it is (both velocities zero, the counters do not
-    advance, as with stalled wheels) and counts in :attr:`bumps`. The bumper bits are set by :meth:`set_bumper` only
-    (fault injection; ``contact`` does not press them) and reported on DIO once the host asks (§4.7): every DIO
-    period, and at once when they change.
+    advance, as with stalled wheels) and counts in :attr:`bumps`. :attr:`battery` (a
+    :class:`drivers.sim.battery.SimBattery`, starting at ``battery_v``) drains with the actual velocities and is
+    reported in every SYS_STATUS reply; setting :attr:`battery_v` makes it low at once (fault injection). The bumper
+    bits are set by :meth:`set_bumper` only (fault injection; ``contact`` does not press them) and reported on DIO
+    once the host asks (§4.7): every DIO period, and at once when they change.
     """
 
     def __init__(self, config: RflexConfig = ATRV_MINI, *, initial_pose: Pose2D = Pose2D(0.0, 0.0, 0.0),

@@ -41,6 +41,8 @@ def test_unmeasured_is_ok() -> None:
     (math.nan, 1.0, True, "finite"),
     (0.0, math.inf, True, "finite"),
     ("1", 2.0, True, "finite"),
+    (True, 2.0, True, "finite"),
+    (1.0, None, True, "finite"),
 ])
 def test_threshold_refuses_limits_in_the_wrong_order_or_not_finite(amber, red, rising, words) -> None:
     with pytest.raises(ValueError, match=words):
