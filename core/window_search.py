@@ -20,7 +20,13 @@ Speed
 The fast path slides column histograms (Perreault & Hébert): one h-tall histogram per column, moved down a row by
 removing one pixel and adding one, and a window histogram moved right by adding one column and removing one. Only
 bins where the model is non-zero are kept (others cannot add to the intersection), plus the count of usable pixels.
-Cost is O(area pixels + window positions × non-zero model bins), independent of the window size.
+Cost is O(area pixels + window positions × non-zero model bins), independent of the window size: at 1440×360 with
+50×50 windows and 17 model bins, about 2.4 ms to gather and slide the columns and 13 ns per window (8.3–9.5 ms for
+the whole ring, 0.4 ms for a 200×150 area). Measured and not kept (same exact scores, no faster on the 2-core
+machine): bins outermost with prefix sums over the columns, so windows are the vector lanes (the serial scan alone
+costs 2.5 ms); eight row bands as lanes (their column histograms leave the cache); window counts in fixed blocks of
+8 or 32 bins (numba unrolls them into scalar code); exact float64 scores instead of int64; numba ``parallel`` over
+row blocks (no gain in wall time on the shared cores, 2–5 % less CPU).
 """
 
 from __future__ import annotations
