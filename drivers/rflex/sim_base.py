@@ -69,10 +69,13 @@ def fixed_range(range_m: float = 1.5) -> SonarSource:
 
 @dataclass(frozen=True, slots=True)
 class FaultConfig:
-    """Faults on the base -> host stream: per-byte probability of one flipped bit, per-frame drop probability."""
+    """Faults on the base -> host stream: per-byte probability of one flipped bit, per-frame drop probability, and
+    ``delay_s``, how long (s) every frame is held back before it goes on the wire (a slow link: replies, and so the
+    driver's round trip, are that much later; frames keep their order)."""
 
     corrupt_rate: float = 0.0
     drop_rate: float = 0.0
+    delay_s: float = 0.0
 
 
 class FaultInjector:
@@ -363,6 +366,7 @@ class SimRflexBase:
         self._silent_until = -math.inf
         self._replug_at = math.inf
         self._unplug_request: tuple[float, threading.Event] | None = None
+        self._outbox: deque[tuple[float, bytes]] = deque()  # (due time, wire bytes), held back by delay_s
 
     # --- lifecycle ---
 
@@ -472,6 +476,7 @@ class SimRflexBase:
         self._replug_at = math.inf
 
     def _close_pty(self) -> None:
+        self._outbox.clear()  # what was on its way is lost with the line
         if os.path.lexists(self.path):
             os.unlink(self.path)
         for fd in (self._master, self._slave):
@@ -510,8 +515,10 @@ class SimRflexBase:
                 out += self.model.advance(now)
                 if now < self._silent_until:
                     continue
-                for packet in out:
-                    wire = self.injector.apply(packet, self._faults)
+                due = now + max(0.0, self._faults.delay_s)
+                self._outbox.extend((due, self.injector.apply(packet, self._faults)) for packet in out)
+                while self._outbox and self._outbox[0][0] <= now:
+                    wire = self._outbox.popleft()[1]
                     try:
                         os.write(master, wire)
                     except (BlockingIOError, OSError):

@@ -17,13 +17,14 @@ import numpy as np
 import pytest
 
 from app.clock import ManualClock
-from app.console.status import LEVEL_COLOURS, status_html
+from app.console.status import LEVEL_COLOURS, health_summary, status_html
 from app.pipeline import Pipeline, Snapshot
 from app.robots import RobotKind, SimRflexRobot, make_robot, make_world
 from app.runtime import Runtime
 from app.setup import build_setup
 from core.health import DEFAULT_HEALTH_LIMITS, Level
 from core.scene import load_scene
+from drivers.rflex.sim_base import FaultConfig
 from drivers.sim.observations import SimulatedBearings
 from drivers.sim.robot import SimRobot
 
@@ -208,3 +209,22 @@ def test_a_low_battery_from_the_simulated_base_turns_the_status_amber_then_red(b
     took_red, snap = bench.until(lambda s: s.health.battery.level is Level.RED, 1.0 + JITTER_S + PERIOD_S, "RED")
     assert snap.health.battery.value == pytest.approx(21.5, abs=0.01) and shown_level(snap) is Level.RED
     print(f"\nlow battery: AMBER after {took * 1e3:.0f} ms, RED after {took_red * 1e3:.0f} ms")
+
+
+@pytest.mark.wallclock  # the rFLEX driver and the simulated base over a pty, in real time
+def test_a_slow_link_turns_the_round_trip_amber_while_the_odometry_stays_fresh(bench: Bench) -> None:
+    """Every frame from the base held back 0.2 s: the status round trip is that long (AMBER: 0.1 < 0.2 < 0.5 s),
+    while the odometry, which streams, still arrives every 0.1 s."""
+    bench.robot.base.set_faults(FaultConfig(delay_s=0.2))
+    took, snap = bench.until(lambda s: s.health.link.level is Level.AMBER and s.health.link.value > 0.19,
+                             1.0 + 0.2 + JITTER_S + PERIOD_S, "the round trip AMBER")
+    slow = snap.health.link.value
+    assert slow == pytest.approx(0.2, abs=JITTER_S)
+    assert snap.health.odometry.level is Level.OK and snap.robot_status.link_ok
+    assert shown_level(snap) is Level.AMBER
+    assert re.fullmatch(r"AMBER: link \d+ ms", health_summary(snap.health)[1]), health_summary(snap.health)
+    bench.robot.base.set_faults(FaultConfig())
+    back, snap = bench.until(lambda s: s.health.level is Level.OK, 1.0 + JITTER_S + PERIOD_S, "health OK again")
+    assert snap.health.link.value < LIMITS.latency_s.amber
+    print(f"\nslow link (+0.2 s): round trip {slow * 1e3:.0f} ms, AMBER after {took * 1e3:.0f} ms; "
+          f"{snap.health.link.value * 1e3:.1f} ms and OK {back:.2f} s after the delay ends")
