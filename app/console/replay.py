@@ -29,10 +29,11 @@ import viser
 
 from app.console.app import Console, serve_until_interrupted
 from app.console.gate import Role
+from app.events import RECENT
 from app.pipeline import Snapshot
 from app.runtime import LoopStats
 from core.errors import ViewpointError
-from core.limits import REPLAY_LIMITS
+from core.limits import REPLAY_LIMITS, as_float, shown
 from core.scene import Scene, parse_scene
 
 if TYPE_CHECKING:
@@ -98,25 +99,23 @@ class ReplayClock:
         self._anchor(self.position())
         self._playing = False
 
-    def seek(self, position: float) -> float:
-        """Jump to ``position`` (s), clamped into the recording; returns where it landed. A non-finite or non-number
-        position is a ViewpointError and changes nothing."""
-        try:
-            value = float(position)
-        except (TypeError, ValueError):
-            raise ViewpointError(f"replay: seek position must be a number of seconds, got {position!r}") from None
-        if not math.isfinite(value):
-            raise ViewpointError(f"replay: seek position must be finite, got {value}")
+    def seek(self, position: object) -> float:
+        """Jump to ``position`` (s), clamped into the recording; returns where it landed. A non-finite position or
+        anything but a real number (a string, a bool) is a ViewpointError and changes nothing."""
+        value = as_float(position)
+        if value is None or not math.isfinite(value):
+            raise ViewpointError(f"replay: seek position must be a finite number of seconds, got {shown(position)}")
         self._anchor(min(self.end_s, max(self.start_s, value)))
         return self._anchor_position
 
     def set_speed(self, speed: object) -> None:
         """Play at ``speed`` recorded seconds per second of ``now``; outside REPLAY_LIMITS a ViewpointError."""
-        problem = REPLAY_LIMITS["speed"].problem(speed)
-        if problem is not None:
-            raise ViewpointError(f"replay: speed {problem}")
+        try:
+            value = REPLAY_LIMITS["speed"].check(speed)
+        except ValueError as exc:
+            raise ViewpointError(f"replay: speed {exc}") from None
         self._anchor(self.position())
-        self._speed = float(speed)  # type: ignore[arg-type]  # checked finite and in range just above
+        self._speed = value
 
 
 class Timeline:
@@ -196,7 +195,7 @@ class ReplayEvents:
         self._times = [e.t for e in self._events]
         self._clock = clock
 
-    def recent(self, count: int = 200) -> list[dict[str, Any]]:
+    def recent(self, count: int = RECENT) -> list[dict[str, Any]]:
         end = bisect.bisect_right(self._times, self._clock.position())
         return [e.entry for e in self._events[max(0, end - count):end]] if count > 0 else []
 
@@ -227,7 +226,9 @@ class ReplaySource:
         self.events = ReplayEvents(events, self.clock)
         self.name = name
         self.simulated = any(s.truth_subject is not None for s in self.timeline.snapshots)
-        self.notes: tuple[str, ...] = (f"Replay of {name}: read-only, nothing here acts on a robot.",)
+        self.notes: tuple[str, ...] = (f"Replay of {name}: read-only, nothing here acts on a robot.",) + (
+            ("Camera views are the recorded panoramas: the live overlays (boxes, heat map) are not recorded.",)
+            if self.cameras else ())
 
     @property
     def snapshot(self) -> Snapshot | None:
@@ -278,11 +279,11 @@ class ReplayControls:
             self.play = gui.add_button("Play", color="green", icon=viser.Icon.PLAYER_PLAY)
             self.pause = gui.add_button("Pause", color="gray", icon=viser.Icon.PLAYER_PAUSE)
             # Any: viser's stubs make ``value`` read-only, and the updater moves the slider with the clock.
-            top = math.ceil(span / SLIDER_STEP_S) * SLIDER_STEP_S
+            top = round(math.ceil(span / SLIDER_STEP_S) * SLIDER_STEP_S, 1)
             self.position: Any = gui.add_slider("Time (s)", min=0.0, max=top, step=SLIDER_STEP_S, initial_value=0.0,
-                                           hint="recorded seconds since the first control cycle; drag to seek")
-            self.speed = gui.add_dropdown("Speed", tuple(speed_label(s) for s in SPEEDS),
-                                          initial_value=speed_label(1.0))
+                                                hint="recorded seconds since the first control cycle; drag to seek")
+            self.speed: Any = gui.add_dropdown("Speed", tuple(speed_label(s) for s in SPEEDS),
+                                               initial_value=speed_label(1.0))
             self.readout = gui.add_markdown(self._readout())
         for handle in (self.play, self.pause, self.position, self.speed):
             console.gate.declare(handle, Role.VIEW)
@@ -333,10 +334,13 @@ class ReplayControls:
 
     def sync(self) -> None:
         """Show the clock's position on the slider and in the readout."""
-        shown = round(self.source.clock.position() - self._origin, 1)
-        if shown != self._shown_position:
-            self._shown_position = shown
-            self.position.value = shown
+        at = round(self.source.clock.position() - self._origin, 1)
+        if at != self._shown_position:
+            self._shown_position = at
+            self.position.value = at
+        label = speed_label(self.source.clock.speed)
+        if label != self.speed.value and label in self.speed.options:  # e.g. --speed; another speed shows in text
+            self.speed.value = label
         text = self._readout()
         if self.readout.content != text:
             self.readout.content = text
@@ -378,8 +382,8 @@ def source_from_recording(rec: Recording, now: Callable[[], float] = time.monoto
         raise ViewpointError(f"{rec.path}: the recording holds no scene")
     scene = parse_scene(rec.scene_text, source=rec.path)
     frames = ((t, CAMERA_LABELS.get(name, name), image) for t, name, image in camera_frames(rec))
-    return ReplaySource(scene, snapshots(rec), frames, recorded_events(rec.events, rec.start_s), name=str(rec.path),
-                        now=now)
+    events = recorded_events(rec.events, rec.start_s)
+    return ReplaySource(scene, snapshots(rec), frames, events, name=str(rec.path.parent), now=now)
 
 
 def serve_replay(args: Any) -> int:

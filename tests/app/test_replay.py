@@ -172,7 +172,7 @@ def test_a_speed_outside_the_limits_is_refused_and_changes_nothing(speed):
     assert "\n" not in str(info.value) and replay.speed == 2.0
 
 
-@pytest.mark.parametrize("position", [math.nan, math.inf, -math.inf, "soon", None, [1.0]])
+@pytest.mark.parametrize("position", [math.nan, math.inf, -math.inf, "soon", "3", True, None, [1.0]])
 def test_a_non_finite_or_non_number_seek_is_refused_and_changes_nothing(position):
     replay = ReplayClock(0.0, 10.0, now=ManualClock())
     replay.seek(4.0)
@@ -325,6 +325,15 @@ def test_the_slider_seeks_and_rewinds_and_hostile_values_change_nothing(replay_c
         assert source.clock.position() == pytest.approx(snaps[0].stamp + 8.0)
     finally:
         wc.close()
+
+
+def test_a_speed_set_outside_the_panel_shows_in_it(replay_console):
+    console, source, controls = replay_console
+    console.queue(lambda: source.clock.set_speed(4.0))  # as --speed does, on the updater thread
+    assert wait_for(lambda: controls.speed.value == speed_label(4.0), 5.0)
+    console.queue(lambda: source.clock.set_speed(3.0))  # not offered: the dropdown stays, the readout says it
+    assert wait_for(lambda: "3×" in controls.readout.content, 5.0)
+    assert controls.speed.value == speed_label(4.0) and source.clock.speed == 3.0
 
 
 def test_the_replay_console_refuses_foreign_origins(replay_console):
