@@ -324,17 +324,36 @@ def test_check_scene_reports_every_file(tmp_path: Path, capsys: pytest.CaptureFi
     assert [line.split(": ")[2] for line in err.splitlines()] == [str(bad), "/dev/zero"]
 
 
+#: The CLI in a fresh interpreter that, on its way out, writes its own peak resident memory (VmHWM, KiB) to the file
+#: named by argv[1]. VmHWM belongs to the exec'd program's memory: the wait4 usage of a forked child also counts the
+#: copy of the parent it was before exec, so it read 445 MB for a 26 MB child of a worker that had run the scenarios.
+_MEASURED_CLI = """
+import atexit, runpy, sys
+hwm_path = sys.argv.pop(1)
+
+def _write_hwm():
+    with open("/proc/self/status") as status, open(hwm_path, "w") as out:
+        out.write(next(line.split()[1] for line in status if line.startswith("VmHWM:")))
+
+atexit.register(_write_hwm)
+sys.argv[0] = "viewpoint"
+runpy.run_module("app.cli", run_name="__main__", alter_sys=True)
+"""
+
+
 def run_subprocess(argv: list[str], tmp_path: Path) -> tuple[int, str, int]:
-    """Run the CLI in a fresh interpreter: (exit status, stderr, peak resident memory in bytes).
+    """Run the CLI in a fresh interpreter: (exit status, stderr, its peak resident memory in bytes).
 
     stderr goes to a file, so a child that writes without end cannot block on a full pipe; one that runs past
     SUBPROCESS_SECONDS is killed and fails the test.
     """
     err_path = tmp_path / "stderr.txt"
+    hwm_path = tmp_path / "vmhwm.txt"
     with err_path.open("w") as err_file:
-        proc = subprocess.Popen([sys.executable, "-m", "app.cli", *argv], stdout=subprocess.DEVNULL, stderr=err_file)
-    # A timer kills a child that runs too long; the test blocks in wait4 (which also gives the child's peak memory)
-    # until the child ends either way, instead of polling.
+        proc = subprocess.Popen([sys.executable, "-c", _MEASURED_CLI, str(hwm_path), *argv],
+                                stdout=subprocess.DEVNULL, stderr=err_file)
+    # A timer kills a child that runs too long; the test blocks in wait until the child ends either way, instead of
+    # polling.
     overdue = threading.Event()
 
     def kill() -> None:
@@ -344,13 +363,13 @@ def run_subprocess(argv: list[str], tmp_path: Path) -> tuple[int, str, int]:
     timer = threading.Timer(SUBPROCESS_SECONDS, kill)
     timer.start()
     try:
-        _, status, usage = os.wait4(proc.pid, 0)
+        proc.wait()
     finally:
         timer.cancel()
-    proc.returncode = os.waitstatus_to_exitcode(status)
     if overdue.is_set():
         pytest.fail(f"viewpoint {' '.join(argv)[:80]} did not finish within {SUBPROCESS_SECONDS} s")
-    return proc.returncode, err_path.read_text(), usage.ru_maxrss * 1024  # ru_maxrss is in KiB on Linux
+    assert hwm_path.exists(), f"the child wrote no peak memory (exit {proc.returncode}): {err_path.read_text()[-500:]}"
+    return proc.returncode, err_path.read_text(), int(hwm_path.read_text()) * 1024
 
 
 SUBPROCESS_CASES = ["nested arrays", "inflation huge", "obstacles 20 000", "5 MB", "physics rate huge"]
