@@ -181,9 +181,12 @@ def _cmd_check_scene(args: argparse.Namespace) -> int:
             failed = True
             continue
         g = scene.grid
+        # Several observers are named; a scene of one camera and one robot keeps the line it always had.
+        several = len(scene.cameras) > 1 or len(scene.robots) > 1
+        observers = f", {len(scene.cameras)} stationary cameras, {len(scene.robots)} robots" if several else ""
         print(
             f"{path}: ok: {scene.name}, {g.nx}x{g.ny} cells of {g.resolution:g} m, {len(scene.obstacles)} obstacles, "
-            f"{len(scene.subject.waypoints)} waypoints, ordering {scene.planner.ordering.value}"
+            f"{len(scene.subject.waypoints)} waypoints{observers}, ordering {scene.planner.ordering.value}"
         )
     return 2 if failed else 0
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -93,7 +93,12 @@ def _best_pair_kappa(observers: list[tuple[float, float]], target: tuple[float, 
     return best
 
 
-def run_team(scene: Scene, duration: float = 60.0, seed: int = 0) -> dict:
+#: Called after every planning cycle with the target planned for (world m, None: nothing planned), the robots'
+#: poses and the map (bool (ny, nx)), for benchmarks that replay a run's planning.
+OnPlan = Callable[[tuple[float, float] | None, list[Pose2D], np.ndarray], None]
+
+
+def run_team(scene: Scene, duration: float = 60.0, seed: int = 0, on_plan: OnPlan | None = None) -> dict:
     """Run every robot of ``scene`` for ``duration`` s of simulated time; returns the summary (see the README).
 
     Raises a one-line ViewpointError when ``duration`` or ``seed`` is outside ``core.limits.CLI_LIMITS``.
@@ -128,8 +133,11 @@ def run_team(scene: Scene, duration: float = 60.0, seed: int = 0) -> dict:
             estimate = estimator.step_all(_observe(scene, poses, subject, occupied, rng, now), now, occupied)
             if now + eps >= next_plan:
                 usable = estimate.position is not None and estimate.state in (TargetState.OK, TargetState.PREDICTED)
-                plan = planner.step(estimate.position, [(p.x, p.y) for p in poses], occupied, settings, now) \
-                    if usable and estimate.position is not None else None
+                target = estimate.position if usable else None
+                plan = None if target is None else planner.step(target, [(p.x, p.y) for p in poses], occupied,
+                                                                settings, now)
+                if on_plan is not None:
+                    on_plan(target, poses, occupied)
                 next_plan += plan_dt
             control = controller.step(plan, poses, settings.c, now, control_dt)
             for world, out in zip(worlds, control.outputs, strict=True):

@@ -82,3 +82,22 @@ def test_cli_team_bad_duration_is_one_line_and_exit_2(capsys):
     assert info.value.code == 2
     err = capsys.readouterr().err.strip()
     assert "--duration" in err and "\n" not in err
+
+
+def test_check_scene_counts_the_observers_of_a_team_scene(capsys):
+    assert main(["check-scene", "two_teams", "paper_room"]) == 0
+    two, paper = capsys.readouterr().out.strip().split("\n")
+    assert "4 waypoints, 2 stationary cameras, 2 robots, ordering" in two
+    assert "robots" not in paper
+
+
+def test_team_benchmark_reports_the_round_against_single_plans():
+    from app.bench import available, run_benchmarks
+
+    assert "team" in available()
+    rows = run_benchmarks(["team"], quick=True)
+    names = [r["name"] for r in rows]
+    assert names == ["team round mean two_teams", "single plans mean two_teams", "team round p95 two_teams",
+                     "single plans p95 two_teams"]
+    assert all(r["value"] > 0.0 and r["rounds"] > 5 for r in rows)
+    assert rows[0]["ratio_vs_singles"] == pytest.approx(rows[0]["value"] / rows[1]["value"], rel=1e-2)
