@@ -16,6 +16,7 @@ import pytest
 
 from app.headless import run_headless
 from app.robots import RealTimePacer, SimRflexRobot, SimRflexWorld, make_robot, make_world
+from core.errors import ViewpointError
 from core.messages import Command
 from core.scene import load_scene
 
@@ -201,5 +202,5 @@ def test_make_robot_kinds() -> None:
     close()
     with pytest.raises(TypeError, match="make_world"):
         make_robot("sim-rflex", world, seed=0)
-    with pytest.raises(ValueError, match="unknown robot"):
+    with pytest.raises(ViewpointError, match="--robot rflex: unknown"):  # the one error family, one line
         make_world("rflex", scene)
