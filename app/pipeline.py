@@ -38,7 +38,7 @@ from core.controller import Controller, ControlOutput
 from core.errors import ViewpointError
 from core.estimator import TrackerConfig, TrackingEstimator
 from core.health import UNMEASURED, Health, HealthLimits
-from core.limits import apply_settings
+from core.limits import apply_settings, margin_problem
 from core.messages import Bearing, Command, Pose2D, TargetEstimate
 from core.planner import Plan, Planner
 from core.recovery import Aim, PlanTarget, plan_target
@@ -245,6 +245,10 @@ class Pipeline:
             except ViewpointError as exc:
                 self.events.record(EventKind.REFUSED, f"settings change refused: {exc}")
                 return
+            problem = margin_problem(settings.visibility_margin, self.scene.grid.resolution)
+            if problem is not None:
+                self.events.record(EventKind.REFUSED, f"settings change refused: visibility_margin: {problem}")
+                return
             changed = {k: (getattr(self.settings, k), getattr(settings, k)) for k, _ in cmd.changes
                        if getattr(self.settings, k) != getattr(settings, k)}
             self.settings = settings
@@ -297,7 +301,8 @@ class Pipeline:
             # the robot cannot see, which is how it regains sight (see core.recovery).
             self.aim = plan_target(self.scene.grid, self.occupied, estimate, stationary, mobile,
                                    (self.pose.x, self.pose.y), self.estimator.config.horizon, self.aim,
-                                   seeks_sight=self.settings.ordering is not Ordering.PRECISION_ONLY)
+                                   seeks_sight=self.settings.ordering is not Ordering.PRECISION_ONLY,
+                                   person_radius=self.scene.subject.radius)
             self.holding = self.aim.aim is Aim.SEARCHING
             self.health.sensed(now, frames_ok(self.bearings), estimate, tracking=self.tracking,
                                planning=self.aim.target is not None)
@@ -309,7 +314,8 @@ class Pipeline:
         if aim is None or aim.target is None or pose is None:
             return self.latest_plan
         t0 = time.perf_counter()
-        plan = self.planner.step(aim.target, (pose.x, pose.y), self.occupied, self.settings, now)
+        plan = self.planner.step(aim.target, (pose.x, pose.y), self.occupied, self.settings, now,
+                                 visible_region=np.array(aim.region).reshape(-1, 2))
         self.timings_ms["plan"] = (time.perf_counter() - t0) * 1e3
         self.latest_plan = plan
         return plan

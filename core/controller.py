@@ -82,6 +82,7 @@ class Controller:
             self.cone,
             self._previous_velocity,
             self._previous_leaf,
+            plan.kappa_descent,
         )
 
     def _fault(self, reason: str, now: float) -> ControlOutput:

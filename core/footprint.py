@@ -13,6 +13,17 @@ import numpy as np
 from core.grid import GridSpec
 
 
+def cspace_radius(robot_radius: float, resolution: float) -> float:
+    """The radius (m) the configuration space inflates obstacles by on a grid of ``resolution`` (m): the robot's
+    radius (circumscribed footprint plus inflation margin) plus half a cell's diagonal.
+
+    A free cell says its centre is that far from every obstacle square, but the robot's centre may sit anywhere in the
+    cell, up to half a diagonal from its centre: without that term a robot inside a free cell could come within
+    ``inflation - res/sqrt(2)`` of an obstacle (the two_rooms door was passed with 1.8 cm to spare of a promised 5).
+    """
+    return robot_radius + resolution * math.sqrt(0.5)
+
+
 def footprint_corners(
     center: tuple[float, float] | np.ndarray, yaw: float, footprint: tuple[float, float]
 ) -> np.ndarray:

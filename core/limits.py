@@ -226,6 +226,19 @@ def velocity_problem(v: object, omega: object, max_speed: float, max_turn_rate: 
     return None
 
 
+def margin_problem(margin: float, resolution: float) -> str | None:
+    """Why a visibility margin (m) excludes nothing on a grid of ``resolution`` (m), or None.
+
+    The margin is measured to the shadow's boundary, half a cell before the nearest invisible cell's centre
+    (``core.objectives.visibility_constraints``): a margin of half a cell or less keeps even the cells next to shadow
+    among the goals, so it would be a setting that does nothing (issue 10, item 4).
+    """
+    half = 0.5 * resolution
+    if margin <= half + 1e-6:
+        return f"must be more than half a cell ({half:g} m of {resolution:g} m) to exclude any cell, got {margin:g}"
+    return None
+
+
 def apply_settings(spec: PlannerSpec, changes: Mapping[str, object]) -> PlannerSpec:
     """``spec`` with ``changes`` (PlannerSpec field name -> new value) applied, all or nothing.
 

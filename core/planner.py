@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 
 from core import harmonic
-from core.compose import SolvedObjective
+from core.compose import KappaDescent, SolvedObjective
 from core.errors import ViewpointError
 from core.geometry import kappa_field
 from core.grid import GOAL, OBSTACLE, GridSpec
@@ -61,14 +61,53 @@ def finite_xy(name: str, xy: tuple[float, float], caller: str = "Planner.step") 
     return x, y
 
 
+def _finite_points(name: str, points: np.ndarray | None) -> np.ndarray:
+    """``points`` as a contiguous float64 (n, 2) array of finite world coordinates (m), or a PlannerInputError."""
+    if points is None:
+        return np.zeros((0, 2))
+    try:
+        array = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
+    except (TypeError, ValueError):
+        raise PlannerInputError(f"Planner.step: {name} must be (n, 2) world points in metres") from None
+    if array.shape[0] > MAX_REGION_POINTS:
+        raise PlannerInputError(f"Planner.step: {name} has {array.shape[0]} points, at most {MAX_REGION_POINTS}")
+    if not np.isfinite(array).all():
+        raise PlannerInputError(f"Planner.step: {name} must be finite")
+    return array
+
+
+#: Points of a visible region the planner traces at most (one visibility sweep of the map each).
+MAX_REGION_POINTS = 64
+
+
+def region_visibility(
+    occupied: np.ndarray, grid: GridSpec, target: tuple[float, float], region: np.ndarray
+) -> np.ndarray:
+    """bool (ny, nx): the cells that see ``target`` and every point of ``region`` (world m, (n, 2)).
+
+    Region points inside an obstacle cell or off the map are left out: nothing sees them, and the person is not
+    there (an obstacle cell is never a place the person can stand).
+    """
+    visible = visible_from(occupied, grid, target)
+    for x, y in region:
+        point = (float(x), float(y))
+        if not grid.contains_point(point):
+            continue
+        ix, iy = grid.world_to_cell(point)
+        if grid.contains_cell(ix, iy) and not occupied[iy, ix]:
+            visible &= visible_from(occupied, grid, point)
+    return visible
+
+
 @dataclass(frozen=True, slots=True)
 class Plan:
     """The solved objectives of one planning cycle, and the fields behind them, for the controller and the console.
 
     ``dominant`` is phi_d, ``subordinate`` phi_s on its own constraints, ``subordinate_within`` phi_s|d (the last two
     are None for a single-objective ordering). Arrays are (ny, nx) on the scene's grid: ``kappa`` float64 with
-    ``kappa_valid`` bool, ``visible`` bool (cells that see the target), ``cspace`` bool. ``target`` is the world
-    position (m) planned for.
+    ``kappa_valid`` bool, ``visible`` bool (cells that see the target and the visible region), ``cspace`` bool.
+    ``target`` is the world position (m) planned for. ``kappa_descent`` is what the final kappa descent inside the
+    goal sets needs (``core.compose``).
     """
 
     stamp: float
@@ -83,6 +122,7 @@ class Plan:
     cspace: np.ndarray
     sweeps: dict[str, int] = field(default_factory=dict)
     converged: bool = True
+    kappa_descent: KappaDescent | None = None
 
     @property
     def objectives(self) -> tuple[SolvedObjective, ...]:
@@ -175,9 +215,16 @@ def allowed_cells(cspace: np.ndarray, visible: np.ndarray, masks: TaskMasks) -> 
     ``visibility_constraints`` and ``precision_constraints`` built from the same ``masks``. The run metrics rank the
     robot's cell by kappa among these.
     """
-    blocked = cspace | masks.keepout | masks.clearance | masks.band | ~masks.kappa_valid | ~visible
-    allowed: np.ndarray = ~blocked
+    allowed: np.ndarray = precision_admissible(cspace, masks) & visible
     return allowed
+
+
+def precision_admissible(cspace: np.ndarray, masks: TaskMasks) -> np.ndarray:
+    """bool (ny, nx): the cells precision's constraints do not block (neither ``cspace`` nor the keep-out disc, the
+    clearance disc, the singular band or a cell without a fix): where the final kappa descent may go."""
+    blocked = cspace | masks.keepout | masks.clearance | masks.band | ~masks.kappa_valid
+    admissible: np.ndarray = ~blocked
+    return admissible
 
 
 class Planner:
@@ -190,28 +237,43 @@ class Planner:
         self._solved: dict[str, _Solved] = {}
         self._map_key: bytes | None = None  # the packed map the cached masks were derived from
         self._cspace: np.ndarray | None = None
-        self._visible_target: tuple[float, float] | None = None
+        self._visible_key: tuple[tuple[float, float], bytes] | None = None
         self._visible: np.ndarray | None = None
 
-    def _map_derived(self, occupied: np.ndarray, target: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
-        """``(cspace, visible)`` for map ``occupied`` (bool (ny, nx)) and ``target`` (world m), from the cache if
-        neither changed: configuration-space obstacles (per map) and the cells that see the target (per map and
-        target), both bool (ny, nx)."""
+    def _map_derived(
+        self, occupied: np.ndarray, target: tuple[float, float], region: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``(cspace, visible)`` for map ``occupied`` (bool (ny, nx)), ``target`` (world m) and ``region`` (world m,
+        (n, 2)), from the cache if none changed: configuration-space obstacles (per map) and the cells that see the
+        target and every point of the region (per map, target and region), both bool (ny, nx)."""
         key = np.packbits(occupied).tobytes()
         if key != self._map_key:
             self._map_key = key
             self._cspace = self.scene.cspace_mask(occupied)
             self._visible = None
-        if self._visible is None or self._visible_target != target:
-            self._visible = visible_from(occupied, self.grid, target)
-            self._visible_target = target
         assert self._cspace is not None
+        visible_key = (target, region.tobytes())
+        if self._visible is None or self._visible_key != visible_key:
+            visible = region_visibility(occupied, self.grid, target, region)
+            if len(region) and not (visible & ~self._cspace).any():
+                # No place the robot can stand sees all of the region: plan to see the target at least.
+                visible = visible_from(occupied, self.grid, target)
+            self._visible = visible
+            self._visible_key = visible_key
         return self._cspace, self._visible
 
     def task_masks(self, settings: PlannerSpec, target: tuple[float, float], robot_cell: tuple[int, int]) -> TaskMasks:
         """This plan's :class:`TaskMasks` (module function ``task_masks`` for the scene); ``core.team`` overrides it
         to take κₙ and the singular band over every other observer."""
         return task_masks(self.scene, settings, target, robot_cell)
+
+    def _kappa_descent(self, target: tuple[float, float], admissible: np.ndarray) -> KappaDescent | None:
+        """What the final kappa descent needs, for the scene's stationary camera's kappa; None for a planner whose
+        ``task_masks`` is overridden (a ``core.team`` member ranks by kappa over several observers, which this
+        descent, on one camera's kappa, would not follow)."""
+        if type(self).task_masks is not Planner.task_masks:
+            return None
+        return KappaDescent(self.scene.camera.position, target, admissible, self.scene.robot.max_accel)
 
     def _solve(self, key: str, objective: Objective, sweeps: dict[str, int]) -> tuple[SolvedObjective, bool]:
         """Solve ``objective`` as ``key``: reuse the last field if its labels are unchanged, else solve only the box
@@ -243,13 +305,22 @@ class Planner:
         settings: PlannerSpec,
         now: float,
         keep_clear: np.ndarray | None = None,
+        visible_region: np.ndarray | None = None,
     ) -> Plan:
         """Plan for ``target`` (world m) with the robot at ``robot_xy`` (world m) on map ``occupied`` (bool (ny, nx)).
 
         ``keep_clear`` (bool (ny, nx), optional): configuration-space cells the robot must not enter besides the
         map's, hard obstacles of every objective (``core.team`` puts the other robots there); they hide nothing.
-        Non-finite positions and a map of another shape or dtype raise :class:`PlannerInputError`. A target or robot
-        outside the map is planned for as it is (nothing sees such a target, no cell releases such a robot).
+
+        ``visible_region`` (world m, (n, 2)) are points the robot must see besides the target: the visibility
+        objective's visible cells (``Plan.visible``) are those that see all of them (see :func:`region_visibility`),
+        so a robot that sees one edge of the person, or one end of the stretch of the stationary ray where they may
+        be, is not at a goal. When no cell outside configuration space sees all of them, the target alone is used.
+        None is the target alone; precision is planned for ``target`` either way.
+
+        Non-finite positions or region points and a map of another shape or dtype raise :class:`PlannerInputError`.
+        A target or robot outside the map is planned for as it is (nothing sees such a target, no cell releases such
+        a robot).
         """
         grid = self.grid
         target = finite_xy("target", target)
@@ -261,7 +332,8 @@ class Planner:
                     f"Planner.step: {name} must be bool {grid.shape}, got {array.dtype} {array.shape}"
                 )
         occupied = np.asarray(occupied)
-        cspace, visible = self._map_derived(occupied, target)
+        region = _finite_points("visible_region", visible_region)
+        cspace, visible = self._map_derived(occupied, target, region)
         robot_cell = grid.world_to_cell(robot_xy)
         masks = self.task_masks(settings, target, robot_cell)
         if keep_clear is not None:
@@ -308,4 +380,5 @@ class Planner:
             cspace=cspace,
             sweeps=sweeps,
             converged=ok_d and ok_s and ok_w,
+            kappa_descent=self._kappa_descent(target, precision_admissible(cspace, masks)),
         )

@@ -37,17 +37,86 @@ class Aim(enum.Enum):
 
 @dataclass(frozen=True, slots=True)
 class PlanTarget:
-    """This cycle's planning target: ``target`` (world m, None while SEARCHING) and one line saying why."""
+    """This cycle's planning target: ``target`` (world m, None while SEARCHING) and one line saying why.
+
+    ``region`` (world m) are the points the robot must see besides the target (``Planner.step``'s
+    ``visible_region``): the person's outline around an estimate, or the hidden stretch of the stationary ray.
+    """
 
     aim: Aim
     target: tuple[float, float] | None
     reason: str
+    region: tuple[tuple[float, float], ...] = ()
 
 
 #: Ray points (half a cell apart) that a target keeps from the edge of the robot's view: one cell.
 _EDGE_POINTS = 2
 #: Candidates checked against the planner's visibility at most (each check is one visibility sweep of the map).
 _PLANNER_CHECKS = 8
+#: Points of the person's outline the robot must see around an estimate (every 45 degrees).
+OUTLINE_POINTS = 8
+#: Points of a hidden ray stretch the robot must see at most (evenly spread; each is one visibility sweep).
+STRETCH_POINTS = 12
+#: The filter's predicted region reaches this many standard deviations (2: 86 % of a 2-D Gaussian).
+PREDICTED_SIGMAS = 2.0
+
+
+def outline(center: tuple[float, float], radius: float) -> tuple[tuple[float, float], ...]:
+    """``OUTLINE_POINTS`` world points (m) on the circle of ``radius`` (m) around ``center``: the person's outline.
+
+    Seeing them all, not only the centre, is seeing the person: a robot that sees one edge past an occluder gets a
+    bearing biased towards that edge, and a fix that the planner would call visible (``two_rooms_occluder``).
+    """
+    if radius <= 0.0:
+        return ()
+    turns = np.arange(OUTLINE_POINTS) * (2.0 * math.pi / OUTLINE_POINTS)
+    return tuple((center[0] + radius * math.cos(a), center[1] + radius * math.sin(a)) for a in turns)
+
+
+def hidden_stretch(
+    grid: GridSpec,
+    occupied: np.ndarray,
+    stationary: Bearing,
+    robot_xy: tuple[float, float],
+    point: tuple[float, float],
+    predicted: tuple[tuple[float, float], float] | None = None,
+) -> tuple[tuple[float, float], ...]:
+    """The run of the stationary ray's free segment hidden from ``robot_xy`` (world m) that holds ``point`` (a point
+    of it, world m), as at most ``STRETCH_POINTS`` evenly spread world points (m), both ends included.
+
+    The person may stand anywhere along it: planning to see all of it, not one point, drives the robot to where it
+    sees them wherever they are on it (issue 10, item 3). ``predicted`` = (centre (world m), radius (m)) narrows it
+    to the filter's predicted region: the points of the run within that radius of the centre (``point`` is kept).
+    """
+    points = ray_segment(grid, occupied, stationary.origin, stationary.bearing)
+    if len(points) == 0:
+        return ()
+    hidden = np.array([not line_of_sight(occupied, grid, robot_xy, (float(x), float(y))) for x, y in points])
+    at = int(np.argmin(np.hypot(points[:, 0] - point[0], points[:, 1] - point[1])))
+    if not hidden[at]:
+        return ()
+    if predicted is not None:
+        (cx, cy), radius = predicted
+        hidden &= np.hypot(points[:, 0] - cx, points[:, 1] - cy) <= radius
+        hidden[at] = True
+    lo, hi = at, at
+    while lo > 0 and hidden[lo - 1]:
+        lo -= 1
+    while hi + 1 < len(points) and hidden[hi + 1]:
+        hi += 1
+    picks = np.unique(np.linspace(lo, hi, min(STRETCH_POINTS, hi - lo + 1)).round().astype(int))
+    return tuple((float(points[i, 0]), float(points[i, 1])) for i in picks)
+
+
+def predicted_region(estimate: TargetEstimate, person_radius: float) -> tuple[tuple[float, float], float] | None:
+    """Where the filter predicts the person: (its mean (world m), the person's radius plus ``PREDICTED_SIGMAS`` times
+    the position's largest standard deviation (m)), or None for a LOST estimate (no prediction: anywhere)."""
+    if estimate.state is TargetState.LOST or estimate.position is None or estimate.covariance is None:
+        return None
+    largest = float(np.linalg.eigvalsh(np.asarray(estimate.covariance, dtype=np.float64))[-1])
+    if not math.isfinite(largest):
+        return None
+    return estimate.position, person_radius + PREDICTED_SIGMAS * math.sqrt(max(largest, 0.0))
 
 
 def ray_segment(grid: GridSpec, occupied: np.ndarray, origin: tuple[float, float], bearing: float) -> np.ndarray:
@@ -129,6 +198,7 @@ def plan_target(
     horizon: float,
     previous: PlanTarget | None = None,
     seeks_sight: bool = True,
+    person_radius: float = 0.0,
 ) -> PlanTarget:
     """Choose this cycle's planning target (see the module docstring) at ``estimate.stamp``.
 
@@ -137,7 +207,8 @@ def plan_target(
     estimate says nothing about where on the ray the person is: the middle of the hidden part is looked at then.
     ``seeks_sight`` is False for an ordering without the visibility objective: planning for another point would not
     bring the person into sight, so such a plan stays with the estimate while the stationary ray passes through it
-    (within a cell), and until the horizon otherwise.
+    (within a cell), and until the horizon otherwise. The region to see (``PlanTarget.region``) is the person's
+    outline of ``person_radius`` (m) around an estimate, and the hidden stretch of the ray around a ray target.
     """
     if stationary is None and mobile is None:
         return PlanTarget(Aim.SEARCHING, None, "SEARCHING: neither camera sees the target")
@@ -148,12 +219,15 @@ def plan_target(
         keep = previous.target if previous is not None and previous.aim is Aim.RAY else None
         point = hidden_ray_target(grid, occupied, stationary, robot_xy, prior, keep)
         if point is not None:
-            return PlanTarget(Aim.RAY, point, "only the stationary camera sees the target: looking along its ray")
+            return PlanTarget(Aim.RAY, point, "only the stationary camera sees the target: looking along its ray",
+                              hidden_stretch(grid, occupied, stationary, robot_xy, point,
+                                             predicted_region(estimate, person_radius)))
     on_the_ray = stationary is not None and estimate.position is not None and (
         _distance_to_ray(estimate.position, stationary) <= grid.resolution)
     if not seeks_sight and on_the_ray and estimate.position is not None:
-        return PlanTarget(Aim.ESTIMATE, estimate.position, "the stationary camera still sees the target there")
+        return PlanTarget(Aim.ESTIMATE, estimate.position, "the stationary camera still sees the target there",
+                          outline(estimate.position, person_radius))
     fresh = estimate.fix_age(estimate.stamp) <= horizon and estimate.state is not TargetState.LOST
     if estimate.position is not None and fresh:
-        return PlanTarget(Aim.ESTIMATE, estimate.position, "")
+        return PlanTarget(Aim.ESTIMATE, estimate.position, "", outline(estimate.position, person_radius))
     return PlanTarget(Aim.SEARCHING, None, f"SEARCHING: no fix within {horizon:g} s")

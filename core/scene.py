@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 import numpy as np
 
 from core.errors import SceneError
-from core.footprint import footprint_collides
+from core.footprint import cspace_radius, footprint_collides
 from core.grid import GridSpec, inflate, inflation_reach
 from core.limits import (
     CAMERA_LIMITS,
@@ -35,6 +35,7 @@ from core.limits import (
     SUBJECT_LIMITS,
     TEAM_LIMITS,
     apply_settings,
+    margin_problem,
 )
 from core.rflex_config import ATRV_MINI
 from core.toml_fields import Table, parse_toml, read_toml
@@ -235,9 +236,10 @@ class Scene:
         return self.obstacle_ids() > 0
 
     def cspace_mask(self, obstacles: np.ndarray | None = None) -> np.ndarray:
-        """bool (ny, nx): configuration-space obstacles for the robot (see ``core.grid.inflate``)."""
+        """bool (ny, nx): configuration-space obstacles for the robot (see ``core.grid.inflate``), inflated by
+        ``core.footprint.cspace_radius``: the robot's radius plus half a cell's diagonal."""
         mask = self.obstacle_mask() if obstacles is None else obstacles
-        return inflate(mask, self.robot.radius, self.grid.resolution)
+        return inflate(mask, cspace_radius(self.robot.radius, self.grid.resolution), self.grid.resolution)
 
     def with_planner(self, **changes: object) -> Scene:
         """This scene with planner settings changed, each checked by ``core.limits.apply_settings``."""
@@ -354,7 +356,13 @@ def parse_scene(text: str, source: str | Path = "<scene>") -> Scene:
     robots = _parse_observers(top, "robot", "robots", "robot", lambda t, name: _parse_robot(t, grid, name))
     team = _parse_team(top.table("team", required=False))
     subject = _parse_subject(top.table("subject"), grid)
-    planner = _parse_planner(top.table("planner", required=False))
+    planner_table = top.table("planner", required=False)
+    planner = _parse_planner(planner_table)
+    # A margin the file sets must exclude something on its grid (the default is left to the file's grid).
+    if planner_table is not None and "visibility_margin_m" in planner_table.data:
+        problem = margin_problem(planner.visibility_margin, grid.resolution)
+        if problem is not None:
+            planner_table.fail("visibility_margin_m", problem)
     simulation = _parse_simulation(top.table("simulation", required=False))
     from core.scenario import parse_events  # core.scenario builds on this module's types
 
@@ -515,12 +523,13 @@ def _parse_robot(r: Table, grid: GridSpec, name: str) -> RobotSpec:
         name=r.string("name", name, max_length=MAX_NAME_CHARS),
     )
     # The configuration space dilates the map by the robot's radius: bound the kernel before it is allocated.
-    reach = inflation_reach(robot.radius, grid.resolution)
+    radius = cspace_radius(robot.radius, grid.resolution)
+    reach = inflation_reach(radius, grid.resolution)
     problem = SCENE_SIZE_LIMITS["inflation_reach_cells"].problem(reach)
     if problem is not None:
         r.fail(
             "inflation_m",
-            f"the robot's configuration-space radius {robot.radius:g} m is {reach} cells of {grid.resolution:g} m; "
+            f"the robot's configuration-space radius {radius:g} m is {reach} cells of {grid.resolution:g} m; "
             f"the reach in cells {problem}",
         )
     r.finish()

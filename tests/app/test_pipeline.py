@@ -48,8 +48,11 @@ class Rig:
 
 def test_tracking_moves_the_robot_and_estop_stops_within_one_cycle():
     rig = Rig()
-    rig.run(3.0)
-    assert rig.world.v > 0.2, "tracking should have the robot moving"
+    fastest = 0.0
+    for _ in range(30):
+        rig.cycle()
+        fastest = max(fastest, rig.world.v)
+    assert fastest > 0.2, "tracking should have the robot moving"
     rig.pipeline.submit(EStop())
     out = rig.cycle()
     assert out.command.v == 0.0 and out.command.omega == 0.0  # no rate limit on an E-STOP
@@ -136,12 +139,14 @@ def test_a_reset_queued_before_a_second_estop_does_not_release_it():
 
 @pytest.mark.parametrize("key, value", [("c", float("nan")), ("c", float("inf")), ("c", 1e9), ("c", -0.5),
                                         ("c", "0.5"), ("c", True), ("precision_goals", 2.5), ("clearance", -1.0),
-                                        ("control_rate_hz", 1e12), ("no_such_setting", 1.0), ("ordering", "sideways")])
+                                        ("control_rate_hz", 1e12), ("no_such_setting", 1.0), ("ordering", "sideways"),
+                                        ("visibility_margin", 0.15), ("visibility_margin", 0.0)])
 def test_invalid_settings_change_nothing_and_are_reported(key, value):
+    # A visibility margin of half a cell (0.15 m on the paper room's 0.3 m cells) or less excludes nothing: refused.
     rig = Rig()
     p = rig.pipeline
     before = p.settings
-    p.submit(ChangeSettings((("visibility_margin", 0.6), (key, value))))  # all or nothing
+    p.submit(ChangeSettings((("singular_band", 0.2), (key, value))))  # all or nothing
     rig.cycle()
     assert p.settings == before
     assert any(e["kind"] == "refused" and key in e["message"] for e in p.events.recent())
@@ -184,24 +189,35 @@ def _leaf_decision():
 
 
 def test_a_person_hidden_from_the_robot_is_looked_for_along_the_stationary_ray_not_at_the_stale_fix():
-    # Visibility only, without a margin (goals may touch the shadow, so the robot does not anticipate): the person
-    # walks behind the crate at about 9 s. Planning for the last fix, which the robot still sees, reports converged
-    # and the robot never looks again (visible 0 % from then on).
+    # Visibility only, with the least margin there is (just over half a cell). At 20 s, with the robot holding its
+    # vantage point, a panel is drawn across its line of sight, half-way to the person. Planning for the last fix,
+    # which the robot's cell still "saw" a cycle ago, would report converged and the robot would never look again; it
+    # must look along the stationary ray and be in sight again within 10 s.
     from core.visibility import line_of_sight
 
     rig = Rig()
-    rig.pipeline.submit(ChangeSettings((("ordering", Ordering.VISIBILITY_ONLY), ("visibility_margin", 0.0))))
+    grid = rig.scene.grid
+    least = 0.5 * grid.resolution + 0.01
+    rig.pipeline.submit(ChangeSettings((("ordering", Ordering.VISIBILITY_ONLY), ("visibility_margin", least))))
     seen, aims = [], []
-    for _ in range(300):
+    for k in range(400):
+        if k == 200:
+            robot = np.array((rig.world.pose.x, rig.world.pose.y))
+            person = np.array(rig.world.subject_position())
+            middle, along = (robot + person) / 2, (person - robot) / np.linalg.norm(person - robot)
+            across = np.array((-along[1], along[0]))
+            panel = {grid.world_to_cell(tuple(middle + t * across)) for t in np.linspace(-0.6, 0.6, 25)}
+            rig.pipeline.submit(EditCells(tuple(panel), True))
         rig.cycle()
-        robot = (rig.world.pose.x, rig.world.pose.y)
-        seen.append(line_of_sight(rig.world.occupied, rig.scene.grid, robot, rig.world.subject_position()))
+        robot_xy = (rig.world.pose.x, rig.world.pose.y)
+        seen.append(line_of_sight(rig.world.occupied, grid, robot_xy, rig.world.subject_position()))
         aims.append(rig.pipeline.aim.aim.value)
-    hidden_at = seen.index(False)
-    assert 7.0 < hidden_at / 10 < 11.0 and "stationary ray" in aims[hidden_at:]
+    assert all(seen[150:200]), "the robot should see the person before the panel"
+    hidden_at = seen.index(False, 200)
+    assert hidden_at <= 202 and "stationary ray" in aims[hidden_at:hidden_at + 30]
     back = seen.index(True, hidden_at)
     assert (back - hidden_at) / 10 < 10.0  # in sight again within 10 s
-    assert sum(seen[150:]) / len(seen[150:]) > 0.9
+    assert sum(seen[-100:]) / 100 > 0.9
 
 
 def test_the_snapshot_says_why_the_robot_is_still():

@@ -79,12 +79,7 @@ def test_every_scenario_file_has_a_duration_and_the_corpus_covers_the_four_scene
 
 
 #: Scenarios known to miss a criterion, and why (strict: one that starts passing fails until it is taken off).
-KNOWN_MISSES = {
-    "paper_hide_v": "visibility alone has no precision objective: its final cell ranks low by kappa (percentile 0.69)",
-    "two_rooms_occluder": "the robot settles where it sees the edge of the person past the panel (the fix is biased "
-                          "towards that edge and looks visible to the planner) but not their centre: blind 60 s by "
-                          "the centre-to-centre line of sight",
-}
+KNOWN_MISSES: dict[str, str] = {}
 
 
 @pytest.mark.parametrize(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -9,7 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from core.compose import DEFAULT_CONE, NULL_SPACE_ENTRY, Leaf, SolvedObjective, decide
+from core.compose import DEFAULT_CONE, NULL_SPACE_ENTRY, KappaDescent, Leaf, SolvedObjective, decide
+from core.geometry import kappa, kappa_field
 from core.grid import FREE, GOAL, GridSpec
 
 G = GridSpec(shape=(10, 10), resolution=1.0)
@@ -35,9 +37,9 @@ ZERO = np.zeros(G.shape)
 HERE = [(4, 4), (5, 4), (4, 5), (5, 5), (3, 3), (3, 4), (4, 3), (5, 3), (3, 5)]
 
 
-def run(dominant, subordinate=None, within=None, previous=None, previous_leaf=None):
-    return decide(G, P, dominant, subordinate, within, c=0.6, cone=DEFAULT_CONE, previous_velocity=previous,
-                  previous_leaf=previous_leaf)
+def run(dominant, subordinate=None, within=None, previous=None, previous_leaf=None, kappa_descent=None, at=P):
+    return decide(G, at, dominant, subordinate, within, c=0.6, cone=DEFAULT_CONE, previous_velocity=previous,
+                  previous_leaf=previous_leaf, kappa_descent=kappa_descent)
 
 
 def toward(degrees: float) -> SolvedObjective:
@@ -152,7 +154,7 @@ def test_a_chattering_subordinate_holds_the_leaf():
         is Leaf.BOTH_RUNNING
     assert run(objective(EAST), toward(140.0), objective(NORTH), previous_leaf=Leaf.DOMINANT_ONLY).leaf \
         is Leaf.DOMINANT_ONLY
-    assert run(objective(EAST), toward(100.0), objective(NORTH), previous_leaf=Leaf.DOMINANT_ONLY).leaf \
+    assert run(objective(EAST), toward(90.0), objective(NORTH), previous_leaf=Leaf.DOMINANT_ONLY).leaf \
         is Leaf.BOTH_RUNNING
 
 
@@ -165,8 +167,9 @@ def test_the_hysteresis_switches_only_past_its_thresholds(angles):
         assert d.leaf in (Leaf.BOTH_RUNNING, Leaf.DOMINANT_ONLY)
         e = direction(d)
         assert e[0] >= math.cos(DEFAULT_CONE) - 1e-9  # always in the dominant's class
-        a = math.radians(degrees)
-        descends_s = e[0] * math.cos(a) + e[1] * math.sin(a)
+        e_s = toward(degrees).sample(G, P).descent  # the field's own (the ramp is clipped, the sample bicubic)
+        assert e_s is not None
+        descends_s = e[0] * e_s[0] + e[1] * e_s[1]
         if d.leaf is Leaf.BOTH_RUNNING:
             assert descends_s > 0.0
             if leaf is not Leaf.BOTH_RUNNING:
@@ -176,10 +179,65 @@ def test_the_hysteresis_switches_only_past_its_thresholds(angles):
         leaf = d.leaf
 
 
+CAMERA, TARGET = (0.5, 0.5), (5.0, 9.0)
+EVERYWHERE = [(ix, iy) for ix in range(10) for iy in range(10)]
+
+
+def outside_disc(radius: float) -> np.ndarray:
+    return np.hypot(XS + 0.5 - TARGET[0], YS + 0.5 - TARGET[1]) >= radius
+
+
+def test_a_converged_robot_descends_kappa_inside_the_goal_set():
+    descent = KappaDescent(CAMERA, TARGET, outside_disc(2.0), 0.7)
+    d = run(objective(EAST, EVERYWHERE), kappa_descent=descent)
+    assert d.leaf is Leaf.KAPPA_DESCENT and d.leaf.moving and d.running == "kappa"
+    assert d.lyapunov == pytest.approx(kappa(CAMERA, P, TARGET))
+    e = direction(d)
+    ahead = (P[0] + 0.01 * e[0], P[1] + 0.01 * e[1])
+    assert kappa(CAMERA, ahead, TARGET) < kappa(CAMERA, P, TARGET)
+    # Within d and s|d's goal sets both: 11 descends too, and holds where the goal set is the robot's cell alone.
+    both = run(objective(EAST, EVERYWHERE), objective(NORTH), objective(NORTH, EVERYWHERE), kappa_descent=descent)
+    assert both.leaf is Leaf.KAPPA_DESCENT
+    # A goal set of the robot's cell alone: it moves inside that cell, then settles at its edge.
+    for objectives, settled in (((objective(EAST, HERE[:1]),), Leaf.CONVERGED),
+                                ((objective(EAST, EVERYWHERE), objective(NORTH), objective(NORTH, HERE[:1])),
+                                 Leaf.BOTH_CONVERGED)):
+        _, end, leaf = descend(objectives, descent)
+        assert leaf is settled and G.world_to_cell(end) == (4, 4)
+    # Without a KappaDescent (the paper's tree), a converged robot holds still.
+    assert run(objective(EAST, EVERYWHERE)).leaf is Leaf.CONVERGED
+
+
+def descend(objectives, descent, dt=0.05):
+    """Integrate the kinematic law from P until the kappa descent settles: (kappa values, end point, settled leaf)."""
+    p, values = np.array(P), []
+    for _ in range(2000):
+        d = run(*objectives, kappa_descent=descent, at=(float(p[0]), float(p[1])))
+        if d.leaf is not Leaf.KAPPA_DESCENT:
+            return values, (float(p[0]), float(p[1])), d.leaf
+        values.append(d.lyapunov)
+        p = p + dt * np.asarray(d.velocity)
+    pytest.fail("the descent never settled")
+
+
+def test_the_kappa_descent_never_raises_kappa_and_ends_near_the_best_admissible_cell():
+    admissible = outside_disc(2.0)
+    values, end, leaf = descend((objective(EAST, EVERYWHERE),), KappaDescent(CAMERA, TARGET, admissible, 0.7))
+    assert leaf is Leaf.CONVERGED and len(values) > 10
+    p = np.array(end)
+    assert all(b <= a * (1 + 1e-9) for a, b in itertools.pairwise(values))
+    ix, iy = G.world_to_cell((float(p[0]), float(p[1])))
+    assert admissible[iy, ix]
+    k, valid = kappa_field(G, CAMERA, TARGET)
+    best = float(k[admissible & valid].min())
+    assert kappa(CAMERA, (float(p[0]), float(p[1])), TARGET) <= 1.02 * best
+
+
 def test_every_leaf_has_a_test():
     """A new leaf must come with a test above: this list is the tree."""
     covered = {
-        Leaf.BOTH_CONVERGED, Leaf.SUBORDINATE_RUNNING, Leaf.SUBORDINATE_SADDLE, Leaf.SUBORDINATE_BLOCKED,
+        Leaf.BOTH_CONVERGED, Leaf.KAPPA_DESCENT, Leaf.SUBORDINATE_RUNNING, Leaf.SUBORDINATE_SADDLE,
+        Leaf.SUBORDINATE_BLOCKED,
         Leaf.BOTH_RUNNING, Leaf.DOMINANT_KEEPS_SUBORDINATE, Leaf.DOMINANT_ONLY, Leaf.DOMINANT_SADDLE,
         Leaf.DOMINANT_BLOCKED, Leaf.CONVERGED, Leaf.RUNNING, Leaf.BLOCKED, Leaf.NO_TARGET, Leaf.HOLD,
         Leaf.FAULT,  # tested in tests/core/test_controller.py

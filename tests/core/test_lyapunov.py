@@ -93,11 +93,15 @@ def test_simulated_robot_descends_the_running_potential(ordering, target, start)
 
     def record(pipeline, world):
         d = pipeline.output.decision
-        trace.append((d.running, d.lyapunov, d.leaf.moving))
+        plan = pipeline.latest_plan
+        trace.append((d.running, d.lyapunov, d.leaf.moving, None if plan is None else plan.stamp))
 
     summary = run_headless(static_scene(target, start, ordering), duration=40.0, progress=False, on_cycle=record)
     assert summary["collisions"] == 0
-    pairs = [(a, b) for a, b in itertools.pairwise(trace) if a[0] == b[0] and a[0] and not math.isnan(a[1] + b[1])]
+    # V is the Lyapunov function of one plan's field: a new plan (the robot's cell moved, which changes what releases
+    # it) is a new field, so only cycles under the same plan are compared.
+    pairs = [(a, b) for a, b in itertools.pairwise(trace)
+             if a[0] == b[0] and a[0] and a[3] == b[3] and not math.isnan(a[1] + b[1])]
     assert sum(1 for a, _ in pairs if a[2]) > 5, "the robot never moved: the case tests nothing"
     rises = [b[1] - a[1] for a, b in pairs]
     assert max(rises) <= DYNAMIC_TOLERANCE, f"V rose by {max(rises):.3g}"

@@ -210,3 +210,46 @@ def test_planned_fields_equal_solving_the_whole_map(name):
     plan = Planner(scene).step(target, scene.robot.start, scene.obstacle_mask(), scene.planner, 0.0)
     for o in plan.objectives:
         np.testing.assert_allclose(o.v, harmonic.solve(o.labels).v, rtol=FIELD_RTOL, atol=0.0, err_msg=o.name)
+
+
+def test_a_visible_region_keeps_only_the_cells_that_see_all_of_it():
+    occupied = SCENE.obstacle_mask()
+    target = (1.8, 4.5)
+    outline = np.array([(target[0] + 0.25 * math.cos(a), target[1] + 0.25 * math.sin(a))
+                        for a in np.linspace(0.0, 2 * math.pi, 8, endpoint=False)])
+    alone = Planner(SCENE).step(target, SCENE.robot.start, occupied, SCENE.planner, 0.0)
+    whole = Planner(SCENE).step(target, SCENE.robot.start, occupied, SCENE.planner, 0.0, visible_region=outline)
+    expected = visible_from(occupied, SCENE.grid, target)
+    for p in outline:
+        expected &= visible_from(occupied, SCENE.grid, p)
+    np.testing.assert_array_equal(whole.visible, expected)
+    # Some cell sees the centre but an edge of the person is hidden from it: only the centre rule calls it visible.
+    assert (alone.visible & ~whole.visible & ~alone.cspace).any()
+    vis = next(o for o in whole.objectives if o.name == "visibility")
+    assert not (vis.labels == GOAL)[~whole.visible].any()
+
+
+def test_a_region_no_free_cell_sees_falls_back_to_the_target():
+    occupied = SCENE.obstacle_mask().copy()
+    occupied[:, 10] = True  # a wall across the room: no cell sees both sides
+    target = (1.8, 4.5)
+    behind_walls = np.array([(1.8, 4.0), (5.0, 4.5)])
+    plan = Planner(SCENE).step(target, SCENE.robot.start, occupied, SCENE.planner, 0.0, visible_region=behind_walls)
+    np.testing.assert_array_equal(plan.visible, visible_from(occupied, SCENE.grid, target))
+
+
+@pytest.mark.parametrize(
+    "region,match",
+    [
+        (np.array([[math.nan, 1.0]]), "must be finite"),
+        (np.array([[1.0, math.inf]]), "must be finite"),
+        (np.zeros((65, 2)), "at most 64"),
+        ("corner", "must be \\(n, 2\\)"),
+        (np.zeros(3), "must be \\(n, 2\\)"),
+    ],
+)
+def test_a_bad_visible_region_is_a_one_line_error(region, match):
+    with pytest.raises(PlannerInputError, match=f"visible_region {match}|visible_region.*{match}") as err:
+        Planner(SCENE).step((2.0, 2.0), SCENE.robot.start, SCENE.obstacle_mask(), SCENE.planner, 0.0,
+                            visible_region=region)
+    assert "\n" not in str(err.value)

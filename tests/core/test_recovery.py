@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from core.angles import wrap_angle
 from core.geometry import bearing
@@ -76,3 +77,30 @@ def test_without_the_visibility_objective_the_estimate_on_the_stationary_ray_sta
     assert kept.aim is Aim.ESTIMATE and kept.target == person
     elsewhere = plan_target(GRID, BLOCK, lost, ray((1.5, 1.0)), None, robot, 3.0, seeks_sight=False)
     assert elsewhere.aim is Aim.SEARCHING  # the ray no longer passes through the old estimate
+
+
+def test_the_ray_plan_must_see_the_whole_hidden_stretch_not_one_point():
+    robot = (4.5, 1.1)
+    person = (3.0, 4.2)
+    aim = plan_target(GRID, BLOCK, estimate((1.9, 3.6)), ray(person), None, robot, horizon=3.0, person_radius=0.25)
+    assert aim.aim is Aim.RAY and len(aim.region) >= 3
+    # Every point of the region is on the ray, hidden from the robot, and the run is contiguous: its ends are the
+    # last hidden points before the robot sees the ray again (or the ray ends).
+    segment = [tuple(p) for p in ray_segment(GRID, BLOCK, CAMERA, bearing(CAMERA, person))]
+    for p in aim.region:
+        assert p in segment and not line_of_sight(BLOCK, GRID, robot, p)
+    first, last = segment.index(aim.region[0]), segment.index(aim.region[-1])
+    assert all(not line_of_sight(BLOCK, GRID, robot, p) for p in segment[first:last + 1])
+    assert first == 0 or line_of_sight(BLOCK, GRID, robot, segment[first - 1])
+    assert last == len(segment) - 1 or line_of_sight(BLOCK, GRID, robot, segment[last + 1])
+    assert math.dist(aim.region[0], aim.region[-1]) > GRID.resolution  # a stretch, not the stale point
+
+
+def test_an_estimate_is_planned_with_the_persons_outline():
+    est = estimate((2.0, 2.0), TargetState.OK)
+    aim = plan_target(GRID, WALL, est, ray((2.0, 2.0)), ray((2.0, 2.0), (5.0, 5.0)), (5.0, 5.0), horizon=3.0,
+                      person_radius=0.25)
+    assert aim.aim is Aim.ESTIMATE and len(aim.region) == 8
+    assert all(math.dist(p, (2.0, 2.0)) == pytest.approx(0.25) for p in aim.region)
+    assert plan_target(GRID, WALL, est, ray((2.0, 2.0)), ray((2.0, 2.0), (5.0, 5.0)), (5.0, 5.0),
+                       horizon=3.0).region == ()
