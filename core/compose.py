@@ -60,10 +60,10 @@ it whose point half a cell ahead is still inside every converged objective's goa
 admits (outside configuration space, the person's and the clearance discs and the singular band:
 ``KappaDescent.admissible``). The speed is c sqrt(g), g the relative fall of kappa over one cell (at most 1), and
 no more than sqrt(2 a d), d the distance to the set's edge ahead (less half a cell) and a the base's braking, so
-it stops inside the set; V is kappa itself, which the direction descends. It
-settles (back to ``11`` / ``1``) where kappa falls by less than ``KAPPA_SETTLED`` over a cell or no such direction
-is left. It needs the plan's ``KappaDescent``; without one (a hand-made plan) the converged leaves hold still as in
-the paper.
+it stops inside the set; V is kappa itself, which the direction descends (and the V of ``1`` and ``11`` too
+while the descent is on, since the base still brakes after it settles). It settles (back to ``11`` / ``1``) where
+kappa falls by less than ``KAPPA_SETTLED`` over a cell or no such direction is left. It needs the plan's
+``KappaDescent``; without one (a hand-made plan) the converged leaves hold still as in the paper.
 
 A single objective (visibility only, precision only) uses the leaves ``1``, ``1κ``, ``0*``, ``0*-*`` (saddle) and
 ``-``. Outside the tree, ``no target`` means there is no estimate to plan for and ``hold`` that the operator holds the
@@ -209,6 +209,13 @@ def _refine(
     (ny, nx)) and ``descent.admissible``, or ``settled`` (the converged leaf) when kappa has settled there."""
     if descent is None:
         return settled
+    try:
+        value = kappa(descent.camera, point, descent.target)
+    except NoFix:
+        return settled
+    # Once the final descent is on, kappa is the Lyapunov function of the converged leaves too: the base still
+    # brakes after it settles, and phi's interpolant is not flat inside a goal set.
+    settled = Decision(settled.leaf, (0.0, 0.0), None, value, "kappa")
     gradient = _log_kappa_gradient(descent, point, 0.05 * grid.resolution)
     if gradient is None:
         return settled
@@ -231,7 +238,6 @@ def _refine(
     if room < 0.01 * grid.resolution:  # at the edge (to rounding): settled
         return settled
     k = min(speed(c, min(fall, 1.0)), math.sqrt(2.0 * descent.max_accel * room))
-    value = kappa(descent.camera, point, descent.target)
     return Decision(Leaf.KAPPA_DESCENT, (k * e[0], k * e[1]), steepest, value, "kappa")
 
 

@@ -94,7 +94,8 @@ def _obstacles_around_robot(
     ``fixed`` obstacles (outside a dominant objective's goal set) always stay. If the robot stands in a ``soft``
     obstacle (the target moved, so it is now in shadow, on the singular line or inside the clearance disc), that
     whole soft region becomes free, or the robot would sit at phi = 1 with no gradient to follow. If it stands in a
-    ``hard`` one (configuration space, the person's disc), only its own cell is freed, so it can back out.
+    ``hard`` one (configuration space, the person's disc), its own cell and a way out to the nearest cell outside
+    it are freed (``way_out``), so it can back out.
     """
     blocked: np.ndarray = hard | soft | fixed
     if robot_cell is None:
@@ -102,10 +103,46 @@ def _obstacles_around_robot(
     ix, iy = robot_cell
     if not _inside(blocked, robot_cell) or fixed[iy, ix]:
         return blocked
-    if soft[iy, ix]:
-        blocked = blocked & ~component_of(soft & ~hard & ~fixed, robot_cell)
+    outside = robot_cell
+    if hard[iy, ix]:
+        path, outside = way_out(hard, robot_cell)
+        blocked = blocked & ~path
+    ox, oy = outside
+    if soft[oy, ox] and not fixed[oy, ox]:
+        blocked = blocked & ~component_of(soft & ~hard & ~fixed, outside)
     blocked[iy, ix] = False
     return blocked
+
+
+_FOUR = ((1, 0), (-1, 0), (0, 1), (0, -1))
+
+
+def way_out(hard: np.ndarray, cell: tuple[int, int]) -> tuple[np.ndarray, tuple[int, int]]:
+    """The cells of ``hard`` (bool (ny, nx)) on a way from ``cell = (ix, iy)`` (inside ``hard``) to the nearest cell
+    outside it, in 4-connected steps that each come nearer (Euclidean) to that outside, and that first cell outside
+    (``cell`` itself when there is no way out). A soft region the way comes out in is released like one the robot
+    stands in.
+
+    A robot deeper than one cell inside configuration space (an obstacle was put beside it) would otherwise have its
+    own cell freed with every neighbour still blocked: no field to follow, and it held still for good. Each step
+    goes to a neighbour nearer the outside, so the way never turns towards the obstacle that made the region.
+    """
+    out = np.zeros(hard.shape, dtype=bool)
+    if not _inside(hard, cell) or not hard[cell[1], cell[0]] or hard.all():
+        return out, cell
+    depth = cv2.distanceTransform(hard.astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    ix, iy = cell
+    ny, nx = hard.shape
+    for _ in range(hard.size):
+        if depth[iy, ix] <= 0.0:
+            return out, (ix, iy)
+        out[iy, ix] = True
+        steps = [(ix + dx, iy + dy) for dx, dy in _FOUR if 0 <= ix + dx < nx and 0 <= iy + dy < ny]
+        jx, jy = min(steps, key=lambda c: float(depth[c[1], c[0]]))
+        if depth[jy, jx] >= depth[iy, ix]:
+            break
+        ix, iy = jx, jy
+    return out, cell
 
 
 @dataclass(frozen=True, slots=True)

@@ -237,7 +237,7 @@ class Scene:
 
     def cspace_mask(self, obstacles: np.ndarray | None = None) -> np.ndarray:
         """bool (ny, nx): configuration-space obstacles for the robot (see ``core.grid.inflate``), inflated by
-        ``core.footprint.cspace_radius``: the robot's radius plus half a cell's diagonal."""
+        ``core.footprint.cspace_radius``: the robot's radius plus half a cell."""
         mask = self.obstacle_mask() if obstacles is None else obstacles
         return inflate(mask, cspace_radius(self.robot.radius, self.grid.resolution), self.grid.resolution)
 

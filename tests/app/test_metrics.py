@@ -110,7 +110,7 @@ def test_a_good_and_a_bad_cell_on_the_paper_room():
     """Fixed points so the property above is not only exercised on whatever hypothesis drew: a robot far off the
     singular line ranks near the best, one right beside the line ranks among the worst."""
     target = (4.8, 4.5)
-    good = check(SCENE.planner, (2.1, 4.2), target)  # (1.5, 3.9) was 0.49 before the c-space grew by half a diagonal
+    good = check(SCENE.planner, (2.1, 4.2), target)  # (1.5, 3.9) was 0.49 before the c-space grew by half a cell
     assert good < 0.5
     bad = check(SCENE.planner, (2.4, 1.65), target)  # just beside the stationary camera's ray to the target
     assert bad > good

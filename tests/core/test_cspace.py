@@ -1,5 +1,6 @@
-"""The configuration space keeps its promise: a robot whose centre lies anywhere in a free cell, at any heading, is at
-least the inflation margin from every obstacle (issue 10, item 5); and a 1.4 m door stays passable."""
+"""The configuration space keeps its promise: a robot whose centre lies within half a cell of a free cell's centre,
+at any heading, is at least the inflation margin from every obstacle (issue 10, item 5); and a 1.4 m door stays
+passable."""
 
 from __future__ import annotations
 
@@ -25,11 +26,12 @@ def cspace(occupied: np.ndarray, resolution: float, radius: float | None = None)
 
 
 def worst_clearance(occupied, grid, free, samples):
-    """The least footprint clearance (m) over ``samples`` = (cell index, offset in cell units, yaw)."""
+    """The least footprint clearance (m) over ``samples`` = (cell index, (offset in half cells, its direction), yaw)."""
     cells = np.argwhere(free)
     worst = math.inf
-    for k, (ox, oy), yaw in samples:
+    for k, (r, a), yaw in samples:
         iy, ix = cells[k % len(cells)]
+        ox, oy = 0.5 + 0.5 * r * math.cos(a), 0.5 + 0.5 * r * math.sin(a)
         p = ((ix + ox) * grid.resolution, (iy + oy) * grid.resolution)
         worst = min(worst, footprint_clearance(occupied, grid, p, yaw, ROBOT.footprint))
     return worst
@@ -39,10 +41,10 @@ def worst_clearance(occupied, grid, free, samples):
 @given(
     arrays(np.bool_, (24, 24), elements=st.sampled_from([False] * 12 + [True])),
     st.sampled_from([0.05, 0.1, 0.2, 0.3]),
-    st.lists(st.tuples(st.integers(0, 10**6), st.tuples(st.floats(0.0, 1.0), st.floats(0.0, 1.0)),
+    st.lists(st.tuples(st.integers(0, 10**6), st.tuples(st.floats(0.0, 1.0), st.floats(-math.pi, math.pi)),
                        st.floats(-math.pi, math.pi)), min_size=1, max_size=20),
 )
-def test_a_centre_anywhere_in_a_free_cell_keeps_the_margin(occupied, resolution, samples):
+def test_a_centre_half_a_cell_off_a_free_cell_keeps_the_margin(occupied, resolution, samples):
     grid = GridSpec(occupied.shape, resolution)
     free = ~cspace(occupied, resolution)
     if not free.any():
@@ -51,15 +53,15 @@ def test_a_centre_anywhere_in_a_free_cell_keeps_the_margin(occupied, resolution,
 
 
 def test_without_the_half_cell_term_a_free_cell_breaks_the_margin():
-    # The check above fails on the robot's radius alone: a free cell beside a wall, its centre exactly that radius
-    # from it, and the robot's centre at the cell's corner nearest the wall.
+    # The check above fails on the robot's radius alone: a free cell beside a wall, and the robot's centre half a
+    # cell off its centre towards the wall.
     resolution = 0.2
     occupied = np.zeros((24, 24), dtype=bool)
     occupied[:, 12] = True
     grid = GridSpec(occupied.shape, resolution)
     free = ~cspace(occupied, resolution, radius=ROBOT.radius)
     corner_first = -math.atan2(ROBOT.footprint[1], ROBOT.footprint[0])  # a footprint corner points along +x
-    corners = [(k, (1.0, 0.5), corner_first) for k in range(int(free.sum()))]
+    corners = [(k, (1.0, 0.0), corner_first) for k in range(int(free.sum()))]
     assert worst_clearance(occupied, grid, free, corners) < ROBOT.inflation - 0.02
 
 

@@ -170,3 +170,21 @@ def test_lowest_is_the_stable_sorts_first_n(seed, nx, ny, n, distinct):
     cells = np.flatnonzero(eligible)
     expected = cells[np.argsort(values.ravel()[cells], kind="stable")][: max(n, 0)]
     assert sorted(lowest(values, eligible, n)) == sorted(expected)
+
+
+def test_a_robot_deep_inside_configuration_space_gets_a_way_out():
+    # An obstacle put beside the robot (two_rooms_occluder's panel) leaves it three cells deep in configuration
+    # space: freeing its own cell alone left it walled in ("--" for the rest of the run).
+    from core.objectives import component_of, visibility_objective, way_out
+
+    cspace = np.zeros((12, 12), dtype=bool)
+    cspace[3:9, 3:9] = True
+    visible = np.ones((12, 12), dtype=bool)
+    keepout = np.zeros((12, 12), dtype=bool)
+    robot = (5, 5)
+    path, outside = way_out(cspace, robot)
+    assert path[5, 5] and not cspace[outside[1], outside[0]] and int(path.sum()) == 3
+    labels = visibility_objective(cspace, visible, keepout, 0.0, 1.0, robot_cell=robot).labels
+    free = labels != 1
+    assert (component_of(free, robot) & (labels == 2)).any()
+    assert labels[3:9, 3:9][~path[3:9, 3:9]].min() == 1  # the rest of the region stays blocked
