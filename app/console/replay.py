@@ -18,7 +18,7 @@ import functools
 import logging
 import math
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -29,8 +29,10 @@ import viser
 
 from app.console.app import Console, serve_until_interrupted
 from app.console.gate import Role
+from app.console.layers import draw_camera_view
 from app.events import RECENT
 from app.pipeline import Snapshot
+from app.recording.messages import CameraOverlay, heat_levels
 from app.runtime import LoopStats
 from core.errors import ViewpointError
 from core.limits import REPLAY_LIMITS, as_float, shown
@@ -156,23 +158,27 @@ def _stamp(snapshot: Snapshot) -> float:
 
 
 class CameraTrack:
-    """One camera's recorded views by time, kept ``width`` px wide in RGB (a recording's frames downscaled once, so
-    memory stays bounded by the view's size rather than the cameras')."""
+    """One camera's recorded views by time, composed once ``width`` px wide in RGB with the overlays recorded beside
+    them (``app.console.layers.draw_camera_view``, as the live console drew them), so memory stays bounded by the
+    view's size rather than the cameras'."""
 
     def __init__(self, width: int):
         self.width = width
         self.stamps: list[float] = []
         self.images: list[np.ndarray] = []
 
-    def add(self, t: float, bgr: np.ndarray) -> None:
+    def add(self, t: float, bgr: np.ndarray, overlay: CameraOverlay | None = None) -> None:
         if bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8 or not bgr.size:
             raise ViewpointError(f"replay: camera frame at {t:.3f} s is not a BGR uint8 image (shape {bgr.shape})")
-        h, w = bgr.shape[:2]
-        height = max(1, int(round(h * self.width / w)))
-        small = cv2.resize(bgr, (self.width, height), interpolation=cv2.INTER_AREA)
+        marks: dict[str, Any] = {}
+        if overlay is not None:
+            scores = None if overlay.score_map is None else heat_levels(overlay.score_map)
+            marks = {"detection": overlay.detection, "search": overlay.search, "best": overlay.best,
+                     "score_map": scores}
+        view = draw_camera_view(np.ascontiguousarray(bgr[..., ::-1]), width=self.width, **marks)
         i = bisect.bisect_right(self.stamps, t)
         self.stamps.insert(i, float(t))
-        self.images.insert(i, np.ascontiguousarray(small[..., ::-1]))
+        self.images.insert(i, view)
 
     def at(self, t: float) -> np.ndarray | None:
         i = bisect.bisect_right(self.stamps, t) - 1
@@ -203,7 +209,8 @@ class ReplayEvents:
 class ReplaySource:
     """A recording as the console's view reads it (``app.console.source.ViewSource``), at ``clock``'s position.
 
-    ``frames`` are ``(t s, camera name, BGR uint8 image)`` as ``app.recording.reader.camera_frames`` yields them;
+    ``frames`` are ``(t s, camera name, BGR uint8 image)`` as ``app.recording.reader.camera_frames`` yields them,
+    ``overlays`` what was drawn over each, by ``(t, camera name)`` (``app.recording.reader.camera_overlays``);
     ``events`` the event log with times on the recording's clock. ``name`` says what is replayed (the status note).
     """
 
@@ -213,6 +220,7 @@ class ReplaySource:
         snapshots: Iterable[Snapshot],
         frames: Iterable[tuple[float, str, np.ndarray]] = (),
         events: Iterable[RecordedEvent] = (),
+        overlays: Mapping[tuple[float, str], CameraOverlay] | None = None,
         name: str = "a recording",
         now: Callable[[], float] = time.monotonic,
         camera_width: int = 480,
@@ -222,13 +230,12 @@ class ReplaySource:
         self.clock = ReplayClock(self.timeline.start_s, self.timeline.end_s, now)
         self.cameras: dict[str, CameraTrack] = {}
         for t, camera, image in frames:
-            self.cameras.setdefault(camera, CameraTrack(camera_width)).add(t, image)
+            overlay = overlays.get((t, camera)) if overlays else None
+            self.cameras.setdefault(camera, CameraTrack(camera_width)).add(t, image, overlay)
         self.events = ReplayEvents(events, self.clock)
         self.name = name
         self.simulated = any(s.truth_subject is not None for s in self.timeline.snapshots)
-        self.notes: tuple[str, ...] = (f"Replay of {name}: read-only, nothing here acts on a robot.",) + (
-            ("Camera views are the recorded panoramas: the live overlays (boxes, heat map) are not recorded.",)
-            if self.cameras else ())
+        self.notes: tuple[str, ...] = (f"Replay of {name}: read-only, nothing here acts on a robot.",)
 
     @property
     def snapshot(self) -> Snapshot | None:
@@ -373,7 +380,7 @@ def recorded_events(entries: Iterable[dict[str, Any]], start_s: float) -> list[R
 def source_from_recording(rec: Recording, now: Callable[[], float] = time.monotonic) -> ReplaySource:
     """A ``ReplaySource`` on an opened ``app.recording.reader.Recording`` (one-line ViewpointErrors: a format older
     than ``OLDEST_REPLAYABLE``, a scene that does not load, no control cycle)."""
-    from app.recording.reader import camera_frames, snapshots
+    from app.recording.reader import camera_frames, camera_overlays, snapshots
 
     if rec.format_version < OLDEST_REPLAYABLE:
         raise ViewpointError(f"{rec.path}: recorded in format {rec.format_version}, older than the oldest this "
@@ -382,8 +389,9 @@ def source_from_recording(rec: Recording, now: Callable[[], float] = time.monoto
         raise ViewpointError(f"{rec.path}: the recording holds no scene")
     scene = parse_scene(rec.scene_text, source=rec.path)
     frames = ((t, CAMERA_LABELS.get(name, name), image) for t, name, image in camera_frames(rec))
+    overlays = {(t, CAMERA_LABELS.get(name, name)): o for t, name, o in camera_overlays(rec)}
     events = recorded_events(rec.events, rec.start_s)
-    return ReplaySource(scene, snapshots(rec), frames, events, name=str(rec.path.parent), now=now)
+    return ReplaySource(scene, snapshots(rec), frames, events, overlays, name=str(rec.path.parent), now=now)
 
 
 def serve_replay(args: Any) -> int:

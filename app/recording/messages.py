@@ -12,16 +12,22 @@ docs/architecture.md, "Recordings"):
 * ``/plan`` (``viewpoint.Plan``) and ``/plan/fields`` (``foxglove.Grid``, the same sequence number), a new plan at
   most ``grid_hz``;
 * ``/map`` (``foxglove.Grid``, sequence = map version), at the start and after every edit;
-* ``/camera/stationary``, ``/camera/mobile`` (``foxglove.CompressedImage``, JPEG), at most ``camera_hz``;
+* ``/camera/stationary``, ``/camera/mobile`` (``foxglove.CompressedImage``, JPEG), at most ``camera_hz``, each
+  with ``/camera/<name>/overlay`` (``viewpoint.CameraOverlay``) at the same log time and sequence: the boxes and
+  score map the live console draws over that view (a recording without them replays without overlays);
 * ``/events`` (``foxglove.Log``), every event-log entry and the recorder's own stop.
 """
 
 from __future__ import annotations
 
+import base64
 import functools
 import json
 from dataclasses import dataclass
 from typing import Any
+
+import cv2
+import numpy as np
 
 from app.pipeline import Snapshot
 from app.recording import codec, foxglove
@@ -82,6 +88,23 @@ class PlanRecord:
 
 ROLES = ("dominant", "subordinate", "subordinate_within")
 
+#: A box in a panorama's pixels: (x, y, w, h); it may run past the right edge (the 360° seam).
+PixelBox = tuple[int, int, int, int]
+
+
+@dataclass(frozen=True, slots=True)
+class CameraOverlay:
+    """What the live console draws over one camera view (``app.console.layers.draw_camera_view``), in the recorded
+    frame's pixels: ``detection`` the stationary motion blob or tracked window, ``search`` the robot camera's search
+    area, ``best`` its best window, ``score_map`` the match score of each window over the search area as a base64
+    PNG of its heat-map levels (the scores scaled from their minimum to their maximum onto 0-255, the 256 levels the
+    heat map has; None without a search): raw float scores made these messages half a recording."""
+
+    detection: PixelBox | None
+    search: PixelBox | None
+    best: PixelBox | None
+    score_map: str | None
+
 
 def cycle_message(snap: Snapshot, extras: CycleExtras) -> dict[str, Any]:
     return {"snapshot": codec.encode(snap, Snapshot, SNAPSHOT_ARRAYS), **codec.encode(extras, CycleExtras)}
@@ -101,7 +124,8 @@ def project_schemas() -> dict[str, dict[str, Any]]:
         "additionalProperties": False,
     }
     plan = codec.schema(PlanRecord, title="viewpoint.Plan") | {"$schema": cycle["$schema"]}
-    return {"viewpoint.Cycle": cycle, "viewpoint.Plan": plan}
+    overlay = codec.schema(CameraOverlay, title="viewpoint.CameraOverlay") | {"$schema": cycle["$schema"]}
+    return {"viewpoint.Cycle": cycle, "viewpoint.Plan": plan, "viewpoint.CameraOverlay": overlay}
 
 
 def all_schemas() -> dict[str, dict[str, Any]]:
@@ -123,6 +147,8 @@ TOPICS: dict[str, str] = {
     "/map": "foxglove.Grid",
     "/camera/stationary": "foxglove.CompressedImage",
     "/camera/mobile": "foxglove.CompressedImage",
+    "/camera/stationary/overlay": "viewpoint.CameraOverlay",
+    "/camera/mobile/overlay": "viewpoint.CameraOverlay",
     "/events": "foxglove.Log",
 }
 
@@ -130,3 +156,23 @@ TOPICS: dict[str, str] = {
 def dumps(message: dict[str, Any]) -> bytes:
     """A message as compact UTF-8 JSON; a non-finite float that reached here is a bug (the builders skip them)."""
     return json.dumps(message, separators=(",", ":"), ensure_ascii=False, allow_nan=False).encode("utf-8")
+
+
+def heat_levels_png(scores: np.ndarray) -> str:
+    """A score map (float (ny, nx)) as the base64 PNG of its heat-map levels (uint8, minimum 0, maximum 255)."""
+    s = np.nan_to_num(np.asarray(scores, dtype=np.float32))
+    lo, hi = float(s.min()), float(s.max())
+    levels = np.zeros(s.shape, np.uint8) if hi <= lo else np.round((s - lo) * (255.0 / (hi - lo))).astype(np.uint8)
+    ok, png = cv2.imencode(".png", levels)
+    if not ok:
+        raise ValueError(f"a score map of shape {s.shape} does not encode as PNG")
+    return base64.b64encode(png.tobytes()).decode("ascii")
+
+
+def heat_levels(data: str) -> np.ndarray:
+    """The heat-map levels (float32 (ny, nx), 0-255) of ``heat_levels_png``'s string; ValueError if it is not one."""
+    png = base64.b64decode(data, validate=True)
+    image = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_UNCHANGED) if png else None
+    if image is None or image.ndim != 2 or image.dtype != np.uint8:
+        raise ValueError("not a PNG of heat-map levels")
+    return image.astype(np.float32)

@@ -30,7 +30,7 @@ from mcap.stream_reader import StreamReader
 from app.pipeline import Snapshot
 from app.recording import codec
 from app.recording import foxglove as fg
-from app.recording.messages import FORMAT_VERSION, ROLES, SNAPSHOT_ARRAYS, PlanRecord
+from app.recording.messages import FORMAT_VERSION, ROLES, SNAPSHOT_ARRAYS, CameraOverlay, PlanRecord, heat_levels
 from app.recording.run import EVENTS_NAME, MCAP_NAME, METRICS_NAME, SCENE_NAME
 from core.compose import SolvedObjective
 from core.errors import ViewpointError
@@ -259,6 +259,20 @@ def camera_frames(rec: Recording) -> Iterator[tuple[float, str, np.ndarray]]:
         image = cv2.imdecode(np.frombuffer(jpeg, dtype=np.uint8), cv2.IMREAD_COLOR)
         if image is not None:
             yield (message.log_time - epoch) / 1e9, topic.removeprefix("/camera/"), image
+
+
+def camera_overlays(rec: Recording) -> Iterator[tuple[float, str, CameraOverlay]]:
+    """(run time s, camera name, overlay) for every recorded view's overlays, at its view's time (a recording
+    written before overlays were recorded has none); one that does not decode is skipped."""
+    epoch = _epoch_ns(rec)
+    for topic, message in _messages(rec, frozenset({"/camera/stationary/overlay", "/camera/mobile/overlay"})):
+        try:
+            overlay = codec.decode(json.loads(message.data), CameraOverlay)
+            if overlay.score_map is not None:
+                heat_levels(overlay.score_map)  # a map that does not decode is skipped here, not in the view
+        except (ValueError, KeyError, TypeError):
+            continue
+        yield (message.log_time - epoch) / 1e9, topic.removeprefix("/camera/").removesuffix("/overlay"), overlay
 
 
 def _epoch_ns(rec: Recording) -> int:

@@ -33,15 +33,17 @@ from app.recording import codec
 from app.recording import foxglove as fg
 from app.recording.messages import (
     ROLES,
+    CameraOverlay,
     CycleExtras,
     ObjectiveRecord,
     PlanRecord,
     VisionSummary,
     cycle_message,
     dumps,
+    heat_levels_png,
 )
 from app.recording.sink import McapSink
-from app.vision import VisionBearings
+from app.vision import VisionBearings, VisionStatus
 from core.messages import Bearing
 from core.planner import Plan
 from core.scene import Scene
@@ -239,6 +241,8 @@ class Recorder:
                                     [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
             if ok:
                 self._write(f"/camera/{name}", ns, fg.compressed_image(ns, f"{name}_camera", jpeg.tobytes()))
+                overlay = codec.encode(_overlay(status, name), CameraOverlay)
+                self._write(f"/camera/{name}/overlay", ns, overlay, frame.seq)
 
     def event(self, entry: dict[str, Any], t: float | None = None) -> None:
         """Record an event-log entry (``app.events`` dict) at run time ``t`` (default: the latest cycle's)."""
@@ -328,3 +332,17 @@ class ThreadedRecorder:
         if self.dropped:
             self.recorder.event({"kind": "fault", "message": f"recorder queue full: {self.dropped} items dropped"})
         self.recorder.close(reason)
+
+
+def _box(box: tuple[int, int, int, int] | None) -> tuple[int, int, int, int] | None:
+    return None if box is None else (int(box[0]), int(box[1]), int(box[2]), int(box[3]))
+
+
+def _overlay(status: VisionStatus, camera: str) -> CameraOverlay:
+    """The overlays the live console draws on ``camera``'s view (``app.console.layers.camera_views``): the detection
+    on the stationary one; the search area, best window and score map on the robot's."""
+    if camera == "stationary":
+        return CameraOverlay(_box(status.detection), None, None, None)
+    scores = status.score_map
+    levels = None if scores is None or not np.size(scores) else heat_levels_png(scores)
+    return CameraOverlay(None, _box(status.search_area), _box(status.best_window), levels)

@@ -4,6 +4,7 @@ size cap stopping with a message, and hostile inputs (unwritable places, NaN, hu
 
 from __future__ import annotations
 
+import base64
 import dataclasses
 import io
 import json
@@ -25,8 +26,8 @@ from mcap.stream_reader import StreamReader
 
 from app.headless import run_headless
 from app.pipeline import Snapshot
-from app.recording.messages import FORMAT_VERSION, all_schemas
-from app.recording.reader import camera_frames, open_recording, snapshots
+from app.recording.messages import FORMAT_VERSION, all_schemas, heat_levels, heat_levels_png
+from app.recording.reader import camera_frames, camera_overlays, open_recording, snapshots
 from app.recording.run import NO_RECORD, RecordSpec, start_recorder
 from app.setup import build_setup
 from core.errors import ViewpointError
@@ -99,6 +100,24 @@ def test_camera_views_come_back_as_bgr_images_at_the_rate_asked(recorded) -> Non
     t, _, image = frames[0]
     assert t == 0.0 and image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3
     assert [t for t, _, _ in frames] == sorted(t for t, _, _ in frames)
+
+
+def test_each_camera_view_is_recorded_with_the_overlays_the_live_console_drew(recorded) -> None:
+    directory, _, _ = recorded
+    rec = open_recording(directory)
+    views = {(t, name) for t, name, _ in camera_frames(rec)}
+    overlays = {(t, name): o for t, name, o in camera_overlays(rec)}
+    assert set(overlays) == views  # one overlay beside every view, at its time
+    mobile = [o for (_, name), o in overlays.items() if name == "mobile"]
+    stationary = [o for (_, name), o in overlays.items() if name == "stationary"]
+    assert all(o.search is None and o.best is None and o.score_map is None for o in stationary)
+    assert any(o.detection is not None for o in stationary)  # the person walks: the motion blob is found
+    searched = [o for o in mobile if o.search is not None]
+    assert searched and all(o.detection is None for o in mobile)
+    for o in searched:
+        assert o.best is not None and o.score_map is not None
+        levels = heat_levels(o.score_map)  # the heat map's 256 levels, from the lowest score to the highest
+        assert levels.ndim == 2 and levels.size > 1 and levels.min() == 0.0 and levels.max() in (0.0, 255.0)
 
 
 def test_every_message_validates_against_its_schema_and_images_and_poses_are_foxglove_well_known(recorded) -> None:
@@ -377,3 +396,13 @@ def test_event_log_entries_carry_the_run_time_they_were_recorded_at(tmp_path) ->
     copy = open_recording(directory).events
     assert [(e["kind"], e["run_s"]) for e in copy][:2] == [("session", 0.0), ("mode", 2.0)]
     assert copy[-1]["message"] == "recording ends: run ended"
+
+
+def test_heat_levels_keep_the_heat_maps_256_levels_and_refuse_what_is_not_one() -> None:
+    scores = np.array([[0.2, 0.4], [0.6, np.nan]], np.float32)  # NaN is drawn as 0, as the live view does
+    levels = heat_levels(heat_levels_png(scores))
+    assert levels.tolist() == [[85.0, 170.0], [255.0, 0.0]]
+    assert heat_levels(heat_levels_png(np.full((3, 4), 0.7))).tolist() == [[0.0] * 4] * 3  # flat: all lowest
+    for junk in ("", "not base64!", base64.b64encode(b"\x89PNG garbage").decode()):
+        with pytest.raises(ValueError):
+            heat_levels(junk)

@@ -21,6 +21,7 @@ from support import wait_for
 from app.benchmarks.console import WireClient
 from app.clock import ManualClock
 from app.console import Console
+from app.console.layers import draw_camera_view
 from app.console.replay import (
     CAMERA_LABELS,
     SPEEDS,
@@ -35,7 +36,8 @@ from app.console.replay import (
     speed_label,
 )
 from app.headless import run_headless
-from app.recording.reader import open_recording
+from app.recording.messages import heat_levels
+from app.recording.reader import camera_frames, camera_overlays, open_recording
 from app.recording.run import RecordSpec
 from core.errors import ViewpointError
 from core.scene import load_scene
@@ -117,6 +119,25 @@ def test_a_recorded_run_replays_with_the_live_runs_poses_exactly(recorded):
     assert set(source.cameras) == {CAMERA_LABELS["stationary"], CAMERA_LABELS["mobile"]}
     images = source.camera_images(480)
     assert images is not None and all(im.shape[1] == 480 and im.dtype == np.uint8 for im in images.values())
+
+
+def test_replayed_camera_views_carry_the_recorded_overlays(recorded):
+    directory, _ = recorded
+    rec = open_recording(directory)
+    source = source_from_recording(rec, now=ManualClock())
+    overlays = {(t, name): o for t, name, o in camera_overlays(rec)}
+    searched = [(t, bgr) for t, name, bgr in camera_frames(rec)
+                if name == "mobile" and overlays[(t, name)].search is not None]
+    assert searched, "the robot camera searched at least once in the recorded run"
+    t, bgr = searched[-1]
+    o = overlays[(t, "mobile")]
+    rgb = np.ascontiguousarray(bgr[..., ::-1])
+    want = draw_camera_view(rgb, search=o.search, best=o.best, score_map=heat_levels(o.score_map),
+                            width=480)
+    source.clock.seek(t)
+    got = source.camera_images(480)[CAMERA_LABELS["mobile"]]
+    assert np.array_equal(got, want)  # as the live console drew it: boxes and heat map
+    assert not np.array_equal(got, draw_camera_view(rgb, width=480))  # and not the bare panorama
 
 
 def test_a_recording_older_than_replay_reads_is_refused_in_one_line(recorded):
