@@ -87,8 +87,10 @@ def timeline_plot(series: RunSeries, scene: Scene, path: Path) -> Path:
         k_ax.set_yscale("log")
     k_ax.set_ylabel("κ (m²/rad²)")
     k_ax.set_title(f"{scene.name}: conditioning, potential, speed and target state")
-    v_ax.plot(t, series.lyapunov, "-", color="#1f77b4", lw=1.2, label="V = φ of the running controller")
-    v_ax.set_ylabel("V (1)")
+    # In the final kappa descent (leaf 1κ, core.compose) V is kappa itself, so it jumps up to the kappa scale there.
+    v_ax.plot(t, series.lyapunov, "-", color="#1f77b4", lw=1.2,
+              label="V: φ of the running controller\n(κ in the final κ descent, 1κ)")
+    v_ax.set_ylabel("V")
     s_ax.plot(t, series.speed, "-", color=ROBOT, lw=1.4,
               label="base (true)" if series.has_truth else "base (commanded, no ground truth)")
     s_ax.plot(t, series.command, "--", color="#555555", lw=0.9, label="command |v|")
