@@ -11,6 +11,10 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
+
+from core.grid import GridSpec
+
 #: Debian's Chromium, driven by Playwright in the browser tests, and the flags it needs in a container without a GPU
 #: (viser_notes.md: software WebGL through SwiftShader). Screenshots go to ``test-output/``.
 CHROMIUM = "/usr/bin/chromium"
@@ -65,3 +69,14 @@ def signatures_beyond_warmup(warmup: str, workload: str) -> tuple[int, dict[str,
     assert out.returncode == 0, out.stderr[-2000:]
     result = json.loads(out.stdout.splitlines()[-1])
     return int(result["warm"]), dict(result["new"])
+
+
+def grazes_a_corner(g: GridSpec, a: np.ndarray, b: np.ndarray, tol: float = 1e-3) -> bool:
+    """Whether the segment a -> b (world m) passes within ``tol`` grid units of a cell corner (exact distance to every
+    corner; sampling the segment missed a pass at 3e-4 cells, seed 4314)."""
+    ua, ub = g.to_grid_units(a), g.to_grid_units(b)
+    corners = np.stack(np.meshgrid(np.arange(g.nx + 1), np.arange(g.ny + 1)), axis=-1).reshape(-1, 2).astype(float)
+    d = ub - ua
+    t = np.clip(((corners - ua) @ d) / float(d @ d), 0.0, 1.0)
+    nearest = ua + t[:, None] * d
+    return bool((np.abs(nearest - corners).max(axis=1) < tol).any())

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from support import grazes_a_corner
 
 from core.grid import GridSpec
 from core.scene import load_scene
@@ -40,17 +41,6 @@ def sampled_clear(occupied, g, a, b, n=4000) -> bool:
     interior = np.minimum(frac.min(axis=1), 1 - frac.max(axis=1)) >= 1e-6
     cells = np.floor(u[interior]).astype(int)
     return not occupied[cells[:, 1], cells[:, 0]].any()
-
-
-def grazes_a_corner(g: GridSpec, a: np.ndarray, b: np.ndarray, tol: float = 1e-3) -> bool:
-    """Whether the segment a -> b (world m) passes within ``tol`` grid units of a cell corner (exact distance to every
-    corner; sampling the segment missed a pass at 3e-4 cells, seed 4314)."""
-    ua, ub = g.to_grid_units(a), g.to_grid_units(b)
-    corners = np.stack(np.meshgrid(np.arange(g.nx + 1), np.arange(g.ny + 1)), axis=-1).reshape(-1, 2).astype(float)
-    d = ub - ua
-    t = np.clip(((corners - ua) @ d) / float(d @ d), 0.0, 1.0)
-    nearest = ua + t[:, None] * d
-    return bool((np.abs(nearest - corners).max(axis=1) < tol).any())
 
 
 @given(st.integers(0, 10_000))
