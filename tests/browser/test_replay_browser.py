@@ -12,7 +12,6 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
 
@@ -21,9 +20,11 @@ _base = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(_base)  # skips this module too when Playwright or Chromium is missing
 
 from app.console import Console  # noqa: E402 (after the base module's skips)
+from app.console.layers import draw_camera_view  # noqa: E402
 from app.console.replay import ReplayControls, source_from_recording  # noqa: E402
 from app.headless import run_headless  # noqa: E402
-from app.recording.reader import camera_frames, open_recording  # noqa: E402
+from app.recording.messages import heat_levels  # noqa: E402
+from app.recording.reader import camera_frames, camera_overlays, open_recording  # noqa: E402
 from app.recording.run import RecordSpec  # noqa: E402
 from core.scene import load_scene  # noqa: E402
 
@@ -95,11 +96,15 @@ def test_replay_plays_seeks_and_pauses_without_any_robot_control(browser, record
     # Both recorded camera views are on the page, as the frames of that time.
     for name in ("stationary camera", "robot camera"):
         sync_api.expect(page.get_by_text(name, exact=True)).to_be_visible()
-    # What the page is sent is the robot camera's last frame recorded by then, read here straight from the file.
-    recorded = [(t, image) for t, name, image in camera_frames(open_recording(recording)) if name == "mobile"]
-    _, frame = max(((t, image) for t, image in recorded if t <= target), key=lambda item: item[0])
-    expected = cv2.resize(frame, (480, round(frame.shape[0] * 480 / frame.shape[1])), interpolation=cv2.INTER_AREA)
-    assert wait_for(lambda: np.array_equal(console.camera_images["robot camera"].image, expected[..., ::-1]), 10.0)
+    # What the page is sent is the robot camera's last frame recorded by then, read here straight from the file, with
+    # the overlays recorded beside it drawn as the live console drew them.
+    rec = open_recording(recording)
+    recorded = [(t, image) for t, name, image in camera_frames(rec) if name == "mobile"]
+    t_frame, frame = max(((t, image) for t, image in recorded if t <= target), key=lambda item: item[0])
+    o = {t: o for t, name, o in camera_overlays(rec) if name == "mobile"}[t_frame]
+    expected = draw_camera_view(np.ascontiguousarray(frame[..., ::-1]), search=o.search, best=o.best,
+                                score_map=None if o.score_map is None else heat_levels(o.score_map), width=480)
+    assert wait_for(lambda: np.array_equal(console.camera_images["robot camera"].image, expected), 10.0)
     page.wait_for_timeout(1500)  # let the software renderer draw the ground and trails before the screenshot
     page.screenshot(path=str(tmp_path / "replay_seek.png"))
     page.mouse.move(1400, 700)  # over the control panel, which scrolls on its own
