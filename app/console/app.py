@@ -261,18 +261,18 @@ class Console:
             self.history = History(("kappa", "V", "speed", "cmd", "error", "control", "sense", "plan", "physics"))
             blank = (np.zeros(1), np.zeros(1))
 
-            def plot(title: str, labels: tuple[tuple[str, str], ...], log: bool = False) -> Any:
+            def plot(title: str, labels: tuple[tuple[str, str], ...]) -> Any:
                 series = (uplot.Series(label="t (s)"),) + tuple(
                     uplot.Series(label=label, stroke=colour, width=2) for label, colour in labels
                 )
                 scales = {"x": uplot.Scale(time=False, auto=True)}
-                if log:
-                    scales["y"] = uplot.Scale(distr=3, log=10)
                 return gui.add_uplot(blank + (np.zeros(1),) * (len(labels) - 1), series, title=title, scales=scales,
                                      aspect=3.2)
 
             self.plots = {
-                "kappa": plot("κ conditioning (m²/rad²)", (("κ", "#d62728"),), log=True),
+                # log10 on a linear axis: viser 1.1.1's uPlot log axis (distr 3) drew nothing, in the live console
+                # and in replay alike (seen in Chromium screenshots).
+                "kappa": plot("log₁₀ κ, conditioning (κ in m²/rad²)", (("log₁₀ κ", "#d62728"),)),
                 "V": plot("V = φ of the running controller", (("V", "#1f77b4"),)),
                 "speed": plot("speed (m/s)", (("base", "#f58214"), ("command", "#7f7f7f"))),
                 "error": plot("triangulation error (m, simulation)", (("error", "#9467bd"),)),
@@ -653,7 +653,7 @@ class Console:
             err = math.dist(est.position, snap.truth_subject)
         self.history.add(
             snap.stamp,
-            kappa=est.kappa if est is not None and est.ok else None,
+            kappa=_log10(est.kappa) if est is not None and est.ok else None,
             V=snap.decision.lyapunov if snap.decision is not None else None,
             speed=snap.true_speed if snap.true_speed is not None else abs(snap.command.v),
             cmd=abs(snap.command.v),
@@ -736,6 +736,11 @@ class Console:
                 handle.image = img
         if self.camera_note.content:
             self.camera_note.content = ""
+
+
+def _log10(value: float | None) -> float | None:
+    """log10 of a positive value, None for anything else (no fix, NaN, 0)."""
+    return math.log10(value) if value is not None and value > 0 and math.isfinite(value) else None
 
 
 def serve(args: Any) -> int:

@@ -392,19 +392,18 @@ class Trail:
 
 
 class History:
-    """Bounded telemetry series sharing one time axis, for uPlot.
+    """Bounded telemetry series sharing one time axis, for uPlot (which wants finite numbers of one length).
 
-    uPlot wants finite numbers, so a missing value repeats the series' last one. Before a series' first value there
-    is nothing to repeat: ``data`` starts each plot at the first sample where all its series have had a value (a
-    padded 0 would be drawn as a value, and on a log axis, κ's, it blanks the whole plot until it scrolls out).
+    A missing value repeats the series' last one. Before a series' first value there is nothing to repeat: it is
+    padded with 0 and, once the first value comes, back-filled with it (a padded 0 is drawn as a value, and on a log
+    axis, κ's, it blanked the whole plot until it scrolled out of the window).
     """
 
     def __init__(self, names: tuple[str, ...], maxlen: int = 300):
         self.names = names
         self.t: deque[float] = deque(maxlen=maxlen)
         self.series: dict[str, deque[float]] = {n: deque(maxlen=maxlen) for n in names}
-        self._added = 0  # samples added since the last clear
-        self._first: dict[str, int | None] = dict.fromkeys(names)  # sample number of each series' first value
+        self._seen: set[str] = set()  # the series that have had a value since the last clear
 
     def add(self, t: float, **values: float | None) -> None:
         self.t.append(float(t))
@@ -413,30 +412,20 @@ class History:
             col = self.series[name]
             if v is None or not math.isfinite(v):
                 v = col[-1] if col else 0.0
-            elif self._first[name] is None:
-                self._first[name] = self._added
+            elif name not in self._seen:
+                self._seen.add(name)
+                for i in range(len(col)):
+                    col[i] = float(v)
             col.append(float(v))
-        self._added += 1
 
     def data(self, *names: str) -> tuple[np.ndarray, ...]:
-        """The time axis and ``names``' series, from the first sample where each of them has had a value (all empty
-        while one has none)."""
-        oldest = self._added - len(self.t)  # sample number of the window's first sample
-        start = 0
-        for name in names:
-            first = self._first[name]
-            start = len(self.t) if first is None else max(start, first - oldest)
-            if first is None:
-                break
-        return (np.asarray(self.t, np.float64)[start:],) + tuple(
-            np.asarray(self.series[n], np.float64)[start:] for n in names)
+        return (np.asarray(self.t, np.float64),) + tuple(np.asarray(self.series[n], np.float64) for n in names)
 
     def clear(self) -> None:
         self.t.clear()
         for col in self.series.values():
             col.clear()
-        self._added = 0
-        self._first = dict.fromkeys(self.names)
+        self._seen.clear()
 
 
 Box = tuple[int, int, int, int]

@@ -382,21 +382,19 @@ def test_trail_and_history_are_bounded():
         h.add(k, a=math.nan if k % 2 else float(k))
     t, a = h.data("a")
     assert len(t) == 5 and np.isfinite(a).all()
-    # Before a series' first value nothing is drawn (a padded 0 would blank a log axis); from it on, gaps repeat it.
+    # Before a series' first value it is padded, then back-filled with that value (a padded 0 blanks a log axis).
     k = History(("kappa", "speed"), maxlen=6)
     for i in range(3):
         k.add(i, kappa=None, speed=0.5)
-    assert [len(a) for a in k.data("kappa")] == [0, 0] and len(k.data("speed")[0]) == 3
     k.add(3, kappa=4.0, speed=0.5)
     k.add(4, kappa=math.nan, speed=0.5)
-    assert [a.tolist() for a in k.data("kappa")] == [[3.0, 4.0], [4.0, 4.0]]
-    assert len(k.data("kappa", "speed")[0]) == 2
-    for i in range(5, 12):  # the first value scrolls out of the window: the whole window is drawn
-        k.add(i, kappa=5.0, speed=0.5)
-    assert k.data("kappa")[0].tolist() == [6.0, 7.0, 8.0, 9.0, 10.0, 11.0]
+    k.add(5, kappa=6.0, speed=0.5)
+    t, kappa, speed = k.data("kappa", "speed")
+    assert kappa.tolist() == [4.0, 4.0, 4.0, 4.0, 4.0, 6.0] and len(t) == len(speed) == 6
     k.clear()
     k.add(0, kappa=None, speed=None)
-    assert len(k.data("kappa")[0]) == 0
+    k.add(1, kappa=2.0, speed=None)
+    assert k.data("kappa")[1].tolist() == [2.0, 2.0] and k.data("speed")[1].tolist() == [0.0, 0.0]
 
 
 def test_status_shows_leaf_ordering_target_and_link(console):
