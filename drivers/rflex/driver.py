@@ -275,11 +275,14 @@ class RflexRobot:
                 delay = self._next_write_at - self._clock()
                 if delay > 0:
                     time.sleep(delay)
+                if frame == _STATUS_REQUEST:
+                    # Stamped before the write: the base may answer, and the reader take the reply, before write()
+                    # returns; a reply taken before its request's stamp timed the previous request (~1 s, RED) and
+                    # left this one waiting a whole poll period.
+                    self._status_written(self._clock())
                 port.write(frame)
                 written = self._clock()
                 self._next_write_at = written + len(frame) * _BYTE_S + 0.001
-                if frame == _STATUS_REQUEST:
-                    self._status_written(written)
         except (serial.SerialException, OSError) as exc:
             with self._lock:
                 self._write_error = f"write failed: {exc}"
