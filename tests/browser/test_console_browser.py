@@ -33,7 +33,8 @@ ARGS = [
     "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
     "--disable-component-update", "--disable-sync", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
 ]
-SINGLE_LEAVES = {Leaf.CONVERGED, Leaf.RUNNING, Leaf.DOMINANT_SADDLE, Leaf.BLOCKED, Leaf.NO_TARGET, Leaf.HOLD}
+SINGLE_LEAVES = {Leaf.CONVERGED, Leaf.KAPPA_DESCENT, Leaf.RUNNING, Leaf.DOMINANT_SADDLE, Leaf.BLOCKED, Leaf.NO_TARGET,
+                 Leaf.HOLD}  # 1κ: the final kappa descent follows a single objective too
 
 
 
