@@ -176,3 +176,41 @@ def test_implausible_battery_readings_are_refused_whole_and_the_last_good_one_ke
     line.send(SystemStatus(2210, False).encode(6))
     assert wait_for(lambda: robot.status().battery_v == pytest.approx(23.3))
     assert robot.status().brake_on is False and robot.stats().battery_rejected == 3
+
+
+def test_a_status_reply_taken_before_write_returns_times_its_own_request(monkeypatch: pytest.MonkeyPatch,
+                                                                          line: Line) -> None:
+    """The base may answer, and the reader take the reply, before the driver's ``write()`` has returned.
+
+    The port below replays that race every time: its ``write`` of a status request answers at once and returns
+    only after the reader has had 50 ms to take the reply. A request stamped after its write would then keep the
+    reply's round trip for the previous request and stay "unanswered" until the next poll, so the link's round
+    trip would read at least the time since (RED after a second) while the base answers in microseconds.
+    """
+    import serial
+
+    import drivers.rflex.driver as driver_module
+
+    requests: list[float] = []
+
+    class AnsweringPort(serial.Serial):
+        def write(self, data: bytes) -> int | None:  # type: ignore[override]
+            written = super().write(data)
+            if bytes(data) == driver_module._STATUS_REQUEST:
+                line.send(SystemStatus(2400, False).encode(1))
+                time.sleep(0.05)
+                requests.append(time.monotonic())
+            return written
+
+    monkeypatch.setattr(driver_module.serial, "Serial", AnsweringPort)
+    period_s = 0.5
+    driver = RflexRobot(line.path, link_timeout_s=30.0, sonar_on=False, status_period_s=period_s)
+    try:
+        assert driver.wait_link(2.0)
+        assert wait_for(lambda: len(requests) >= 2, timeout_s=4 * period_s + 2.0)
+        # Most of a poll period after the last request, well before the next one.
+        time.sleep(max(0.0, requests[-1] + 0.7 * period_s - time.monotonic()))
+        latency = driver.status().latency_s
+        assert latency is not None and latency < 0.2, latency
+    finally:
+        driver.close()
