@@ -166,12 +166,15 @@ class CameraTrack:
         self.width = width
         self.stamps: list[float] = []
         self.images: list[np.ndarray] = []
+        self.unfit_overlays = 0  # recorded overlays left out because they do not lie on their view
 
     def add(self, t: float, bgr: np.ndarray, overlay: CameraOverlay | None = None) -> None:
         if bgr.ndim != 3 or bgr.shape[2] != 3 or bgr.dtype != np.uint8 or not bgr.size:
             raise ViewpointError(f"replay: camera frame at {t:.3f} s is not a BGR uint8 image (shape {bgr.shape})")
         marks: dict[str, Any] = {}
-        if overlay is not None:
+        if overlay is not None and not overlay.fits(bgr.shape[1], bgr.shape[0]):
+            self.unfit_overlays += 1
+        elif overlay is not None:
             scores = None if overlay.score_map is None else heat_levels(overlay.score_map)
             marks = {"detection": overlay.detection, "search": overlay.search, "best": overlay.best,
                      "score_map": scores}
@@ -236,6 +239,9 @@ class ReplaySource:
         self.name = name
         self.simulated = any(s.truth_subject is not None for s in self.timeline.snapshots)
         self.notes: tuple[str, ...] = (f"Replay of {name}: read-only, nothing here acts on a robot.",)
+        unfit = sum(track.unfit_overlays for track in self.cameras.values())
+        if unfit:
+            self.notes += (f"{unfit} recorded camera overlays do not lie on their views and are left out.",)
 
     @property
     def snapshot(self) -> Snapshot | None:

@@ -31,6 +31,7 @@ import numpy as np
 
 from app.pipeline import Snapshot
 from app.recording import codec, foxglove
+from app.recording.images import MAX_SIDE_PX, decode_bounded
 from core.messages import Bearing
 from core.scene import Ordering
 
@@ -105,6 +106,14 @@ class CameraOverlay:
     best: PixelBox | None
     score_map: str | None
 
+    def fits(self, width: int, height: int) -> bool:
+        """Whether every box lies on a ``width`` × ``height`` px view (starting on it, no wider or taller than it;
+        it may run past the right edge, the seam). The live console's always do; a crafted file's need not, and a
+        box 10^12 px wide would have the view allocate terabytes."""
+        return all(box is None or (0 <= box[0] < width and 0 <= box[1] < height and 0 <= box[2] <= width
+                                   and 0 <= box[3] <= height - box[1])
+                   for box in (self.detection, self.search, self.best))
+
 
 def cycle_message(snap: Snapshot, extras: CycleExtras) -> dict[str, Any]:
     return {"snapshot": codec.encode(snap, Snapshot, SNAPSHOT_ARRAYS), **codec.encode(extras, CycleExtras)}
@@ -171,8 +180,7 @@ def heat_levels_png(scores: np.ndarray) -> str:
 
 def heat_levels(data: str) -> np.ndarray:
     """The heat-map levels (float32 (ny, nx), 0-255) of ``heat_levels_png``'s string; ValueError if it is not one."""
-    png = base64.b64decode(data, validate=True)
-    image = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_UNCHANGED) if png else None
+    image = decode_bounded(base64.b64decode(data, validate=True), cv2.IMREAD_UNCHANGED)
     if image is None or image.ndim != 2 or image.dtype != np.uint8:
-        raise ValueError("not a PNG of heat-map levels")
+        raise ValueError(f"not a PNG of heat-map levels (at most {MAX_SIDE_PX} px a side)")
     return image.astype(np.float32)

@@ -30,6 +30,7 @@ from mcap.stream_reader import StreamReader
 from app.pipeline import Snapshot
 from app.recording import codec
 from app.recording import foxglove as fg
+from app.recording.images import decode_bounded
 from app.recording.messages import FORMAT_VERSION, ROLES, SNAPSHOT_ARRAYS, CameraOverlay, PlanRecord, heat_levels
 from app.recording.run import EVENTS_NAME, MCAP_NAME, METRICS_NAME, SCENE_NAME
 from core.compose import SolvedObjective
@@ -249,14 +250,14 @@ def _plan(record: PlanRecord, cells: np.ndarray) -> Plan:
 
 def camera_frames(rec: Recording) -> Iterator[tuple[float, str, np.ndarray]]:
     """(run time s, camera name, BGR uint8 (H, W, 3)) for every recorded camera view, in time order; a view whose
-    JPEG does not decode is skipped."""
+    JPEG does not decode, or states more than ``app.recording.images.MAX_SIDE_PX`` a side, is skipped."""
     epoch = _epoch_ns(rec)
     for topic, message in _messages(rec, frozenset({"/camera/stationary", "/camera/mobile"})):
         try:
             jpeg = base64.b64decode(json.loads(message.data)["data"], validate=True)
         except (ValueError, KeyError, TypeError):
             continue
-        image = cv2.imdecode(np.frombuffer(jpeg, dtype=np.uint8), cv2.IMREAD_COLOR)
+        image = decode_bounded(jpeg, cv2.IMREAD_COLOR)
         if image is not None:
             yield (message.log_time - epoch) / 1e9, topic.removeprefix("/camera/"), image
 

@@ -36,7 +36,7 @@ from app.console.replay import (
     speed_label,
 )
 from app.headless import run_headless
-from app.recording.messages import heat_levels
+from app.recording.messages import CameraOverlay, heat_levels
 from app.recording.reader import camera_frames, camera_overlays, open_recording
 from app.recording.run import RecordSpec
 from core.errors import ViewpointError
@@ -87,6 +87,19 @@ def test_seeking_to_every_recorded_stamp_gives_that_cycles_pose(live):
         got = source.snapshot
         assert got is snap
         assert (got.pose.x, got.pose.y, got.pose.yaw) == pose  # the world's pose in that cycle, exactly
+
+
+def test_recorded_overlays_off_their_views_are_left_out_and_the_notes_say_so(live):
+    scene, snaps, _ = live
+    view = np.zeros((360, 1440, 3), np.uint8)
+    frames = [(0.0, "cam", view), (1.0, "cam", view), (1.0, "other", view)]
+    off = CameraOverlay((-5, -5, 10, 10), (0, 0, 10**6, 10**5), None, None)
+    source = ReplaySource(scene, snaps, frames=frames, now=ManualClock(),
+                          overlays={(0.0, "cam"): off, (1.0, "cam"): CameraOverlay(None, None, (10, 10, 5, 5), None),
+                                    (1.0, "other"): off})
+    assert source.cameras["cam"].unfit_overlays == 1 and source.cameras["other"].unfit_overlays == 1
+    assert any(note.startswith("2 recorded camera overlays") for note in source.notes)
+    assert not any("overlays" in note for note in ReplaySource(scene, snaps, frames=frames[:1]).notes)
 
 
 @pytest.fixture(scope="module")
