@@ -181,11 +181,15 @@ def hidden_ray_target(
     return None
 
 
-def _distance_to_ray(xy: tuple[float, float], ray: Bearing) -> float:
-    """The distance (m) from ``xy`` (world m) to the half-line of ``ray``; inf behind its origin."""
+def _on_ray(xy: tuple[float, float], ray: Bearing) -> tuple[float, tuple[float, float]]:
+    """The distance (m) from ``xy`` (world m) to the half-line of ``ray`` (inf behind its origin), and the point of
+    the ray nearest it (world m): the point of the ray at ``xy``'s range along it."""
+    c, s = math.cos(ray.bearing), math.sin(ray.bearing)
     dx, dy = xy[0] - ray.origin[0], xy[1] - ray.origin[1]
-    along = dx * math.cos(ray.bearing) + dy * math.sin(ray.bearing)
-    return abs(dy * math.cos(ray.bearing) - dx * math.sin(ray.bearing)) if along > 0.0 else math.inf
+    along = dx * c + dy * s
+    if along <= 0.0:
+        return math.inf, ray.origin
+    return abs(dy * c - dx * s), (ray.origin[0] + along * c, ray.origin[1] + along * s)
 
 
 def plan_target(
@@ -206,8 +210,9 @@ def plan_target(
     filter's last fix may be for its estimate to be planned for, ``previous`` the last cycle's choice. A LOST
     estimate says nothing about where on the ray the person is: the middle of the hidden part is looked at then.
     ``seeks_sight`` is False for an ordering without the visibility objective: planning for another point would not
-    bring the person into sight, so such a plan stays with the estimate while the stationary ray passes through it
-    (within a cell), and until the horizon otherwise. The region to see (``PlanTarget.region``) is the person's
+    bring the person into sight, so while the mobile camera does not see them such a plan is for the point of the
+    stationary ray at the range of the last target (or of the estimate), while the ray passes within a cell of it,
+    and for the estimate until the horizon otherwise. The region to see (``PlanTarget.region``) is the person's
     outline of ``person_radius`` (m) around an estimate, and the hidden stretch of the ray around a ray target.
     """
     if stationary is None and mobile is None:
@@ -222,11 +227,19 @@ def plan_target(
             return PlanTarget(Aim.RAY, point, "only the stationary camera sees the target: looking along its ray",
                               hidden_stretch(grid, occupied, stationary, robot_xy, point,
                                              predicted_region(estimate, person_radius)))
-    on_the_ray = stationary is not None and estimate.position is not None and (
-        _distance_to_ray(estimate.position, stationary) <= grid.resolution)
-    if not seeks_sight and on_the_ray and estimate.position is not None:
-        return PlanTarget(Aim.ESTIMATE, estimate.position, "the stationary camera still sees the target there",
-                          outline(estimate.position, person_radius))
+    if not seeks_sight and stationary is not None and unseen:
+        # The person is on the ray, at an unknown range: keep the last target's (or the estimate's) range and follow
+        # the ray sideways. The last target, not the estimate, is the anchor, since a coasting estimate drifts off
+        # the ray on its last velocity (blind_side: 0.18 m in 3 s), and a stale one compared with each noisy ray
+        # against a one-cell threshold came and went with the noise ("no target" in 105 of 600 cycles).
+        kept = previous.target if previous is not None and previous.aim is Aim.ESTIMATE else None
+        for anchor in (kept, estimate.position):
+            if anchor is None:
+                continue
+            off, point = _on_ray(anchor, stationary)
+            if off <= grid.resolution:
+                return PlanTarget(Aim.ESTIMATE, point, "the stationary camera still sees the target there",
+                                  outline(point, person_radius))
     fresh = estimate.fix_age(estimate.stamp) <= horizon and estimate.state is not TargetState.LOST
     if estimate.position is not None and fresh:
         return PlanTarget(Aim.ESTIMATE, estimate.position, "", outline(estimate.position, person_radius))

@@ -74,7 +74,7 @@ def test_without_the_visibility_objective_the_estimate_on_the_stationary_ray_sta
     person = (3.0, 4.2)
     lost = estimate(person, state=TargetState.LOST, last_fix=0.0, stamp=30.0)
     kept = plan_target(GRID, BLOCK, lost, ray(person), None, robot, 3.0, seeks_sight=False)
-    assert kept.aim is Aim.ESTIMATE and kept.target == person
+    assert kept.aim is Aim.ESTIMATE and kept.target == pytest.approx(person)
     elsewhere = plan_target(GRID, BLOCK, lost, ray((1.5, 1.0)), None, robot, 3.0, seeks_sight=False)
     assert elsewhere.aim is Aim.SEARCHING  # the ray no longer passes through the old estimate
 
@@ -104,3 +104,25 @@ def test_an_estimate_is_planned_with_the_persons_outline():
     assert all(math.dist(p, (2.0, 2.0)) == pytest.approx(0.25) for p in aim.region)
     assert plan_target(GRID, WALL, est, ray((2.0, 2.0)), ray((2.0, 2.0), (5.0, 5.0)), (5.0, 5.0),
                        horizon=3.0).region == ()
+
+
+def test_without_the_visibility_objective_a_drifted_estimate_on_a_noisy_ray_stays_planned_for():
+    """Regression (blind_side, φp alone): a LOST estimate that had coasted 0.19 m off the person, compared with each
+    noisy ray against a one-cell threshold, came and went with the noise ("no target" in 105 of 600 cycles). The
+    plan keeps the last target's range on the ray instead, so once planned for it stays, on the current ray."""
+    robot, person = (4.5, 1.1), (3.0, 4.2)
+    true_bearing = bearing(CAMERA, person)
+    normal = (-math.sin(true_bearing), math.cos(true_bearing))
+    drifted = (person[0] + 0.19 * normal[0], person[1] + 0.19 * normal[1])
+    lost = estimate(drifted, state=TargetState.LOST, last_fix=0.0, stamp=30.0)
+    noise = math.radians(0.3)
+    rays = [Bearing("stationary", CAMERA, true_bearing + (noise if k % 2 == 0 else -noise), 0.0) for k in range(40)]
+    # The drifted estimate is within a cell of every other ray only: the old rule alternated.
+    offsets = [abs(math.sin(r.bearing - bearing(CAMERA, drifted))) * math.dist(CAMERA, drifted) for r in rays[:2]]
+    assert min(offsets) < GRID.resolution < max(offsets)
+    previous = None
+    for r in rays:
+        previous = plan_target(GRID, BLOCK, lost, r, None, robot, 3.0, previous, seeks_sight=False)
+        assert previous.aim is Aim.ESTIMATE and previous.target is not None
+        assert abs(wrap_angle(bearing(CAMERA, previous.target) - r.bearing)) < 1e-9  # on this cycle's ray
+        assert math.dist(previous.target, person) < math.dist(drifted, person)  # nearer the person than the drift
