@@ -363,6 +363,13 @@ def build_parser() -> argparse.ArgumentParser:
     _add_allowed(k, "give control to")
     k.set_defaults(func=_cmd_console)
     _add_replay_and_report(sub)
+    n = _subcommand(sub, "node", "run a camera or robot node on this host, over Zenoh",
+                    "A node serves one camera or one robot to the consoles and headless runs of its site\n"
+                    "('--zenoh'), over Zenoh peer sessions on the endpoints given (no multicast scouting). Every\n"
+                    "message is sealed with the site's key (--key-file or $VIEWPOINT_SITE_KEY). Runs until Ctrl-C.")
+    from app.net.nodes import add_node_parser
+
+    add_node_parser(n, _bounded, CLI_LIMITS)
     return parser
 
 

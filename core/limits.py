@@ -197,6 +197,10 @@ CLI_LIMITS: dict[str, Limit] = {
     "record_max_mb": Limit(1.0, 1_000_000.0, "MB"),
     "record_camera_hz": Limit(0.0, 10.0, "Hz"),
     "record_grid_hz": Limit(0.1, 10.0, "Hz"),
+    # ``viewpoint node --sim-epoch``: the simulation's start, UNIX seconds (1970 to 2100).
+    "sim_epoch": Limit(0.0, 4_102_444_800.0, "s"),
+    # ``--zenoh-wait``: how long a console or headless run waits for its robot node to be heard.
+    "zenoh_wait": Limit(0.1, 60.0, "s"),
 }
 
 

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import socket
+from collections.abc import Callable
+from typing import Any
 
-from app.net.envelope import SiteKey
+from app.net.envelope import Opener, Sealer, SiteKey
 from app.net.session import NetOptions
 
 #: A site secret for tests (32 bytes).
@@ -25,3 +27,62 @@ def endpoint(port: int) -> str:
 def options(listen: int, connect: tuple[int, ...] = (), site: str = "lab", key: SiteKey = KEY) -> NetOptions:
     """Loopback-only options listening on ``listen`` and connecting to ``connect``."""
     return NetOptions(site, key, (endpoint(listen),), tuple(endpoint(p) for p in connect), loopback_only=True)
+
+
+class FakeClock:
+    """A wall clock (UNIX s) that moves only when told."""
+
+    def __init__(self, t: float = 1_800_000_000.0) -> None:
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
+
+
+class LocalHub:
+    """An in-memory bus between nodes of a test: every message is sealed by its sender's ``Sealer`` and opened by
+    each subscriber's own ``Opener`` (so the envelope's rules apply), delivered at once on the publisher's thread.
+    Senders in ``cut`` are not heard (a silenced or killed node)."""
+
+    def __init__(self, clock: FakeClock, site: str = "lab", key: SiteKey = KEY) -> None:
+        self.clock = clock
+        self.site = site
+        self.key = key
+        self.routes: list[tuple[str, Any, Callable[[Any], None], Opener]] = []
+        self.cut: set[str] = set()
+
+    def bus(self, sender: str) -> LocalBus:
+        return LocalBus(self, sender)
+
+
+def _matches(pattern: str, key_expr: str) -> bool:
+    a, b = pattern.split("/"), key_expr.split("/")
+    return len(a) == len(b) and all(p in ("*", k) for p, k in zip(a, b, strict=True))
+
+
+class LocalBus:
+    """One sender's side of a :class:`LocalHub` (the ``app.net.robot.Transport`` protocol)."""
+
+    def __init__(self, hub: LocalHub, sender: str) -> None:
+        self.hub = hub
+        self.site = hub.site
+        self.sender = sender
+        self.sealer = Sealer(hub.site, sender, hub.key, clock=hub.clock)
+        self.opener = Opener(hub.site, hub.key, clock=hub.clock)
+        self.closed = False
+
+    def publish(self, key_expr: str, hint: Any, value: Any, stamp: float | None = None) -> None:
+        if self.closed or self.sender in self.hub.cut:
+            return
+        payload = self.sealer.seal(key_expr, hint, value, stamp)
+        for pattern, sub_hint, callback, opener in list(self.hub.routes):
+            if _matches(pattern, key_expr):
+                message = opener.open(key_expr, payload, sub_hint)
+                if message is not None:
+                    callback(message)
+
+    def subscribe(self, key_expr: str, hint: Any, callback: Callable[[Any], None]) -> None:
+        self.hub.routes.append((key_expr, hint, callback, self.opener))
+
+    def close(self) -> None:
+        self.closed = True

@@ -23,7 +23,9 @@ class SimulatedBearings:
         self.noise = noise
         self.rng = rng
 
-    def _observe(self, name: str, origin: tuple[float, float], now: float) -> Bearing | None:
+    def observe(self, name: str, origin: tuple[float, float], now: float) -> Bearing | None:
+        """The bearing (rad, world) of the subject from a camera ``name`` at ``origin`` (world m) at ``now`` (s), or
+        None without a line of sight on the live map."""
         target = self.world.subject_position()
         if not line_of_sight(self.world.occupied, self.world.scene.grid, origin, target):
             return None
@@ -34,8 +36,8 @@ class SimulatedBearings:
         """This cycle's (stationary, mobile) bearings; the mobile origin is the robot's reported position."""
         cam = self.world.scene.camera.position
         true_robot = (self.world.pose.x, self.world.pose.y)
-        stationary = self._observe("stationary", cam, now)
-        mobile = self._observe("mobile", true_robot, now)
+        stationary = self.observe("stationary", cam, now)
+        mobile = self.observe("mobile", true_robot, now)
         if mobile is not None:
             # The estimator triangulates from where the robot believes it is, as on the real system.
             mobile = Bearing(mobile.camera, (robot_pose.x, robot_pose.y), mobile.bearing, now, mobile.score)

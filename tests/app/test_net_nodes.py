@@ -1,0 +1,113 @@
+"""Node processes on loopback (``viewpoint node ...``): the network watchdog with a real commander that goes
+silent, and site isolation between processes."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from zenoh_support import KEY, endpoint, free_port, options
+
+from app.net.envelope import KEY_ENV, Message
+from app.net.keys import Kind, Topic, key
+from app.net.messages import RobotReport
+from app.net.robot import WATCHDOG_S, RemoteRobot
+from app.net.session import Bus
+from core.messages import Command
+
+pytest.importorskip("zenoh")
+pytestmark = pytest.mark.wallclock
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def node(kind: str, name: str, port: int, connect: tuple[int, ...] = (), *extra: str) -> subprocess.Popen[str]:
+    """A node process on loopback with the test site's key in its environment."""
+    args = [sys.executable, "-m", "app.cli", "node", kind, "--name", name, "--loopback-only",
+            "--listen", endpoint(port), *(f"--connect={endpoint(p)}" for p in connect), *extra]
+    env = dict(os.environ, PYTHONPATH=str(ROOT), **{KEY_ENV: KEY.secret.decode()})
+    return subprocess.Popen(args, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def stop(process: subprocess.Popen[str]) -> str:
+    if process.poll() is None:
+        process.terminate()
+    try:
+        _, err = process.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        _, err = process.communicate()
+    return err
+
+
+def wait_until(predicate, timeout: float, step: float = 0.02) -> bool:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(step)
+    return bool(predicate())
+
+
+def test_a_robot_node_stops_its_base_when_its_commander_goes_silent() -> None:
+    port = free_port()
+    process = node("robot", "robot", port, (), "--sim-epoch", f"{time.time():.3f}")
+    commander = Bus(options(free_port(), (port,)), "console")
+    observer = Bus(options(free_port(), (port,)), "observer")
+    reports: list[Message] = []
+    first_watchdog = threading.Event()
+
+    def on_status(message: Message) -> None:
+        reports.append(message)
+        report: RobotReport = message.body
+        if report.watchdog and report.commander == "console":
+            first_watchdog.set()
+
+    try:
+        observer.subscribe(key("lab", Kind.ROBOT, "robot", Topic.STATUS), RobotReport, on_status)
+        remote = RemoteRobot(commander, "robot")
+        assert wait_until(lambda: remote.status().link_ok, 30.0), stop(process)
+        start = remote.pose()
+        assert start is not None
+        last_sent = 0.0
+        for _ in range(20):  # 2 s of orders at 10 Hz
+            remote.send(Command(0.3, 0.0, 0.0))
+            last_sent = time.time()
+            time.sleep(0.1)
+        moved = remote.pose()
+        assert moved is not None and moved.x != start.x
+        assert not first_watchdog.is_set()
+        commander.close()  # the commander goes silent
+        assert first_watchdog.wait(5.0)
+        stopped_at = next(m.stamp for m in reports if m.body.watchdog and m.body.commander == "console")
+        # The node's status is published every 0.1 s after its watchdog fires; slack for a loaded machine.
+        assert WATCHDOG_S <= stopped_at - last_sent <= WATCHDOG_S + 0.1 + 0.4
+    finally:
+        observer.close()
+        commander.close()
+        err = stop(process)
+    assert "robot node robot" in err
+
+
+def test_a_node_of_another_site_on_the_same_ports_is_ignored() -> None:
+    port = free_port()
+    bus = Bus(options(port), "console")  # both nodes connect to it (peers do not route for each other)
+    ours = node("robot", "robot", free_port(), (port,), "--sim-epoch", f"{time.time():.3f}")
+    theirs = node("robot", "robot", free_port(), (port,), "--site", "elsewhere", "--sim-epoch", "0")
+    try:
+        remote = RemoteRobot(bus, "robot")
+        assert wait_until(lambda: remote.status().link_ok, 30.0)
+        heard: list[str] = []
+        bus.subscribe("viewpoint/*/robot/*/status", RobotReport, lambda m: heard.append(m.key))
+        wait_until(lambda: bus.opener.rejected["bad MAC"] >= 5, 10.0)
+        assert bus.opener.rejected["bad MAC"] >= 5  # the other site's traffic reached us and was refused
+        assert heard and all(k.startswith("viewpoint/lab/") for k in heard)
+    finally:
+        bus.close()
+        stop(ours)
+        stop(theirs)
