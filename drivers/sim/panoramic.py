@@ -197,6 +197,7 @@ def _expose(out: np.ndarray, v: int, row: np.ndarray, noise: np.ndarray, noise_v
 @njit(cache=True, nogil=True)
 def _compose(
     out: np.ndarray,
+    codes: np.ndarray,
     tan_elev: np.ndarray,
     cos_az: np.ndarray,
     sin_az: np.ndarray,
@@ -232,10 +233,15 @@ def _compose(
     """Shade every pixel of ``out`` (H, W, 3) uint8 from the traced columns (see the module docstring).
 
     What depends only on the column is computed once per column, and pixels are shaded a row at a time into a
-    (W, 3) float buffer: the room first (:func:`_room_row`), then the person over it in the columns that see them
+    (W, 3) float buffer: the room first, then the person over it in the columns that see them
     (:func:`_subject_row`), then :func:`_expose` adds the noise and rounds; every walk follows ``out`` and ``noise``
-    in memory. Bit-for-bit equal to :func:`_compose_reference`, and about 2.3× faster (1440×360: 4.1 against 9.4 ms
-    CPU, best of 15, on the 2-core machine).
+    in memory. Bit-for-bit equal to :func:`_compose_reference`, and about 3× faster (1440×360, ``viewpoint bench
+    vision``).
+
+    ``codes`` (H, W) int32 are the room's pixel codes (:func:`_room_codes`) of a camera standing still, or (0, W)
+    when there are none: with codes the room is shaded from them (:func:`_shade_room_row`, uniform light only, so
+    ``gradient`` must be 0), without them each row's pixels are classified as it is shaded (:func:`_room_row`). The
+    products that make a pixel are the same either way, so the images are bit-for-bit equal.
 
     ``tan_elev`` (H,) is tan(elevation) of each row, decreasing down the image; per column (W,): ray direction, wall
     range and surface, and the subject's range (inf where the ray misses it) and signed lateral offset (m).
@@ -254,66 +260,18 @@ def _compose(
     )  # fmt: skip
     row = np.empty((W, 3))
     code_row = np.empty(W, dtype=np.int32)
-    light_row = np.empty(W)
+    light_row = np.full(W, gain)  # the ceiling's and floor's light: uniform with codes, per row without
+    cached = codes.shape[0] == H
     for v in range(H):
-        _room_row(
-            row, code_row, light_row, tan_elev[v], cos_az, sin_az, dist, surface, wall_rgb, wall_light, wall_texel,
-            surface_textures, floor_colors, ceiling_color, eye_x, eye_y, eye_z, ceiling, gain, gradient, grad_cx,
-            grad_cy, grad_ux, grad_uy,
-        )  # fmt: skip
-        _subject_row(row, tan_elev[v], subject_dist, person, person_colors, person_texture, eye_z, subject_height)
-        _expose(out, v, row, noise, (v + noise_dy) % H, noise_dx)
-
-
-@njit(cache=True, nogil=True)
-def _compose_from_codes(
-    out: np.ndarray,
-    codes: np.ndarray,
-    tan_elev: np.ndarray,
-    cos_az: np.ndarray,
-    sin_az: np.ndarray,
-    dist: np.ndarray,
-    surface: np.ndarray,
-    across_x: np.ndarray,
-    along: np.ndarray,
-    subject_dist: np.ndarray,
-    subject_offset: np.ndarray,
-    surface_colors: np.ndarray,
-    surface_textures: np.ndarray,
-    stripe_wavelengths: np.ndarray,
-    floor_colors: np.ndarray,
-    ceiling_color: np.ndarray,
-    person_colors: np.ndarray,
-    person_texture: np.ndarray,
-    eye_x: float,
-    eye_y: float,
-    eye_z: float,
-    subject_height: float,
-    subject_radius: float,
-    gain: float,
-    noise: np.ndarray,
-    noise_dy: int,
-    noise_dx: int,
-) -> None:
-    """:func:`_compose` in uniform light (no gradient) for a view whose room pixels are already classified:
-    ``codes`` (H, W) int32 from :func:`_room_codes` says what each pixel sees (ceiling, floor tile and texel, wall
-    texel row), so the floor's and walls' geometry is not worked out again; the products that make a pixel are the
-    ones :func:`_room_row` forms, so the image is bit-for-bit the one :func:`_compose` shades. Same other arguments.
-    """
-    H, W = out.shape[0], out.shape[1]
-    wall_rgb, wall_light, wall_texel = _wall_columns(
-        cos_az, sin_az, dist, surface, across_x, along, surface_colors, stripe_wavelengths,
-        surface_textures.shape[1] - 1, eye_x, eye_y, gain, 0.0, 0.0, 0.0, 0.0, 0.0,
-    )  # fmt: skip
-    person = _person_columns(
-        cos_az, sin_az, dist, subject_dist, subject_offset, person_texture.shape[0], eye_x, eye_y, subject_radius,
-        gain, 0.0, 0.0, 0.0, 0.0, 0.0,
-    )  # fmt: skip
-    row = np.empty((W, 3))
-    light_row = np.full(W, gain)
-    for v in range(H):
-        _shade_room_row(row, codes[v], light_row, wall_light, surface, wall_rgb, wall_texel, surface_textures,
-                        floor_colors, ceiling_color)
+        if cached:
+            _shade_room_row(row, codes[v], light_row, wall_light, surface, wall_rgb, wall_texel, surface_textures,
+                            floor_colors, ceiling_color)
+        else:
+            _room_row(
+                row, code_row, light_row, tan_elev[v], cos_az, sin_az, dist, surface, wall_rgb, wall_light,
+                wall_texel, surface_textures, floor_colors, ceiling_color, eye_x, eye_y, eye_z, ceiling, gain,
+                gradient, grad_cx, grad_cy, grad_ux, grad_uy,
+            )  # fmt: skip
         _subject_row(row, tan_elev[v], subject_dist, person, person_colors, person_texture, eye_z, subject_height)
         _expose(out, v, row, noise, (v + noise_dy) % H, noise_dx)
 
@@ -586,6 +544,7 @@ def _put_pixel(out: np.ndarray, v: int, u: int, r: float, g: float, b: float, li
 @njit(cache=True, nogil=True)
 def _compose_reference(
     out: np.ndarray,
+    codes: np.ndarray,
     tan_elev: np.ndarray,
     cos_az: np.ndarray,
     sin_az: np.ndarray,
@@ -622,7 +581,8 @@ def _compose_reference(
 
     Each pixel is shaded where it stands, column by column, and stored through a numba-IR-inlined ``_put_pixel``
     (that inlining alone made it twice as slow as the same arithmetic without it). Kept as the test reference of the
-    fast kernel and the anchor of ``viewpoint bench vision``; same arguments as :func:`_compose`.
+    fast kernel and the anchor of ``viewpoint bench vision``; same arguments as :func:`_compose`, but ``codes`` is
+    not read: every pixel is classified as it is shaded.
     """
     H, W = out.shape[0], out.shape[1]
     mask = surface_textures.shape[1] - 1
@@ -788,6 +748,7 @@ class PanoramaRenderer:
         self._surface = np.empty(W, dtype=np.int16)
         self._across_x = np.empty(W, dtype=np.bool_)
         self._along = np.empty(W)
+        self._no_codes = np.empty((0, W), dtype=np.int32)  # a view without pixel codes: shade from the geometry
         # Views seen lately (most recent last), for rendering a still camera from its cached room (see render).
         self._views: list[_View] = []
 
@@ -828,22 +789,14 @@ class PanoramaRenderer:
         out = np.empty(cal.shape, dtype=np.uint8)
         k = int(rng.integers(_NOISE_FIELDS))
         dy, dx = int(rng.integers(cal.height)), int(rng.integers(cal.width))
-        if view is not None and view.codes is not None:
-            _compose_from_codes(
-                out, view.codes, self._tan_elev, cos_az, sin_az, dist, surface, across_x, along, subject_dist,
-                subject_offset, self._surface_colors, self._surface_textures, self._stripes, self._floor_colors,
-                self._ceiling_color, self._person_colors, self._person_texture, float(eye[0]), float(eye[1]),
-                float(eye_height), spec.height, spec.radius, light.gain(t), self._noise[k], dy, dx,
-            )  # fmt: skip
-        else:
-            self._shade(
-                out, self._tan_elev, cos_az, sin_az, dist, surface, across_x, along, subject_dist, subject_offset,
-                self._surface_colors, self._surface_textures, self._stripes, self._floor_colors, self._ceiling_color,
-                self._person_colors, self._person_texture, float(eye[0]), float(eye[1]), float(eye_height),
-                self.ceiling, spec.height, spec.radius, light.gain(t), light.gradient / self._room_half_diagonal,
-                self._room_centre[0], self._room_centre[1], math.cos(direction), math.sin(direction), self._noise[k],
-                dy, dx,
-            )  # fmt: skip
+        codes = view.codes if view is not None and view.codes is not None else self._no_codes
+        self._shade(
+            out, codes, self._tan_elev, cos_az, sin_az, dist, surface, across_x, along, subject_dist, subject_offset,
+            self._surface_colors, self._surface_textures, self._stripes, self._floor_colors, self._ceiling_color,
+            self._person_colors, self._person_texture, float(eye[0]), float(eye[1]), float(eye_height), self.ceiling,
+            spec.height, spec.radius, light.gain(t), light.gradient / self._room_half_diagonal, self._room_centre[0],
+            self._room_centre[1], math.cos(direction), math.sin(direction), self._noise[k], dy, dx,
+        )  # fmt: skip
         if self._donut_maps is None:
             return out
         map_x, map_y = self._donut_maps
@@ -880,8 +833,8 @@ class PanoramaRenderer:
         A camera that stands still (the stationary one always, the robot's while it holds) sees the same room frame
         after frame; only the light's gain, the person and the noise change. The first frame of a pose is shaded
         in full and the pose remembered; the second classifies its pixels (:func:`_room_codes`), and from then on
-        frames are composed from them (:func:`_compose_from_codes`, bit-for-bit the image :func:`_compose` shades,
-        in about 0.8 of its time). The last ``_VIEWS`` poses are kept; only uniform light (no gradient) is cached,
+        frames are composed from them (:func:`_compose` given the codes, bit-for-bit the image it shades without them,
+        in about 0.8 of the time). The last ``_VIEWS`` poses are kept; only uniform light (no gradient) is cached,
         and only with the fast kernel (the reference shades every frame)."""
         for i, view in enumerate(self._views):
             if view.key == key and np.array_equal(view.occupied, occupied):
