@@ -172,8 +172,9 @@ def hidden_ray_target(
     elif prior is not None:
         candidates.sort(key=lambda p: math.dist(p, prior))
     else:
-        middle = len(candidates) // 2
-        candidates.sort(key=lambda p: math.dist(p, candidates[middle]))
+        # The middle taken first: during sort() the list reads as empty, so a key that indexes it raises.
+        middle = candidates[len(candidates) // 2]
+        candidates.sort(key=lambda p: math.dist(p, middle))
     ix, iy = grid.world_to_cell(robot_xy)
     for p in candidates[:_PLANNER_CHECKS]:
         if not (grid.contains_cell(ix, iy) and visible_from(occupied, grid, p)[iy, ix]):
