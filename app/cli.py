@@ -24,7 +24,7 @@ from app.observations import Observations
 from app.robots import ROBOT_KINDS
 from core.errors import ViewpointError
 from core.limits import CLI_LIMITS, REPLAY_LIMITS, Limit
-from core.scene import DEFAULT_SCENE, Ordering, load_scene
+from core.scene import DEFAULT_SCENE, Ordering, Scene, load_scene
 from core.toml_fields import one_line
 
 #: The distribution whose version ``--version`` prints (pyproject's ``[project] name``).
@@ -134,6 +134,8 @@ def _cmd_headless(args: argparse.Namespace) -> int:
     from app.recording.run import RecordSpec, run_directory
 
     scene = load_scene(args.scene)
+    if args.zenoh:
+        return _headless_zenoh(args, scene)
     record = RecordSpec.from_args(args)
     if record.enabled:  # the directory is made here so that it can be named before the run starts
         record = replace(record, path=run_directory(record, scene.name))
@@ -155,6 +157,19 @@ def _cmd_headless(args: argparse.Namespace) -> int:
         width = max(len(k) for k in summary)
         for key, value in summary.items():
             print(f"{key:<{width}}  {value}")
+    return 0
+
+
+def _headless_zenoh(args: argparse.Namespace, scene: Scene) -> int:
+    """``viewpoint headless --zenoh``: the wall-clock runtime on the site's nodes (``app.net.headless``)."""
+    from app.net.headless import run_remote
+    from app.net.nodes import zenoh_options
+    from app.setup import SetupOptions
+
+    print("viewpoint: --zenoh: on the wall clock, not recorded", file=sys.stderr, flush=True)
+    options = SetupOptions.parse(net=zenoh_options(args), net_wait_s=args.zenoh_wait)
+    summary = run_remote(scene, args.duration, options)
+    print(json.dumps(summary) if args.json else "\n".join(f"{k:<28}  {v}" for k, v in summary.items()))
     return 0
 
 
@@ -303,6 +318,7 @@ def build_parser() -> argparse.ArgumentParser:
     h.add_argument("--start-tracking-at", type=_bounded(CLI_LIMITS["duration"]), default=0.0, metavar="S",
                    help="start with tracking off and turn it on at S simulated seconds (default: tracking from 0)")
     _add_record(h)
+    _add_zenoh(h)
     h.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     h.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     h.set_defaults(func=_cmd_headless)
@@ -361,6 +377,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_observations(k)
     _add_record(k)
     _add_allowed(k, "give control to")
+    _add_zenoh(k)
     k.set_defaults(func=_cmd_console)
     _add_replay_and_report(sub)
     n = _subcommand(sub, "node", "run a camera or robot node on this host, over Zenoh",
@@ -371,6 +388,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_node_parser(n, _bounded, CLI_LIMITS)
     return parser
+
+
+def _add_zenoh(parser: argparse.ArgumentParser) -> None:
+    from app.net.nodes import add_zenoh_flags
+
+    add_zenoh_flags(parser, _bounded, CLI_LIMITS)
 
 
 def _add_address(parser: argparse.ArgumentParser) -> None:

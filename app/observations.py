@@ -9,10 +9,12 @@ from core.errors import ViewpointError
 
 class Observations(enum.StrEnum):
     """``VISION`` renders both cameras' images and finds the person in them (correspondence); ``SIMULATED`` takes the
-    true bearing from each camera plus Gaussian noise (the scene's ``[simulation] bearing_noise_deg``), no images."""
+    true bearing from each camera plus Gaussian noise (the scene's ``[simulation] bearing_noise_deg``), no images;
+    ``REMOTE`` takes them from camera nodes over Zenoh (``--zenoh``, ``app.net``)."""
 
     VISION = "vision"
     SIMULATED = "simulated"
+    REMOTE = "remote"
 
     @classmethod
     def parse(cls, value: str | Observations) -> Observations:

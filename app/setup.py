@@ -26,10 +26,12 @@ from pathlib import Path
 import numpy as np
 
 from app.health import frames_ok
+from app.net.session import NetOptions
 from app.observations import Observations
 from app.pipeline import BearingSource
 from app.robots import RobotKind, make_robot, make_world, robot_from_rig
 from app.vision import FrameSource, VisionBearings, simulated_vision
+from core.errors import ViewpointError
 from core.health import DEFAULT_HEALTH_LIMITS, HealthLimits
 from core.messages import Bearing, Pose2D
 from core.rig import load_rig
@@ -65,6 +67,8 @@ class SetupOptions:
 
     ``rig`` (a rig file) replaces the simulated robot and world by the rig's base and cameras (``robot`` is then
     ignored and the observations are always vision). ``cameras`` wraps each rendered camera (tests feed bad frames).
+    ``net`` (``--zenoh``) replaces both by the robot and camera nodes of a site over Zenoh (``app.net.remote``),
+    waiting up to ``net_wait_s`` for the robot node to be heard.
     """
 
     robot: RobotKind = RobotKind.SIM
@@ -72,6 +76,8 @@ class SetupOptions:
     rig: Path | None = None
     seed: int = 0
     cameras: CameraWrap | None = None
+    net: NetOptions | None = None
+    net_wait_s: float = 5.0
 
     @classmethod
     def parse(
@@ -81,10 +87,13 @@ class SetupOptions:
         rig: str | Path | None = None,
         seed: int = 0,
         cameras: CameraWrap | None = None,
+        net: NetOptions | None = None,
+        net_wait_s: float = 5.0,
     ) -> SetupOptions:
-        """Options from names (``--robot``, ``--observations``, ``--rig``); a one-line ViewpointError for a bad one."""
-        return cls(RobotKind.parse(robot), Observations.parse(observations), None if rig is None else Path(rig),
-                   seed, cameras)
+        """Options from names (``--robot``, ``--observations``, ``--rig``); a one-line ViewpointError for a bad one.
+        With ``net`` the observations are the camera nodes' (``Observations.REMOTE``)."""
+        kind = Observations.REMOTE if net is not None else Observations.parse(observations)
+        return cls(RobotKind.parse(robot), kind, None if rig is None else Path(rig), seed, cameras, net, net_wait_s)
 
 
 @dataclass(frozen=True, slots=True)
@@ -140,6 +149,12 @@ def build_setup(scene: Scene, options: SetupOptions | None = None) -> Setup:
     bearings). Raises ``ViewpointError`` (one line) for a rig that cannot be opened or a robot link that does not
     come up."""
     options = options if options is not None else SetupOptions()
+    if options.net is not None:
+        from app.net.remote import remote_setup
+
+        return remote_setup(scene, options)
+    if options.observations is Observations.REMOTE:
+        raise ViewpointError("observations: 'remote' bearings come from camera nodes: give --zenoh")
     if options.rig is not None:
         return _rig_setup(options)
     world = make_world(options.robot, scene)

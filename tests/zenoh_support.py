@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import os
 import socket
+import subprocess
+import sys
+import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
-from app.net.envelope import Opener, Sealer, SiteKey
+from app.net.envelope import KEY_ENV, Opener, Sealer, SiteKey
 from app.net.session import NetOptions
 
 #: A site secret for tests (32 bytes).
@@ -86,3 +91,37 @@ class LocalBus:
 
     def close(self) -> None:
         self.closed = True
+
+
+#: The checkout the node processes run from.
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def node(kind: str, name: str, port: int, connect: tuple[int, ...] = (), *extra: str) -> subprocess.Popen[str]:
+    """A node process on loopback with the test site's key in its environment."""
+    args = [sys.executable, "-m", "app.cli", "node", kind, "--name", name, "--loopback-only",
+            "--listen", endpoint(port), *(f"--connect={endpoint(p)}" for p in connect), *extra]
+    env = dict(os.environ, PYTHONPATH=str(ROOT), **{KEY_ENV: KEY.secret.decode()})
+    return subprocess.Popen(args, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def stop(process: subprocess.Popen[str]) -> str:
+    """Terminate a node process (kill it if it will not stop) and return its stderr."""
+    if process.poll() is None:
+        process.terminate()
+    try:
+        _, err = process.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        _, err = process.communicate()
+    return err
+
+
+def wait_until(predicate: Callable[[], object], timeout: float, step: float = 0.02) -> bool:
+    """Poll ``predicate`` until it is true or ``timeout`` (s) passes (wall clock: wallclock tests only)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(step)
+    return bool(predicate())

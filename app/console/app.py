@@ -745,12 +745,14 @@ def _log10(value: float | None) -> float | None:
 
 def serve(args: Any) -> int:
     """``viewpoint console``: serve the console for ``args.scene`` until interrupted."""
+    from app.net.nodes import zenoh_options
     from app.setup import SetupOptions, build_setup
     from core.rig import load_rig
 
     # A rig names the map it runs in; the console draws that one.
     scene = load_rig(args.rig).run_scene() if args.rig else read_scene(args.scene)
-    options = SetupOptions.parse(args.robot, args.observations, rig=args.rig)
+    options = SetupOptions.parse(args.robot, args.observations, rig=args.rig, net=zenoh_options(args),
+                                 net_wait_s=getattr(args, "zenoh_wait", 5.0))
 
     def make_setup(s: Scene) -> Setup:
         return build_setup(s, options)

@@ -141,6 +141,7 @@ class RemoteBearings:
         self._clock = clock
         self._reports: dict[str, _Report] = {}
         self._frames_ok = (False, False)
+        self._stepped: dict[str, float] = {}  # the frame time of each camera's report at the last step
         self.dropped: collections.Counter[str] = collections.Counter()
         bus.subscribe(every(bus.site, Kind.CAMERA, Topic.BEARING), Bearing | None, self._on_bearing)
 
@@ -159,7 +160,8 @@ class RemoteBearings:
 
     @property
     def frames_ok(self) -> tuple[bool, bool]:
-        """(stationary, mobile): whether each camera node reported within :data:`HORIZON_S` at the last step."""
+        """(stationary, mobile): whether each camera node sent a new report (a frame, with or without a bearing)
+        since the step before, within :data:`HORIZON_S`: the health gauges' "new usable frame"."""
         return self._frames_ok
 
     def ages(self) -> dict[str, float]:
@@ -175,7 +177,10 @@ class RemoteBearings:
         for part, name in zip(("stationary", "mobile"), self.parts, strict=True):
             report = self._reports.get(name)
             age = math.inf if report is None else wall - report.stamp
-            fresh.append(age <= HORIZON_S)
+            new = report is not None and report.stamp > self._stepped.get(name, -math.inf)
+            if report is not None:
+                self._stepped[name] = report.stamp
+            fresh.append(new and age <= HORIZON_S)
             b = report.bearing if report is not None and age <= HORIZON_S else None
             if report is not None and report.bearing is not None and b is None:
                 self.dropped["too old"] += 1

@@ -40,6 +40,23 @@ def net_options(args: argparse.Namespace) -> NetOptions:
                       endpoints(args.connect), loopback_only=args.loopback_only)
 
 
+def zenoh_options(args: argparse.Namespace) -> NetOptions | None:
+    """The session options of a console or headless run with ``--zenoh``, None without it."""
+    return net_options(args) if getattr(args, "zenoh", False) else None
+
+
+def add_zenoh_flags(p: argparse.ArgumentParser, bounded: Callable[[Limit], Callable[[str], float]],
+                    limits: dict[str, Limit]) -> None:
+    """``--zenoh``, ``--zenoh-wait`` and the session flags of a console or headless run."""
+    p.add_argument("--zenoh", action="store_true",
+                   help="run on the robot and camera nodes of a site over Zenoh (viewpoint node ...) instead of "
+                        "simulating them here; the scene names the nodes (its robot, its stationary camera)")
+    p.add_argument("--zenoh-wait", type=bounded(limits["zenoh_wait"]), default=5.0, metavar="S",
+                   help=f"with --zenoh, wait this long for the robot node, {limits['zenoh_wait'].describe()} "
+                        "(default: %(default)s)")
+    add_net_flags(p)
+
+
 def agree_epoch(bus: Transport, scene: str, wait: threading.Event, wait_s: float = EPOCH_WAIT_S) -> float | None:
     """The earliest simulation epoch (UNIX s) a node of this site running ``scene`` announces within ``wait_s``,
     or None."""

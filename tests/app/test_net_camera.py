@@ -64,6 +64,8 @@ def test_old_bearings_are_dropped_and_ages_are_carried() -> None:
     s, m = remote.step(Pose2D(0, 0, 0), now=50.0)
     assert s is not None and s.stamp == pytest.approx(49.9) and m is None  # no odometry: the mobile node is blind
     assert remote.frames_ok == (True, False)
+    s, _ = remote.step(Pose2D(0, 0, 0), now=50.05)  # no new frame since: still usable, but not a new frame
+    assert s is not None and remote.frames_ok == (False, False)
     clock.t += HORIZON_S
     s, _ = remote.step(Pose2D(0, 0, 0), now=50.4)
     assert s is None and remote.frames_ok == (False, False) and remote.dropped["too old"] == 1

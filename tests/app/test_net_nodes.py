@@ -3,17 +3,13 @@ silent, and site isolation between processes."""
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 import threading
 import time
-from pathlib import Path
 
 import pytest
-from zenoh_support import KEY, endpoint, free_port, options
+from zenoh_support import free_port, node, options, stop, wait_until
 
-from app.net.envelope import KEY_ENV, Message
+from app.net.envelope import Message
 from app.net.keys import Kind, Topic, key
 from app.net.messages import RobotReport
 from app.net.robot import WATCHDOG_S, RemoteRobot
@@ -22,37 +18,6 @@ from core.messages import Command
 
 pytest.importorskip("zenoh")
 pytestmark = pytest.mark.wallclock
-
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def node(kind: str, name: str, port: int, connect: tuple[int, ...] = (), *extra: str) -> subprocess.Popen[str]:
-    """A node process on loopback with the test site's key in its environment."""
-    args = [sys.executable, "-m", "app.cli", "node", kind, "--name", name, "--loopback-only",
-            "--listen", endpoint(port), *(f"--connect={endpoint(p)}" for p in connect), *extra]
-    env = dict(os.environ, PYTHONPATH=str(ROOT), **{KEY_ENV: KEY.secret.decode()})
-    return subprocess.Popen(args, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def stop(process: subprocess.Popen[str]) -> str:
-    if process.poll() is None:
-        process.terminate()
-    try:
-        _, err = process.communicate(timeout=10)
-    except subprocess.TimeoutExpired:
-        process.kill()
-        _, err = process.communicate()
-    return err
-
-
-def wait_until(predicate, timeout: float, step: float = 0.02) -> bool:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(step)
-    return bool(predicate())
-
 
 def test_a_robot_node_stops_its_base_when_its_commander_goes_silent() -> None:
     port = free_port()
