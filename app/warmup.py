@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 import functools
+import importlib
+
+#: The modules whose numba kernels the loops run, each with a ``warmup()`` that compiles the signatures they use
+#: (core.window_search's also compiles the rg binning kernel of core.histogram). The test suite compiles them in
+#: parallel, one process each, before its workers start (tests/conftest.py).
+KERNEL_MODULES = ("core.harmonic", "core.visibility", "core.window_search", "drivers.sim.panoramic")
 
 
 @functools.cache
 def warmup() -> None:
-    from core import harmonic, visibility, window_search
-    from drivers.sim import panoramic
-
-    harmonic.warmup()
-    visibility.warmup()
-    window_search.warmup()  # also compiles the rg binning kernel
-    panoramic.warmup()
+    for name in KERNEL_MODULES:
+        importlib.import_module(name).warmup()

@@ -1,5 +1,6 @@
-"""Shared test set-up: makes ``tests/support.py`` importable as ``support`` (tests run in importlib mode), and keeps
-real time out of the unit tests.
+"""Shared test set-up: makes ``tests/support.py`` importable as ``support`` (tests run in importlib mode), keeps
+real time out of the unit tests, compiles numba's kernels once before xdist's workers start, orders the long tests
+for xdist (``balance``) and measures each test's CPU time (``--cpu-durations``).
 
 A test not marked ``wallclock`` (the marker is registered in pyproject.toml) fails if the thread running it calls
 ``time.sleep``: unit tests run on ``app.clock.ManualClock`` or wait on events, so a sleep there is either a hidden
@@ -11,6 +12,9 @@ the marker. Threads the code under test starts may sleep, and so may a library o
 from __future__ import annotations
 
 import itertools
+import os
+import resource
+import subprocess
 import sys
 import threading
 import time
@@ -22,6 +26,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 _REAL_SLEEP = time.sleep
 TESTS_DIR = str(Path(__file__).resolve().parent)
+#: The repository: the working directory of the numba compiles, so ``python -c`` imports this checkout.
+ROOT = Path(TESTS_DIR).parent
 
 #: Fixtures that put a test on the wall clock end to end: a console served by viser with its runtime's threads
 #: (``console``, the wire ``client`` on it, ``replay_console``) or a started session (``session``). A test using one
@@ -29,8 +35,9 @@ TESTS_DIR = str(Path(__file__).resolve().parent)
 WALLCLOCK_FIXTURES = frozenset({"console", "client", "session", "replay_console"})
 
 
-#: Every test in tests/browser drives a real Chromium against a served console: wall clock by nature.
-BROWSER_DIR = Path(__file__).resolve().parent / "browser"
+#: Every test in tests/browser (node ids start with this) drives a real Chromium against a served console: wall clock
+#: by nature.
+BROWSER_PREFIX = "tests/browser/"
 
 
 #: The long tests, as nodeid prefixes with rough seconds (from ``pytest --durations``, on a loaded two-core machine:
@@ -60,12 +67,17 @@ LONG_TESTS: dict[str, float] = {
 BROWSER_DEFAULT_S = 60.0
 
 
+def _in_browser_dir(item: pytest.Item) -> bool:
+    # By node id (relative to the repository, pytest's rootdir): comparing paths cost seconds on thousands of items.
+    return item.nodeid.startswith(BROWSER_PREFIX)
+
+
 def _long_key(item: pytest.Item) -> str | None:
     """The LONG_TESTS prefix ``item`` belongs to (its browser module if unlisted), or None for a light test."""
     for prefix in LONG_TESTS:
         if item.nodeid.startswith(prefix):
             return prefix
-    if BROWSER_DIR in Path(str(item.path)).parents:
+    if _in_browser_dir(item):
         return item.nodeid.split("::", 1)[0]
     return None
 
@@ -97,15 +109,95 @@ def balance(items: list[pytest.Item], workers: int) -> list[pytest.Item]:
     return [item for share in shares for item in share]
 
 
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """In the xdist controller, before the workers start (xdist starts them in its own, later, sessionstart): fill
+    numba's on-disk cache, one process per kernel module of ``app.warmup``, side by side.
+
+    A fresh checkout (CI) has no cache; without this every worker compiles every kernel when its first test warms
+    up (about 25 s of CPU each), and so does a subprocess test started before the cache is written. With a full
+    cache the processes only load it (well under a second each). A failure here is left to the tests to report.
+    """
+    config = session.config
+    if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
+        return
+    from app.warmup import KERNEL_MODULES
+
+    compiles = [subprocess.Popen([sys.executable, "-c", f"import {name} as m; m.warmup()"], cwd=ROOT,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for name in KERNEL_MODULES]
+    for process in compiles:
+        process.wait()
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
-        in_browser = BROWSER_DIR in Path(str(item.path)).parents
-        if in_browser or WALLCLOCK_FIXTURES.intersection(getattr(item, "fixturenames", ())):
+        if _in_browser_dir(item) or WALLCLOCK_FIXTURES.intersection(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.wallclock)
     # In an xdist worker (each collects, in the same order, and the controller deals by index).
     workers = int(getattr(config, "workerinput", {}).get("workercount", 1))
     if workers > 1:
         items[:] = balance(items, workers)
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption(
+        "--cpu-durations", type=int, default=None, metavar="N",
+        help="list the N tests that used the most CPU time (0: all), with the total and a quiet-machine estimate of "
+             "the wall time: CPU time, unlike wall time, does not grow with the load of other processes")
+
+
+def _cpu_s() -> float:
+    """CPU seconds (user + system) used so far by this process, all its threads, and its children that have ended
+    and been waited for (a test's subprocesses, a browser at its exit)."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+_CPU_AT_SETUP = pytest.StashKey[float]()
+#: The user property a test's teardown report carries its CPU seconds in (set in the worker, read by the controller).
+CPU_PROPERTY = "cpu_s"
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_setup(item: pytest.Item):
+    item.stash[_CPU_AT_SETUP] = _cpu_s()
+    yield
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_teardown(item: pytest.Item):
+    yield
+    # Set up, call and tear down, module fixtures included (they count for the first and the last test using them).
+    # The teardown report, made after this, carries it to the xdist controller.
+    item.user_properties.append((CPU_PROPERTY, _cpu_s() - item.stash[_CPU_AT_SETUP]))
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_terminal_summary(terminalreporter, exitstatus: int, config: pytest.Config) -> None:
+    n = config.getoption("--cpu-durations")
+    if n is None:
+        return
+    cpu: dict[str, float] = {}
+    wall: dict[str, float] = {}
+    for reports in terminalreporter.stats.values():
+        for report in reports:
+            if not isinstance(report, pytest.TestReport):
+                continue
+            wall[report.nodeid] = wall.get(report.nodeid, 0.0) + report.duration
+            for key, value in report.user_properties:
+                if key == CPU_PROPERTY:
+                    cpu[report.nodeid] = value
+    if not cpu:
+        return
+    total, cores = sum(cpu.values()), os.cpu_count() or 1
+    ranked = sorted(cpu, key=cpu.__getitem__, reverse=True)
+    slowest = max(wall, key=wall.__getitem__)
+    terminalreporter.write_sep("=", f"CPU time of {len(cpu)} tests: {total:.0f} s ({total / 60:.1f} min)")
+    # On an otherwise idle machine the workers share the cores and the longest test (by CPU) ends last at worst.
+    terminalreporter.write_line(f"quiet-machine estimate on {cores} cores: {total:.0f} s / {cores} + the costliest "
+                                f"test's {cpu[ranked[0]]:.0f} s = {total / cores + cpu[ranked[0]]:.0f} s; the longest "
+                                f"by wall time: {wall[slowest]:.0f} s ({slowest})")
+    for nodeid in ranked[:n] if n > 0 else ranked:
+        terminalreporter.write_line(f"{cpu[nodeid]:8.2f}s cpu {wall.get(nodeid, 0.0):8.2f}s wall  {nodeid}")
 
 
 @pytest.fixture(autouse=True)

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
-from pathlib import Path
 
 from conftest import LONG_TESTS, _long_key, balance
 from hypothesis import given, settings
@@ -15,10 +14,6 @@ from hypothesis import strategies as st
 @dataclass(frozen=True)
 class FakeItem:
     nodeid: str
-
-    @property
-    def path(self) -> Path:
-        return Path(__file__).resolve().parent.parent / self.nodeid.split("::", 1)[0]
 
 
 LONG = [FakeItem(p if "::" in p else f"{p}::test_{k}") for p in LONG_TESTS for k in range(2 if "::" not in p else 1)]
