@@ -7,6 +7,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -73,7 +74,7 @@ class LocalBus:
         self.site = hub.site
         self.sender = sender
         self.sealer = Sealer(hub.site, sender, hub.key, clock=hub.clock)
-        self.opener = Opener(hub.site, hub.key, clock=hub.clock)
+        self.openers: list[Opener] = []
         self.closed = False
 
     def publish(self, key_expr: str, hint: Any, value: Any, stamp: float | None = None) -> None:
@@ -87,7 +88,13 @@ class LocalBus:
                     callback(message)
 
     def subscribe(self, key_expr: str, hint: Any, callback: Callable[[Any], None]) -> None:
-        self.hub.routes.append((key_expr, hint, callback, self.opener))
+        opener = Opener(self.hub.site, self.hub.key, clock=self.hub.clock)
+        self.openers.append(opener)
+        self.hub.routes.append((key_expr, hint, callback, opener))
+
+    @property
+    def rejected(self) -> Counter[str]:
+        return sum((o.rejected for o in self.openers), Counter())
 
     def close(self) -> None:
         self.closed = True

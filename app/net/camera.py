@@ -143,9 +143,10 @@ class RemoteBearings:
         self._frames_ok = (False, False)
         self._stepped: dict[str, float] = {}  # the frame time of each camera's report at the last step
         self.dropped: collections.Counter[str] = collections.Counter()
-        bus.subscribe(every(bus.site, Kind.CAMERA, Topic.BEARING), Bearing | None, self._on_bearing)
+        bus.subscribe(every(bus.site, Kind.CAMERA, Topic.BEARING), Bearing | None, self.receive)
 
-    def _on_bearing(self, message: Message) -> None:
+    def receive(self, message: Message) -> None:
+        """Keep a camera node's report if it is newer than the one held (the bus's callback)."""
         name = message.sender  # the envelope checked that the sender is the node the key names
         if name not in self.parts:
             return

@@ -66,7 +66,7 @@ def run_remote(scene: Scene, duration: float, options: SetupOptions,
         "ok_fraction": round(states[TargetState.OK.value] / n, 3),
         "lost_fraction": round(states[TargetState.LOST.value] / n, 3),
         **{f"{name}_red_s": round(count * period, 2) for name, count in red.items()},
-        "refused_messages": dict(robot.bus.opener.rejected),
+        "refused_messages": dict(robot.bus.rejected),
         "dropped_bearings": dict(bearings.dropped),
         "final_link_ok": runtime.pipeline.robot.status().link_ok,
     }

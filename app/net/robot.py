@@ -22,11 +22,12 @@ import logging
 import math
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import replace
 from typing import Any, Protocol
 
-from app.net.envelope import Message, Opener
+from app.net.envelope import Message
 from app.net.keys import Kind, Topic, key
 from app.net.messages import Alive, Odometry, RobotOrder, RobotReport
 from core.messages import Command, Pose2D
@@ -50,7 +51,11 @@ class Transport(Protocol):
     """What nodes and twins need of a bus (``app.net.session.Bus``; tests use an in-memory one)."""
 
     site: str
-    opener: Opener  # what the bus refused, counted by reason
+
+    @property
+    def rejected(self) -> Counter[str]:
+        """What the bus refused, counted by reason."""
+        ...
 
     def publish(self, key_expr: str, hint: Any, value: Any, stamp: float | None = None) -> None: ...
 

@@ -13,6 +13,7 @@ import ipaddress
 import json
 import logging
 import threading
+from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -85,16 +86,18 @@ def open_session(options: NetOptions) -> Any:
 
 
 class Bus:
-    """One node's session with its sealer and opener: ``publish`` seals, ``subscribe`` opens.
+    """One node's session with its sealer and openers: ``publish`` seals, ``subscribe`` opens.
 
-    Callbacks run on Zenoh's threads; they must be short and only store what they received. ``close`` undeclares
-    everything and closes the session (idempotent).
+    Each subscription has an ``Opener`` of its own (its own sequence record: two subscriptions matching one key
+    both receive each message once); ``rejected`` and ``accepted`` add them up. Callbacks run on Zenoh's threads;
+    they must be short and only store what they received. ``close`` closes the session (idempotent).
     """
 
     def __init__(self, options: NetOptions, sender: str) -> None:
         self.site = options.site
         self.sealer = Sealer(options.site, sender, options.key)
-        self.opener = Opener(options.site, options.key)
+        self._key = options.key
+        self._openers: list[Opener] = []
         self._session = open_session(options)
         self._publishers: dict[str, Any] = {}
         self._subscribers: list[Any] = []
@@ -114,10 +117,11 @@ class Bus:
 
     def subscribe(self, key_expr: str, hint: Any, callback: Callable[[Message], None]) -> None:
         """Call ``callback`` with every message on ``key_expr`` (wildcards allowed) that opens with a body of type
-        ``hint``; refused ones are only counted (``opener.rejected``)."""
+        ``hint``; refused ones are only counted (``rejected``)."""
+        opener = Opener(self.site, self._key)
 
         def received(sample: Any) -> None:
-            message = self.opener.open(str(sample.key_expr), sample.payload.to_bytes(), hint)
+            message = opener.open(str(sample.key_expr), sample.payload.to_bytes(), hint)
             if message is not None:
                 try:
                     callback(message)
@@ -126,7 +130,18 @@ class Bus:
 
         with self._lock:
             if not self._closed:
+                self._openers.append(opener)
                 self._subscribers.append(self._session.declare_subscriber(key_expr, received))
+
+    @property
+    def rejected(self) -> Counter[str]:
+        """Messages refused by every subscription, by reason."""
+        return sum((o.rejected for o in list(self._openers)), Counter())
+
+    @property
+    def accepted(self) -> int:
+        """Messages every subscription accepted."""
+        return sum(o.accepted for o in list(self._openers))
 
     def close(self) -> None:
         with self._lock:

@@ -69,8 +69,8 @@ def test_a_node_of_another_site_on_the_same_ports_is_ignored() -> None:
         assert wait_until(lambda: remote.status().link_ok, 30.0)
         heard: list[str] = []
         bus.subscribe("viewpoint/*/robot/*/status", RobotReport, lambda m: heard.append(m.key))
-        wait_until(lambda: bus.opener.rejected["bad MAC"] >= 5, 10.0)
-        assert bus.opener.rejected["bad MAC"] >= 5  # the other site's traffic reached us and was refused
+        wait_until(lambda: bus.rejected["bad MAC"] >= 5, 10.0)
+        assert bus.rejected["bad MAC"] >= 5  # the other site's traffic reached us and was refused
         assert heard and all(k.startswith("viewpoint/lab/") for k in heard)
     finally:
         bus.close()

@@ -102,12 +102,12 @@ def test_site_isolation_on_the_same_ports() -> None:
             bus.publish(key(bus.site, Kind.CAMERA, "stationary", Topic.BEARING), Bearing | None, b)
         others[2].publish(key("lab", Kind.CAMERA, "stationary", Topic.BEARING), Bearing | None, b)
         for _ in range(100):
-            if receiver.opener.accepted >= 2:
+            if receiver.accepted >= 2:
                 break
             inbox.event.clear()
             inbox.event.wait(0.05)
         assert all(m.sender == "stationary" and m.key.startswith("viewpoint/lab/") for m in inbox.got)  # type: ignore[attr-defined]
-        assert receiver.opener.rejected["bad MAC"] >= 2 and set(receiver.opener.rejected) == {"bad MAC"}
+        assert receiver.rejected["bad MAC"] >= 2 and set(receiver.rejected) == {"bad MAC"}
     finally:
         for bus in (receiver, *others):
             bus.close()
