@@ -201,6 +201,8 @@ class HarmonicField:
     seconds: float
     warm: bool
     local_cells: int = 0
+    box_cells: int = 0
+    box_cycles: int = 0
 
 
 @numba.njit(cache=True, nogil=True)
@@ -422,7 +424,7 @@ def solve(
     n_active = _setup(labels, v, active)
 
     cycles = 0
-    local_cells = 0
+    local_cells = box_cells = box_cycles = 0
     if method == "multigrid":
         budget = _default_max_cycles(labels.shape) if max_cycles is None else _check_count("max_cycles", max_cycles)
         if seeded:
@@ -435,7 +437,7 @@ def solve(
         else:
             rows, cols = _local_cells(labels, seed, active, n_active)
             local_cells = int(rows.size)
-            cycles, sweeps, converged, max_update = harmonic_mg.solve(
+            cycles, sweeps, converged, max_update, box_cells, box_cycles = harmonic_mg.solve(
                 v, active, float(tol), budget, not seeded, rows, cols
             )
     else:
@@ -463,6 +465,8 @@ def solve(
         seconds=time.perf_counter() - t0,
         warm=seeded,
         local_cells=local_cells,
+        box_cells=int(box_cells),
+        box_cycles=int(box_cycles),
     )
 
 

@@ -40,6 +40,11 @@ COARSEST_SWEEPS = 100
 LOCAL_RADIUS = 8
 LOCAL_SWEEPS = 8
 LOCAL_SHARE = 16
+# The box of a warm start (see core.harmonic, "Warm starts"): after the first cycle, the active cells that it moved by
+# more than the tolerance span a box, grown by BOX_MARGIN cells; if that box holds at most BOX_SHARE of the grid,
+# cycles run on the box alone before the full cycles that test every cell.
+BOX_MARGIN = 16
+BOX_SHARE = 0.5
 
 
 @numba.njit(cache=True, nogil=True)
@@ -543,17 +548,19 @@ def cycle(
 
 
 @numba.njit(cache=True, nogil=True)
-def solve(
-    v: np.ndarray, active: np.ndarray, tol: float, max_cycles: int, cold: bool, rows: np.ndarray, cols: np.ndarray
+def _iterate(
+    v: np.ndarray,
+    active: np.ndarray,
+    levels: tuple[List, List, List, np.ndarray],
+    tol: float,
+    max_cycles: int,
+    cold: bool,
+    rows: np.ndarray,
+    cols: np.ndarray,
 ) -> tuple[int, int, bool, float]:
-    """W(1,1) cycles on the padded ``v`` (storage ``padded_shape``) until a cycle changes no cell by more than ``tol``.
-
-    ``v`` holds the Dirichlet values on inactive cells (1 on goals, 0 on walls and cut-off cells) and a positive seed
-    on every ``active`` cell. ``cold``: the seed carries no information, so the first cycle skips its pre-smoothing
-    and local sweeps. ``rows, cols``: the cells of the local sweeps (:func:`hot_cells`; empty for none).
-    Returns ``(cycles, full fine sweeps, converged, the last cycle's change bound)``.
-    """
-    us, cs, saved, g1 = hierarchy(v, active)
+    """Cycles on ``v`` with the coarse ``levels`` of :func:`hierarchy` until one changes no cell by more than ``tol``
+    (at most ``max_cycles``); returns ``(cycles, full fine sweeps, converged, the last cycle's change bound)``."""
+    us, cs, saved, g1 = levels
     start = np.empty(rows.size)
     worst = np.inf
     sweeps = 0
@@ -564,3 +571,109 @@ def solve(
         if worst <= tol:
             return k + 1, sweeps, True, worst
     return max_cycles, sweeps, False, worst
+
+
+@numba.njit(cache=True, nogil=True)
+def moved_box(
+    v: np.ndarray, before: np.ndarray, active: np.ndarray, moved: float, margin: int
+) -> tuple[int, int, int, int]:
+    """The box ``(r0, r1, c0, c1)`` (padded rows ``r0..r1`` and columns ``c0..c1``, inclusive) that holds every active
+    cell whose ``v`` differs from ``before`` by more than ``moved`` relative (NaN counts as moved), grown by ``margin``
+    cells, clipped to the even interior and made even-sized (whole 2x2 blocks); ``r1 < r0`` if no cell moved."""
+    h, w = v.shape
+    r0, r1, c0, c1 = h, -1, w, -1
+    for iy in range(1, h - 1):
+        for ix in range(1, w - 1):
+            if active[iy, ix] and not (abs(v[iy, ix] - before[iy, ix]) <= moved * v[iy, ix]):
+                r0 = min(r0, iy)
+                r1 = max(r1, iy)
+                c0 = min(c0, ix)
+                c1 = max(c1, ix)
+    if r1 < 0:
+        return 1, 0, 1, 0
+    r0, r1 = _even_span(r0 - margin, r1 + margin, h - 2)
+    c0, c1 = _even_span(c0 - margin, c1 + margin, w - 2)
+    return r0, r1, c0, c1
+
+
+@numba.njit(cache=True, nogil=True)
+def _even_span(lo: int, hi: int, top: int) -> tuple[int, int]:
+    """``[lo, hi]`` clipped to ``[1, top]`` (``top`` even) and grown by one where needed to an even length."""
+    lo = max(lo, 1)
+    hi = min(hi, top)
+    if (hi - lo + 1) & 1:
+        if hi < top:
+            hi += 1
+        else:
+            lo -= 1
+    return lo, hi
+
+
+@numba.njit(cache=True, nogil=True)
+def _box_solve(
+    v: np.ndarray,
+    active: np.ndarray,
+    box: tuple[int, int, int, int],
+    tol: float,
+    max_cycles: int,
+    rows: np.ndarray,
+    cols: np.ndarray,
+) -> tuple[int, int]:
+    """Warm cycles on the active cells of ``box`` alone (see :func:`moved_box`), the ring of cells around it held at
+    their values as Dirichlet data, until the box passes the stopping test; writes the box back into ``v``.
+
+    The box is a padded grid of its own (its even interior, the ring as border), so the cycles cost what its cells
+    cost. ``rows, cols``: the local cells of the whole grid; those inside the box are kept. Returns ``(cycles, the
+    box's active cells)``.
+    """
+    r0, r1, c0, c1 = box
+    sub = v[r0 - 1 : r1 + 2, c0 - 1 : c1 + 2].copy()
+    mask = active[r0 - 1 : r1 + 2, c0 - 1 : c1 + 2].copy()
+    mask[0, :] = 0
+    mask[-1, :] = 0
+    mask[:, 0] = 0
+    mask[:, -1] = 0
+    inside = (rows >= r0) & (rows <= r1) & (cols >= c0) & (cols <= c1)
+    cycles, _, _, _ = _iterate(
+        sub, mask, hierarchy(sub, mask), tol, max_cycles, False, rows[inside] - (r0 - 1), cols[inside] - (c0 - 1)
+    )
+    v[r0 : r1 + 1, c0 : c1 + 1] = sub[1:-1, 1:-1]
+    cells = 0
+    for iy in range(mask.shape[0]):
+        for ix in range(mask.shape[1]):
+            cells += mask[iy, ix]
+    return cycles, cells
+
+
+@numba.njit(cache=True, nogil=True)
+def solve(
+    v: np.ndarray, active: np.ndarray, tol: float, max_cycles: int, cold: bool, rows: np.ndarray, cols: np.ndarray
+) -> tuple[int, int, bool, float, int, int]:
+    """W(1,1) cycles on the padded ``v`` (storage ``padded_shape``) until a cycle changes no cell by more than ``tol``.
+
+    ``v`` holds the Dirichlet values on inactive cells (1 on goals, 0 on walls and cut-off cells) and a positive seed
+    on every ``active`` cell. ``cold``: the seed carries no information, so the first cycle skips its pre-smoothing
+    and local sweeps. ``rows, cols``: the cells of the local sweeps (:func:`hot_cells`; empty for none). A warm start
+    runs one full cycle, then cycles on the box of the cells that cycle moved if the box is small enough
+    (:func:`moved_box`, ``BOX_SHARE``), then full cycles until the test passes on every cell; ``max_cycles`` bounds
+    all of them together.
+    Returns ``(full cycles, full fine sweeps, converged, the last cycle's change bound, the box's active cells, box
+    cycles)``; the box figures are 0 when no box ran.
+    """
+    levels = hierarchy(v, active)
+    if cold or max_cycles == 0:
+        cycles, sweeps, converged, worst = _iterate(v, active, levels, tol, max_cycles, cold, rows, cols)
+        return cycles, sweeps, converged, worst, 0, 0
+    before = v.copy()
+    cycles, sweeps, converged, worst = _iterate(v, active, levels, tol, 1, False, rows, cols)
+    if converged:
+        return cycles, sweeps, converged, worst, 0, 0
+    box = moved_box(v, before, active, tol, BOX_MARGIN)
+    r0, r1, c0, c1 = box
+    box_cycles = box_cells = 0
+    if r1 >= r0 and (r1 - r0 + 1) * (c1 - c0 + 1) <= BOX_SHARE * (v.shape[0] - 2) * (v.shape[1] - 2):
+        box_cycles, box_cells = _box_solve(v, active, box, tol, max_cycles - cycles, rows, cols)
+    more, more_sweeps, converged, worst = _iterate(
+        v, active, levels, tol, max_cycles - cycles - box_cycles, False, rows, cols
+    )
+    return cycles + more, sweeps + more_sweeps, converged, worst, box_cells, box_cycles

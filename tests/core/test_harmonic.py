@@ -454,8 +454,8 @@ def test_nan_in_the_iterate_fails_the_stopping_test():
             rows, cols = harmonic._local_cells(labels, None, active, n_active)
             hot = set(zip(rows.tolist(), cols.tolist(), strict=True))
             assert (poison in hot) == (poison == (10, 10))
-            cycles, _, converged, worst = harmonic_mg.solve(v, active, 1e-8, 20, False, rows, cols)
-            assert not converged and cycles == 20 and not worst <= 1e-8
+            cycles, _, converged, worst, _, box_cycles = harmonic_mg.solve(v, active, 1e-8, 20, False, rows, cols)
+            assert not converged and cycles + box_cycles == 20 and not worst <= 1e-8
 
 
 @pytest.mark.parametrize(
