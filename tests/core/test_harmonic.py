@@ -324,6 +324,79 @@ def test_too_many_local_cells_fall_back_to_the_changed_ones_then_to_none():
     assert decades_error(garbage.v, previous.v) < 1e-6
 
 
+def test_a_far_change_is_solved_on_its_box_then_checked_on_every_cell():
+    # An obstacle in the office's farthest room: the first warm cycle moves only that corner, so the next cycles run
+    # on its box alone; the answer must still meet every guarantee against an independent direct solve, and the
+    # full cycles (the first and the checking ones) must be fewer than a cold solve's.
+    labels = rooms_map(192)
+    previous = harmonic.solve(labels)
+    changed = labels.copy()
+    changed[176:179, 176:179] = OBSTACLE
+    cold = harmonic.solve(changed)
+    warm = harmonic.solve(changed, init=previous)
+    ref = reference_v(changed)
+    assert warm.converged and warm.box_cycles > 0
+    assert 0 < warm.box_cells <= harmonic_mg.BOX_SHARE * int((cold.v > 0).sum())
+    assert warm.cycles < cold.cycles // 2
+    check_range(warm)
+    assert decades_error(warm.v, ref) < 1e-6
+    assert np.array_equal(warm.v > 0, ref > 1e-300)
+    check_descent(changed, warm.v)
+    # One budget bounds the full and the box cycles together.
+    for budget in (1, 2, 3):
+        short = harmonic.solve(changed, init=previous, max_cycles=budget)
+        assert not short.converged and short.cycles + short.box_cycles == budget
+        check_range(short)
+
+
+@settings(max_examples=80, deadline=None)
+@given(data=st.data())
+def test_moved_box_holds_every_moved_cell_in_whole_blocks(data):
+    # Against a numpy bounding box of the moved cells: the box holds it grown by the margin, stays in the interior,
+    # has even sides, and is at most one cell larger per side than the grown, clipped box; NaN counts as moved.
+    ny, nx = data.draw(st.integers(1, 24)), data.draw(st.integers(1, 24))
+    shape = harmonic_mg.padded_shape(ny, nx)
+    active = np.zeros(shape, dtype=np.uint8)
+    active[1 : ny + 1, 1 : nx + 1] = data.draw(arrays(np.uint8, (ny, nx), elements=st.integers(0, 1)))
+    before = data.draw(arrays(np.float64, shape, elements=st.floats(0.0, 1.0)))
+    change = data.draw(arrays(np.float64, shape, elements=st.sampled_from([0.0, 0.0, 0.0, 1e-12, 1e-6, 0.5, np.nan])))
+    v = before * (1.0 + change)
+    moved, margin = 1e-8, data.draw(st.integers(0, 5))
+    r0, r1, c0, c1 = harmonic_mg.moved_box(v, before, active, moved, margin)
+    hit = (active == 1) & ~(np.abs(v - before) <= moved * v)
+    if not hit.any():
+        assert r1 < r0
+        return
+    ys, xs = np.nonzero(hit)
+    for lo, hi, first, last, top in (
+        (r0, r1, ys.min(), ys.max(), shape[0] - 2),
+        (c0, c1, xs.min(), xs.max(), shape[1] - 2),
+    ):
+        want_lo, want_hi = max(first - margin, 1), min(last + margin, top)
+        assert 1 <= lo <= want_lo and want_hi <= hi <= top
+        assert (hi - lo + 1) % 2 == 0 and (hi - lo) - (want_hi - want_lo) <= 1
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(n=st.integers(96, 160), data=st.data())
+def test_a_warm_start_after_a_local_change_gives_the_direct_solution(n, data):
+    # The planner's warm starts: the previous field of an office map, then a small rectangle of it relabelled (an
+    # obstacle, a goal or free space appears) in the far rooms, where about a quarter of such changes leave the first
+    # cycle's moved cells in a box small enough for box cycles: box and full cycles must give the direct solve.
+    labels = rooms_map(n)
+    previous = harmonic.solve(labels)
+    y0, x0 = data.draw(st.integers(n - 24, n - 1)), data.draw(st.integers(n - 24, n - 1))
+    h, w = data.draw(st.integers(1, 6)), data.draw(st.integers(1, 6))
+    changed = labels.copy()
+    changed[y0 : y0 + h, x0 : x0 + w] = data.draw(st.sampled_from([FREE, OBSTACLE, GOAL]))
+    field = harmonic.solve(changed, init=previous)
+    ref = reference_v(changed)
+    assert field.converged
+    check_range(field)
+    assert decades_error(field.v, ref) < 1e-6
+    assert np.array_equal(field.v > 0, ref > 1e-300)
+
+
 finite_seeds = st.floats(allow_nan=False, allow_infinity=False, width=64)
 
 
