@@ -267,6 +267,9 @@ def _warm_rows(kind: str, n: int, labels: np.ndarray, repeats: int, method: harm
             t_cold, c_cold = min(t_cold, w), min(c_cold, c)
             w, c, warm = _timed(functools.partial(harmonic.solve, changed, init=previous, method=method))
             t_warm, c_warm = min(t_warm, w), min(c_warm, c)
+        ref = reference_v(changed)
+        connected = goal_connected(changed)
+        seed_error = accuracy(previous.v, ref, connected)["error_decades"]
         rows.append(
             {
                 **base,
@@ -281,11 +284,40 @@ def _warm_rows(kind: str, n: int, labels: np.ndarray, repeats: int, method: harm
                 "sweeps": warm.sweeps,
                 "cold_sweeps": cold.sweeps,
                 "local_cells": warm.local_cells,
+                "box_cycles": warm.box_cycles,
+                "box_cells": warm.box_cells,
                 "converged": warm.converged,
-                **accuracy(warm.v, reference_v(changed), goal_connected(changed)),
+                "seed_error_decades": seed_error,
+                **(
+                    {"cold_cycles_to_seed_error": _cycles_to(changed, ref, connected, seed_error, cold.cycles)}
+                    if method == "multigrid"
+                    else {}
+                ),
+                **accuracy(warm.v, ref, connected),
             }
         )
     return rows
+
+
+def _cycles_to(labels: np.ndarray, ref: np.ndarray, connected: np.ndarray, error: float, cycles: int) -> int:
+    """The fewest cycles after which a cold multigrid solve of ``labels`` is within ``error`` decades of ``ref`` on the
+    ``connected`` cells (bisection over ``max_cycles``, at most ``cycles``, the cold solve's count).
+
+    A warm start saves about these cycles and no more if, from its seed's error on, it converges as a cold solve
+    does from that error on: the floor of a warm re-solve's cycle count is about ``cycles`` minus this.
+    """
+    lo, hi = 0, cycles
+    while lo < hi:
+        mid = (lo + hi) // 2
+        field = harmonic.solve(labels, max_cycles=mid)
+        if (
+            accuracy(field.v, ref, connected)["error_decades"] <= error
+            and (field.v[connected & (ref > 1e-300)] > 0).all()
+        ):
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
 
 
 def run(quick: bool = False) -> list[dict]:

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from app.benchmarks.harmonic import accuracy, add_obstacle, goal_connected, move_goal, pyamg_v, reference_v, rooms_map
+from core import harmonic
 from core.errors import ViewpointError
 from core.grid import FREE, GOAL, OBSTACLE
 
@@ -79,3 +80,19 @@ def test_warm_rows_carry_their_cold_anchor_and_accuracy():
         assert row["converged"] and row["cycles"] <= row["cold_cycles"] and row["local_cells"] > 0
         assert 0 < row["ratio_vs_cold"] < np.inf and 0 < row["cpu_ratio_vs_cold"] < np.inf
         assert row["error_decades"] < 1e-6 and row["nonpositive_cells"] == 0 and row["stuck_cells"] == 0
+        assert row["box_cycles"] >= 0 and row["box_cells"] >= 0
+        assert row["seed_error_decades"] > row["error_decades"]
+        assert 0 < row["cold_cycles_to_seed_error"] <= row["cold_cycles"]
+
+
+def test_cycles_to_an_error_is_the_first_cold_iterate_within_it():
+    from app.benchmarks.harmonic import _cycles_to
+
+    labels = rooms_map(64)
+    ref = reference_v(labels)
+    connected = goal_connected(labels)
+    errors = [accuracy(harmonic.solve(labels, max_cycles=k).v, ref, connected)["error_decades"] for k in range(8)]
+    for target in (errors[2], 0.5 * (errors[3] + errors[4]), errors[6]):
+        got = _cycles_to(labels, ref, connected, target, 20)
+        assert errors[got] <= target and errors[got - 1] > target
+    assert _cycles_to(labels, ref, connected, 0.0, 5) == 5  # never within: the bound
