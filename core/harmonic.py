@@ -133,20 +133,56 @@ never change the answer beyond ``tol``; a seed that disagrees with the labels ne
 sweeps (too many changed cells), which costs a few cycles at most. A seed with NaN or inf on a free cell is rejected:
 it would mean the caller's state is corrupt, and silently discarding it would hide that.
 
-What a warm start saves is bounded by how far the answer moved, and a one-cell goal move moves it everywhere.
-Measured on the 256**2 office map with direct solves, ``w = v_new / v_old`` changes by 0.15 decades at most, and
-``log10 w`` still changes by ~1e-4 from one cell to the next in every room of the map, the farthest included: the
-goal's move shifts the balance between the paths through the doors, so it is not one constant factor that a coarse
-level could apply, and every cell needs ~8 decades of relative correction. A cold start gets to that size of error
-in its first ~4.5 cycles (39, 12, 5.8, 2.3, 0.47 decades: its multiplicative corrections remove decades per
-cycle); from there both solves contract by the same ~0.15-0.4 per cycle down to ``tol``. So a warm solve saves
-those ~4 cycles and no more: 12 against 15 cycles after a goal move on the 256**2 office map (18 against 22 at
-1024**2), 11 against 15 after an added 3x3 obstacle (12 against 22 at 1024**2, where the rooms between the goal
-and the obstacle keep their values to 1e-14 and only the far side moves). A warm solve at 0.3x a cold one would
-have to gain those 8 decades in under 2 cycles, a contraction near 1e-5 per cycle. The local
-sweeps around the changed cells are what a warm start gains beyond the seed itself (21 to 12 cycles); a local solve
-around the change before the global cycles was measured earlier and saved nothing beyond them. Re-solving
-unchanged labels from their own field takes 1-2 cycles.
+*Box cycles.* A warm start runs one full cycle and then finds the box of the active cells that this cycle moved by
+more than ``tol`` (grown by ``harmonic_mg.BOX_MARGIN`` = 16 cells, in whole 2x2 blocks). If the box holds at most half
+the grid, cycles run on the box alone until it passes the stopping test. The box is a padded grid of its own, and the
+ring of cells around it holds the iterate's values as Dirichlet data. Full cycles then run until the test passes on
+every cell, so the box can save work but never decides the answer. A change leaves most cells of a large map alone.
+An obstacle added at cells ``c`` lowers ``v`` by ``u(x) = sum_c v(c) H(x, c)``, where ``H(x, c)`` is the probability
+that a walk from ``x`` enters ``c`` before a goal or another wall: a quarter of the expected visits ``G(x, n)`` to
+``c``'s free neighbours ``n``. The Green's function is symmetric, so ``G(x, n) = H(n, x) G(x, x)``, and
+``H(n, x) v(x) <= v(n)`` (a walk from ``n`` that visits ``x`` still has to reach a goal). Together,
+``u(x) / v(x) <= sum_c sum_n v(c) v(n) G(x, x) / (4 v(x)**2)``: the ratio enters squared, and ``G(x, x)`` grows
+only logarithmically with the map, so cells many decades above the changed ones do not move. Measured on the
+1024**2 office map with a 3x3 obstacle at its centre: 2 full cycles plus 11 box cycles on 32 % of the cells,
+0.27-0.3x a cold solve (before: 12 full cycles, 0.55x), 5.9e-10 decades off a direct solve. The cells that this
+obstacle moves by more than ``tol`` fill a box of 87 % of the 256**2 map, where the box is not used. A goal move
+moves every cell, so it never uses the box; there the box costs one copy of the iterate and one pass to find it.
+
+*The floor after a goal move.* After a one-cell goal move on the 256**2 office map, ``log10 (v_new / v_old)`` is
+0.039 decades in the first column of rooms and 0.055 in the first row, and it varies smoothly between. The goal's
+corner room has two doors, and the move shifts the balance between them. The seed's error is therefore a
+near-constant factor over the far field, plus a smooth remainder of +-0.008 decades, plus 0.15 decades at the former
+goal cells. What a cycle does with each part, measured on the same map:
+
+* *A pure constant factor.* One cycle removes it (5e-2 to 3e-14 decades) if the level-1 problem is solved exactly
+  (30 W-cycles), with no pre-smoothing and no over-correction: the seed is then exactly the shape that the
+  aggregation assumes.
+* *A smooth factor that is not constant* (a half sine or a ramp across the map, 0.05 decades). It falls only 0.3-0.4x
+  per cycle, even with the exact level-1 solve. Block-constant aggregation makes the coarse operator about twice too
+  stiff for a smooth correction (a block-constant correction carries the energy of its jumps), and the
+  over-correction power and the K-cycle step repay only part of that. Bilinear interpolation of the coarse factors
+  over the same coarse operators was slower: 17-25 cycles cold and 13-23 warm, against 16 and 12.
+* *The near-constant far field on 1024**2* is not removed in one cycle either. For 5 cycles the far-field error stays
+  at 0.051, 0.048, 0.047, 0.045 and 0.037 decades, while a front of corrected cells crosses the map from the goal
+  (~150 cells a cycle). The v-weighted aggregation gives each coarse block the factor of its largest cells, which are
+  the goal's neighbours. Far blocks follow that factor, because the seed is harmonic there and their equations
+  balance exactly. So the far field gets its own factor only once the near field's block shapes have converged,
+  level by level. Two coarse solves per cycle remove the stall (12 cycles instead of 18), but they cost as much as
+  the cycles they save. Front-loading them (2 or 3 in the first cycles only) saved 2-3 cycles for the same time, and
+  more cycles on the deep levels (gamma 3 or 4 from level 3, 4, 5 or 6) saved 0-2 cycles.
+
+From the seed's 0.15 decades down to ``tol``, a warm and a cold solve contract alike, by 0.15-0.4 per cycle. A warm
+solve therefore saves at most about the cycles that a cold one needs to reach 0.15 decades: 5 of 15 on 256**2 and 11
+of 22 on 1024**2 (``cold_cycles_to_seed_error`` in ``viewpoint bench harmonic``). That puts the floor at 10 and 11
+cycles, 0.67x and 0.5x a cold solve. The measured warm solves take 12 and 18 cycles (0.83x and 0.86x in CPU time),
+the second with the stall above. A warm solve at 0.3x a cold one would have to cover ~8 decades in 4-6 cycles,
+which needs a cycle that cuts a smooth relative error ~100x: a different coarse space (smoothed aggregation built from
+positive sums only), not a better seed. Other first cycles were tried and saved nothing: no fine pre-sweep (12
+cycles), four times the local sweeps (12), and a seed made exact over the goal's room (same rate). The local sweeps
+around the changed cells are what a warm start gains beyond the seed itself (21 to 12 cycles). A local solve around
+the change before the global cycles was measured earlier and saved nothing beyond them. Re-solving unchanged labels
+from their own field takes 1-2 cycles.
 """
 
 from __future__ import annotations
