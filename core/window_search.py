@@ -37,6 +37,7 @@ import numpy as np
 from numba import njit
 
 from core.histogram import DARK, DEFAULT_SPEC, RgSpec, rg_bins, rg_bins_rect
+from core.search_vectors import LANES, USABLE, block_terms, move_rows, score_windows
 
 #: A float model histogram is quantised to integers with this total mass (resolution 6e-8 per bin).
 MODEL_SCALE = 1 << 24
@@ -125,9 +126,19 @@ def search(
     (2B,) histogram, either integer counts or a float histogram of any positive mass.
     """
     bins, lut, q, total, area = _prepare(bins, model, window, area)
-    scores = np.empty((area.ny, area.nx), dtype=np.float64)
-    _search_kernel(bins, lut, q, total, window[0], window[1], area.x0, area.nx, area.y0, area.ny, scores)
-    return _result(scores, window, area, bins.shape[1])
+    w, h = window
+    n_columns = area.nx + w - 1  # the full ring too: its last w − 1 columns repeat its first, so no window wraps
+    blocks = -(-q.shape[0] // _BINS_PER_BLOCK)
+    columns = (area.x0 + np.arange(n_columns)) % bins.shape[1]  # area column → image column
+    B = lut.shape[0] // 2
+    if not _valid_bins(bins, area.x0, n_columns, area.y0, area.ny + h - 1, B):
+        raise ValueError(f"bin image has r bins outside [0, {B}), g bins outside [{B}, {2 * B}) or pixels dark in one "
+                         "plane only")
+    # A window count is at most w·h: below 2^16, int16 lanes hold it (read as unsigned), 32 to a 512-bit vector.
+    dtype = np.int16 if w * h < 1 << 16 else np.int32
+    scores = np.empty((area.ny, area.nx), dtype=np.float32)
+    best, score = _search_kernel(bins, _pixel_changes(lut, blocks, dtype), B, columns, area.y0, q, total, w, h, scores)
+    return _result(scores, divmod(best, area.nx), score, window, area, bins.shape[1])
 
 
 def search_image(
@@ -165,6 +176,8 @@ def naive_search(
     Same arguments and result; the score maps are bit-for-bit equal.
     """
     bins, lut, q, total, area = _prepare(bins, model, window, area)
+    if bins.max(initial=DARK) >= lut.shape[0] or bins.min(initial=DARK) < DARK:
+        raise ValueError(f"bin image has bins outside [{DARK}, {lut.shape[0]})")
     W = bins.shape[1]
     w, h = window
     model_bins = np.flatnonzero(lut >= 0)
@@ -178,7 +191,8 @@ def naive_search(
             counts = np.bincount(usable.reshape(-1), minlength=lut.shape[0])
             window_counts = np.append(counts[model_bins], usable.shape[0]).astype(np.int64)
             scores[i, j] = _score(window_counts, q, total)
-    return _result(scores, window, area, W)
+    best = divmod(int(np.argmax(scores)), area.nx)
+    return _result(scores.astype(np.float32), best, float(scores[best]), window, area, W)
 
 
 def warmup() -> None:
@@ -212,9 +226,7 @@ def _prepare(
     if not fits:
         raise ValueError(f"search area {area} does not fit a {W}×{H} panorama with {w}×{h} windows")
     model = np.ravel(model)
-    if bins.max(initial=DARK) >= model.shape[0]:
-        raise ValueError(f"bin image has bins beyond the model histogram's {model.shape[0]}")
-    if np.any(model < 0) or not model.sum() > 0:
+    if not np.all(np.isfinite(model)) or np.any(model < 0) or not model.sum() > 0:
         raise ValueError("model histogram must be non-negative with positive mass")
     if np.issubdtype(model.dtype, np.integer) and 2 * w * h * int(model.sum()) * model.shape[0] < 1 << 62:
         weights = model.astype(np.int64)
@@ -226,16 +238,19 @@ def _prepare(
     return np.ascontiguousarray(bins), lut, weights[nonzero], int(weights.sum()), area
 
 
-def _result(scores: np.ndarray, window: tuple[int, int], area: SearchArea, width: int) -> SearchResult:
-    i, j = np.unravel_index(int(np.argmax(scores)), scores.shape)
+def _result(
+    scores: np.ndarray, best: tuple[int, int], score: float, window: tuple[int, int], area: SearchArea, width: int
+) -> SearchResult:
+    """The result for the float32 score map ``scores``, whose window ``best`` = (i, j) scored ``score`` (float64)."""
+    i, j = best
     return SearchResult(
         x=(area.x0 + int(j)) % width,
         y=area.y0 + int(i),
         window=(int(window[0]), int(window[1])),
-        score=float(scores[i, j]),
+        score=score,
         area=area,
         image_width=width,
-        scores=scores.astype(np.float32),
+        scores=scores,
     )
 
 
@@ -252,88 +267,189 @@ def _score(window_counts: np.ndarray, q: np.ndarray, total: int) -> float:
     return float(acc / (n * np.int64(total)))
 
 
-#: In a compact pixel image, marks a dark pixel (−1 marks a usable pixel whose bin is not in the model).
-_COMPACT_DARK = -2
+#: Model bins per block of 32 lanes (:mod:`core.search_vectors`); the last lane of block 0 counts the usable pixels.
+_BINS_PER_BLOCK = LANES - 1
+
+
+def _pixel_changes(lut: np.ndarray, blocks: int, dtype: type) -> np.ndarray:
+    """What one pixel adds to its column histogram, per bin pair: (blocks, (B + 1)², 32) of ``dtype``, the row of r bin
+    r and g bin B + g at (r + 1)·(B + 1) + g + 1 (row 0, a dark pixel: nothing). It counts one in each lane of a model
+    bin among the two (``lut``: bin → compact model index, −1 if none) and one in the usable lane."""
+    B = lut.shape[0] // 2
+    changes = np.zeros((blocks, (B + 1) ** 2, LANES), dtype=dtype)
+    r, g = np.repeat(np.arange(B), B), np.tile(np.arange(B), B)
+    rows = (r + 1) * (B + 1) + g + 1
+    changes[0, rows, USABLE] = 1
+    for bin_ in (r, B + g):  # an r bin and a g bin are never the same model bin, so no lane is set twice
+        m = lut[bin_]
+        inside = m >= 0
+        changes[m[inside] // _BINS_PER_BLOCK, rows[inside], m[inside] % _BINS_PER_BLOCK] = 1
+    return changes.reshape(blocks, -1)
 
 
 @njit(cache=True, nogil=True)
-def _compact_pixels(bins: np.ndarray, lut: np.ndarray, x0: int, n_columns: int, y0: int, n_rows: int) -> np.ndarray:
-    """The area's pixels as (n_rows, n_columns, 2) int16 compact model-bin indices, columns unrolled from x0 mod W."""
+def _valid_bins(bins: np.ndarray, x0: int, n_columns: int, y0: int, n_rows: int, B: int) -> bool:
+    """Whether the pixels of rows y0 … y0 + n_rows − 1 and columns x0 … x0 + n_columns − 1 (mod W) of ``bins``
+    (H, W, 2) int16 are what :func:`rg_bins` makes with B bins a channel: r in [0, B) and g in [B, 2B), or both
+    :data:`DARK`."""
     W = bins.shape[1]
-    out = np.empty((n_rows, n_columns, 2), dtype=np.int16)
-    for row in range(n_rows):
-        x = x0
-        for c in range(n_columns):
-            r = bins[y0 + row, x, 0]
-            if r == DARK:
-                out[row, c, 0] = _COMPACT_DARK
-                out[row, c, 1] = -1
-            else:
-                out[row, c, 0] = lut[r]
-                out[row, c, 1] = lut[bins[y0 + row, x, 1]]
-            x += 1
-            if x == W:
-                x = 0
-    return out
+    first = min(W, x0 + n_columns)
+    good = 0
+    for start, stop in ((x0, first), (0, min(x0, x0 + n_columns - W))):  # the columns in at most two runs
+        for row in range(y0, y0 + n_rows):
+            pixels = bins[row, start:stop].reshape(-1)  # r, g, r, g, …
+            for x in range(stop - start):  # no short-circuit operators, so the loop vectorises
+                r, g = pixels[2 * x], pixels[2 * x + 1]
+                good += ((r >= 0) & (r < B) & (g >= B) & (g < 2 * B)) | ((r == DARK) & (g == DARK))
+    return bool(good == n_rows * min(n_columns, W))
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _move_pixel(columns: np.ndarray, c: int, pixel: np.ndarray, sign: int) -> None:
-    """Add (sign +1) or remove (−1) a compact pixel (2,) in column histogram ``c``; the last slot counts pixels."""
-    k_r = pixel[0]
-    if k_r == _COMPACT_DARK:
-        return
-    columns[c, columns.shape[1] - 1] += sign
-    if k_r >= 0:
-        columns[c, k_r] += sign
-    k_g = pixel[1]
-    if k_g >= 0:
-        columns[c, k_g] += sign
+#: Vectors are kept at 64-byte boundaries (in elements of at least 1 byte, 64 covers it): a 512-bit load that straddles
+#: two cache lines cannot be forwarded from the store before it, which stalls the window loop's carried counts.
+_ALIGN = 64
 
 
 @njit(cache=True, nogil=True)
+def _aligned(raw: np.ndarray, n: int) -> np.ndarray:
+    """The ``n`` elements of 1-D ``raw`` (``n`` + :data:`_ALIGN` long) that start at a 64-byte boundary."""
+    skip = (-raw.ctypes.data) % 64 // raw.itemsize
+    return raw[skip : skip + n]
+
+
+#: Window columns per strip: a strip's column histograms (~20 kB at 50-px windows) and window counts stay in the
+#: 48 kB level-1 cache while its row bands are swept; the whole ring at once (190 kB) ran at level-2 speed.
+_STRIP = 512
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def _search_kernel(
     bins: np.ndarray,
-    lut: np.ndarray,
+    changes: np.ndarray,
+    B: int,
+    columns: np.ndarray,
+    y0: int,
     q: np.ndarray,
     total: int,
     w: int,
     h: int,
-    x0: int,
-    nx: int,
-    y0: int,
-    ny: int,
-    out: np.ndarray,
-) -> None:
-    """Fill ``out`` (ny, nx) float64 with the scores of the windows at (x0 + j mod W, y0 + i), sliding histograms."""
-    W = bins.shape[1]
+    scores: np.ndarray,
+) -> tuple[int, float]:
+    """Fill ``scores`` (ny, nx) float32 with the scores of the area's windows (see :func:`_score`); return the flat
+    index of the best (the first maximum in row-major order) and its score as float64.
+
+    The area's pixels are ``bins`` (H, W, 2) int16 at rows y0 … y0 + ny + h − 2 and image ``columns`` (nx + w − 1,)
+    (validated: :func:`_valid_bins`); ``changes`` are their :func:`_pixel_changes` for B bins a channel, whose dtype
+    (int16, or int32 when w·h ≥ 2^16) is the counts'.
+
+    The area is swept in strips of :data:`_STRIP` window columns. In a strip, per block of 32 lanes, each column has
+    the histogram of its h pixels in the current row band, then one column stays zero. Per row band the column
+    histograms move down a row (a pixel leaves, one enters: :func:`~core.search_vectors.move_rows`), and a window's
+    counts slide right along them (a column enters, one leaves: :func:`~core.search_vectors.score_windows`). Its
+    score's numerator Σ min(c_k·Q, q_k·n) is summed as Q·Σ min(c_k, T_k) + Σ_{c_k > T_k} R_k, with T_k and R_k the
+    quotient and remainder of q_k·n by Q (c_k·Q ≤ q_k·n exactly when c_k ≤ T_k): a vector minimum, compare and select
+    per block. T and R are first those of a window whose pixels are all usable; windows with dark pixels are scored
+    again with theirs. The divisions, as :func:`_score`'s, are done a row at a time (vectorised).
+    """
+    ny, nx = scores.shape
     K = q.shape[0]
-    n_columns = min(W, nx + w - 1)
-    # Gathering the area once (seam unrolled, model bins looked up) keeps the sliding loops sequential and modulo-free.
-    pixels = _compact_pixels(bins, lut, x0, n_columns, y0, ny + h - 1)
-    # columns[c] = counts of the h pixels of area column c in the current row band, per model bin, then usable pixels
-    columns = np.zeros((n_columns, K + 1), dtype=np.int32)
-    for row in range(h):
-        for c in range(n_columns):
-            _move_pixel(columns, c, pixels[row, c], 1)
-    window_counts = np.zeros(K + 1, dtype=np.int64)
-    for i in range(ny):
-        if i > 0:
-            for c in range(n_columns):
-                _move_pixel(columns, c, pixels[i - 1, c], -1)
-                _move_pixel(columns, c, pixels[i + h - 1, c], 1)
-        window_counts[:] = 0
-        for c in range(w):
-            for k in range(K + 1):
-                window_counts[k] += columns[c % n_columns, k]
-        out[i, 0] = _score(window_counts, q, total)
-        # column c % n_columns: only a full ring (n_columns == W) wraps, and then area column c is image column x0 + c
-        entering = w % n_columns
-        for j in range(1, nx):
-            leaving = j - 1  # the column the window just left
-            for k in range(K + 1):
-                window_counts[k] += columns[entering, k] - columns[leaving, k]
-            out[i, j] = _score(window_counts, q, total)
-            entering += 1
-            if entering == n_columns:
-                entering = 0
+    blocks = changes.shape[0]
+    strip = min(_STRIP, nx)
+    stride = (strip + w) * LANES  # a block's column histograms in a strip, then the zero column
+    histograms = _aligned(np.zeros(blocks * stride + _ALIGN, dtype=changes.dtype), blocks * stride)
+    counts = _aligned(np.empty(blocks * strip * LANES + _ALIGN, dtype=changes.dtype), blocks * strip * LANES)
+    counts = counts.reshape((blocks, strip * LANES))  # per block, the counts of each window of the strip's row
+    wrap = (1 << (8 * changes.itemsize)) - 1  # a count read as unsigned
+    # Lanes without a model bin (the usable count, padding) get T = −1, R = 0: min(c, −1) = −1 whatever their count,
+    # and one is added back per such lane.
+    neutral = blocks * LANES - K
+    thresholds = _aligned(np.full(blocks * LANES + _ALIGN, -1, dtype=np.int32), blocks * LANES)
+    remainders = _aligned(np.zeros(blocks * LANES + _ALIGN, dtype=np.int32), blocks * LANES)
+    full_thresholds, full_remainders = thresholds.copy(), remainders.copy()
+    _thresholds(q, total, w * h, w * h, full_thresholds, full_remainders)
+    full_bias = np.array([LANES - min(_BINS_PER_BLOCK, K - _BINS_PER_BLOCK * b) for b in range(blocks)])
+    numerators = np.empty(strip, dtype=np.int64)
+    denominators = np.empty(strip, dtype=np.int64)
+    row_scores = np.empty(strip)
+    cached = -1
+    best, best_i, best_j = -1.0, 0, 0
+    for s0 in range(0, nx, strip):
+        n_windows = min(strip, nx - s0)
+        n_columns = n_windows + w - 1
+        histograms[:] = 0
+        strip_columns = columns[s0 : s0 + n_columns]
+        for i in range(ny):
+            for b in range(blocks):
+                table = changes[b]
+                if i == 0:
+                    for row in range(h):
+                        move_rows(histograms, b * stride, bins[y0 + row], bins[y0 + row], 0, strip_columns, table, B)
+                else:
+                    move_rows(histograms, b * stride, bins[y0 + i - 1], bins[y0 + i + h - 1], 1, strip_columns, table,
+                               B)
+            # Every window scored for all its pixels usable; those with dark pixels are scored again below.
+            others = 0
+            for b in range(blocks):
+                lanes = slice(b * LANES, (b + 1) * LANES)
+                found = score_windows(
+                    histograms, b * stride, w, counts[b, : n_windows * LANES], full_thresholds[lanes],
+                    full_remainders[lanes], total, full_bias[b], int(b == 0), numerators, denominators, w * h,
+                )  # fmt: skip
+                others = found if b == 0 else others
+            for j in range(n_windows if others else 0):
+                usable = counts[0, j * LANES + USABLE] & wrap
+                if usable == w * h:
+                    continue
+                if usable == 0:
+                    numerators[j], denominators[j] = 0, 1
+                    continue
+                if usable != cached:
+                    cached = usable
+                    _thresholds(q, total, usable, w * h, thresholds, remainders)
+                below = np.int64(neutral)
+                above = np.int64(0)
+                for b in range(blocks):
+                    low, high = block_terms(counts[b], j * LANES, thresholds[b * LANES :], remainders[b * LANES :])
+                    below += low
+                    above += high
+                numerators[j] = below * total + above
+            out = scores[i, s0 : s0 + n_windows]
+            for j in range(n_windows):  # vectorised (as the divisions of _score: both sides converted to float64)
+                value = np.float64(numerators[j]) / np.float64(denominators[j])
+                row_scores[j] = value
+                out[j] = value
+            # The row's maximum, in four chains (one would wait on each comparison); its first window only where it
+            # may beat the best (ties go to the first window in row-major order, which strips visit out of order).
+            top = _maximum(row_scores[:n_windows])
+            if top > best or (top == best and i < best_i):  # a later strip is to the right of every earlier one
+                best, best_i, best_j = top, i, s0 + int(np.argmax(row_scores[:n_windows]))
+    return best_i * nx + best_j, best
+
+
+@njit(cache=True, nogil=True)
+def _maximum(values: np.ndarray) -> float:
+    """The largest of ``values`` (n ≥ 1,) float64 (no NaN), kept in four independent chains."""
+    n = values.shape[0]
+    m0 = m1 = m2 = m3 = values[0]
+    for j in range(0, n - 3, 4):
+        m0 = max(m0, values[j])
+        m1 = max(m1, values[j + 1])
+        m2 = max(m2, values[j + 2])
+        m3 = max(m3, values[j + 3])
+    for j in range(n - n % 4, n):
+        m0 = max(m0, values[j])
+    return float(max(max(m0, m1), max(m2, m3)))
+
+
+@njit(cache=True, nogil=True)
+def _thresholds(
+    q: np.ndarray, total: int, usable: int, most: int, thresholds: np.ndarray, remainders: np.ndarray
+) -> None:
+    """Set the lanes of the K model bins in ``thresholds`` and ``remainders`` (int32, 32 per block) for a window of
+    ``usable`` usable pixels (n = 2·usable counts): T_k, R_k = divmod(q_k·n, Q), T capped at ``most`` (= w·h, which
+    no count exceeds: then R = 0, never added)."""
+    n = 2 * np.int64(usable)  # each usable pixel counts once in r and once in g
+    for m in range(q.shape[0]):
+        lane = (m // _BINS_PER_BLOCK) * LANES + m % _BINS_PER_BLOCK
+        quotient = (q[m] * n) // total
+        thresholds[lane] = min(quotient, most)
+        remainders[lane] = q[m] * n - quotient * total if quotient < most else 0
