@@ -50,16 +50,24 @@ def _data(context: Any, builder: ir.IRBuilder, array_type: types.Array, value: i
 
 
 def _terms(builder: ir.IRBuilder, counts: ir.Value, thresholds: ir.Value, remainders: ir.Value) -> list[ir.Value]:
-    """[Σ_k min(c_k, T_k), Σ_{c_k > T_k} R_k] as int64 for a counts vector (read as unsigned) and int32 T, R."""
-    lanes = ir.VectorType(ir.IntType(32), LANES)
-    if counts.type.element.width < 32:
-        counts = builder.zext(counts, lanes)
-    low = builder.select(builder.icmp_signed("<", counts, thresholds), counts, thresholds)
-    high = builder.select(builder.icmp_signed(">", counts, thresholds), remainders, ir.Constant(lanes, None))
-    add = cgutils.get_or_insert_function(  # type: ignore[no-untyped-call]
-        builder.module, ir.FunctionType(ir.IntType(32), [lanes]), f"llvm.vector.reduce.add.v{LANES}i32"
-    )
-    return [builder.sext(builder.call(add, [v]), ir.IntType(64)) for v in (low, high)]
+    """[Σ_k min(c_k, T_k), Σ_{c_k > T_k} R_k] as int64, for counts and thresholds of the same integer type (compared
+    as unsigned) and int32 remainders. The minima of 16-bit lanes are summed in pairs within 32-bit lanes first (a
+    mask and a shift, not a widening shuffle)."""
+    i32 = ir.IntType(32)
+    low = builder.select(builder.icmp_unsigned("<", counts, thresholds), counts, thresholds)
+    if counts.type.element.width == 16:
+        pairs = builder.bitcast(low, ir.VectorType(i32, LANES // 2))
+        low = builder.add(builder.and_(pairs, ir.Constant(pairs.type, [0xFFFF] * (LANES // 2))),
+                          builder.lshr(pairs, ir.Constant(pairs.type, [16] * (LANES // 2))))
+    above = builder.icmp_unsigned(">", counts, thresholds)
+    high = builder.select(above, remainders, ir.Constant(remainders.type, None))
+    sums = []
+    for v in (low, high):
+        add = cgutils.get_or_insert_function(  # type: ignore[no-untyped-call]
+            builder.module, ir.FunctionType(i32, [v.type]), f"llvm.vector.reduce.add.v{v.type.count}i32"
+        )
+        sums.append(builder.sext(builder.call(add, [v]), ir.IntType(64)))
+    return sums
 
 
 @intrinsic
@@ -113,77 +121,70 @@ def _move_rows(
 @intrinsic
 def _score_windows(
     typingctx: Any, histograms: Any, first: Any, w: Any, counts: Any, thresholds: Any, remainders: Any, total: Any,
-    bias: Any, block_zero: Any, numerators: Any, denominators: Any, expected: Any,
+    block_zero: Any, numerators: Any,
 ) -> Any:
     """Slide a window of ``w`` columns along one block's column histograms (``histograms``[first …]) and score it
-    for a usable count of ``expected`` pixels; return how many windows have another usable count (block 0).
+    with ``thresholds`` and ``remainders``; return the fewest usable pixels of any window (lane :data:`USABLE`,
+    meaningful in block 0).
 
-    For window j < len(counts) / 32: ``counts``[j·32 …] = its 32 lane counts; its part of the score's numerator,
-    Q·(Σ_k min(c_k, T_k) + ``bias``) + Σ_{c_k > T_k} R_k (Q = ``total``, T and R the 32 int32 ``thresholds`` and
-    ``remainders`` for ``expected``), is stored in ``numerators``[j] when ``block_zero`` is 1, with
-    ``denominators``[j] = 2·n·Q (n its usable count, lane :data:`USABLE`), and added to it otherwise. The column
-    after the last window's must exist (the zero column). Counts, T and R stay in registers from window to window.
+    For window j < len(counts) / 32: ``counts``[j·32 …] = its 32 lane counts, and its part of the score's numerator,
+    Q·Σ_k min(c_k, T_k) + Σ_{c_k > T_k} R_k (Q = ``total``; T the first 32 of ``thresholds``, of the counts' dtype,
+    compared as unsigned; R the first 32 int32 ``remainders``), is stored in ``numerators``[j] when ``block_zero`` is
+    1 and added to it otherwise. The column after the last window's must exist (the zero column). Counts, T and R
+    stay in registers from window to window.
     """
-    signature = types.int64(
-        histograms, first, w, counts, thresholds, remainders, total, bias, block_zero, numerators, denominators,
-        expected,
-    )
+    signature = types.int64(histograms, first, w, counts, thresholds, remainders, total, block_zero, numerators)
 
     def codegen(context: Any, builder: ir.IRBuilder, sig: Any, args: Any) -> Any:
-        histograms_ty, _, _, counts_ty, thresholds_ty, remainders_ty = sig.args[:6]
+        histograms_ty, _, _, counts_ty, thresholds_ty, remainders_ty, _, _, numerators_ty = sig.args
         histograms_data = _data(context, builder, histograms_ty, args[0])
         count_array = context.make_array(counts_ty)(context, builder, args[3])
-        lanes_ty = ir.VectorType(ir.IntType(32), LANES)
-        zero_index = ir.Constant(args[1].type, 0)
-        thresholds = _load(builder, _data(context, builder, thresholds_ty, args[4]), zero_index, lanes_ty)
-        remainders = _load(builder, _data(context, builder, remainders_ty, args[5]), zero_index, lanes_ty)
-        numerators_data = _data(context, builder, sig.args[9], args[9])
-        denominators_data = _data(context, builder, sig.args[10], args[10])
+        numerators_data = _data(context, builder, numerators_ty, args[8])
         element = ir.IntType(histograms_ty.dtype.bitwidth)
         vector = ir.VectorType(element, LANES)
         i64 = ir.IntType(64)
+        zero_index = ir.Constant(args[1].type, 0)
+        thresholds = _load(builder, _data(context, builder, thresholds_ty, args[4]), zero_index, vector)
+        remainders = _load(builder, _data(context, builder, remainders_ty, args[5]), zero_index,
+                           ir.VectorType(ir.IntType(32), LANES))
+        total, block_zero = (builder.sext(a, i64) if a.type.width < 64 else a for a in (args[6], args[7]))
         lanes = ir.Constant(args[1].type, LANES)
-        total, bias, block_zero, expected = (
-            builder.sext(a, i64) if a.type.width < 64 else a for a in (args[6], args[7], args[8], args[11])
-        )
         running = cgutils.alloca_once(builder, vector)  # type: ignore[no-untyped-call]  # entry block: a register
         builder.store(ir.Constant(vector, None), running)
         with cgutils.for_range(builder, args[2]) as loop:
             column = builder.add(args[1], builder.mul(loop.index, lanes))
             builder.store(builder.add(builder.load(running), _load(builder, histograms_data, column, vector)), running)
-        others = cgutils.alloca_once_value(builder, ir.Constant(i64, 0))  # type: ignore[no-untyped-call]
+        fewest = cgutils.alloca_once(builder, vector)  # type: ignore[no-untyped-call]
+        builder.store(ir.Constant(vector, [(1 << element.width) - 1] * LANES), fewest)
         span = builder.mul(args[2], lanes)
         with cgutils.for_range(builder, builder.udiv(count_array.nitems, lanes)) as loop:
             offset = builder.mul(loop.index, lanes)
             current = builder.load(running)
             _store(builder, current, count_array.data, offset)
+            smaller = builder.icmp_unsigned("<", current, builder.load(fewest))
+            builder.store(builder.select(smaller, current, builder.load(fewest)), fewest)
             below, above = _terms(builder, current, thresholds, remainders)
-            part = builder.add(builder.mul(builder.add(below, bias), total), above)
+            part = builder.add(builder.mul(below, total), above)
             numerator = builder.gep(numerators_data, [loop.index])
             with builder.if_else(builder.icmp_signed("!=", block_zero, ir.Constant(i64, 0))) as (zeroth, later):
                 with zeroth:
                     builder.store(part, numerator)
-                    usable = builder.extract_element(current, ir.Constant(ir.IntType(32), USABLE))
-                    usable = builder.zext(usable, i64) if element.width < 64 else usable
-                    denominator = builder.mul(builder.mul(usable, ir.Constant(i64, 2)), total)
-                    builder.store(denominator, builder.gep(denominators_data, [loop.index]))
-                    other = builder.zext(builder.icmp_signed("!=", usable, expected), i64)
-                    builder.store(builder.add(builder.load(others), other), others)
                 with later:
                     builder.store(builder.add(builder.load(numerator), part), numerator)
             start = builder.add(args[1], offset)
             leaving = _load(builder, histograms_data, start, vector)
             entering = _load(builder, histograms_data, builder.add(start, span), vector)
             builder.store(builder.add(current, builder.sub(entering, leaving)), running)
-        return builder.load(others)
+        usable = builder.extract_element(builder.load(fewest), ir.Constant(ir.IntType(32), USABLE))
+        return builder.zext(usable, i64) if element.width < 64 else usable
 
     return signature, codegen
 
 
 @intrinsic
 def _block_terms(typingctx: Any, counts: Any, offset: Any, thresholds: Any, remainders: Any) -> Any:
-    """(Σ_k min(c_k, T_k), Σ_{c_k > T_k} R_k) as int64 over one block's 32 lanes: c = ``counts``[offset + k] read as
-    unsigned, T and R the first 32 int32 of ``thresholds`` and ``remainders``."""
+    """(Σ_k min(c_k, T_k), Σ_{c_k > T_k} R_k) as int64 over one block's 32 lanes: c = ``counts``[offset + k], T the
+    first 32 of ``thresholds`` (the counts' dtype; both read as unsigned), R the first 32 int32 of ``remainders``."""
     signature = types.UniTuple(types.int64, 2)(counts, offset, thresholds, remainders)  # type: ignore[no-untyped-call]
 
     def codegen(context: Any, builder: ir.IRBuilder, sig: Any, args: Any) -> Any:
@@ -192,7 +193,7 @@ def _block_terms(typingctx: Any, counts: Any, offset: Any, thresholds: Any, rema
         zero = ir.Constant(args[1].type, 0)
         vector = ir.VectorType(ir.IntType(counts_ty.dtype.bitwidth), LANES)
         counts = _load(builder, _data(context, builder, counts_ty, args[0]), args[1], vector)
-        thresholds = _load(builder, _data(context, builder, thresholds_ty, args[2]), zero, lanes_ty)
+        thresholds = _load(builder, _data(context, builder, thresholds_ty, args[2]), zero, vector)
         remainders = _load(builder, _data(context, builder, remainders_ty, args[3]), zero, lanes_ty)
         return context.make_tuple(builder, sig.return_type, _terms(builder, counts, thresholds, remainders))
 

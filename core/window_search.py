@@ -6,27 +6,34 @@ straddle the 360° seam and there are W window x-positions. Vertically it does n
 
 Exactness
 ---------
-Scores are computed from integer counts. The model is held as integer weights q_k with total Q (its own counts, or
-a unit-mass float histogram quantised to 2⁻²⁴), a window as integer counts c_k with total N, and
+Scores are computed from integer counts. The model is held as integer weights q_k with total Q (its own counts if
+there are at most 2^24 of them, else it is quantised like a float histogram, to total 2^24), a window as integer
+counts c_k with n = 2·N (each of its N usable pixels counts in r and in g), and
 
-    score = Σ_k min(c_k·Q, q_k·N) / (N·Q)
+    score = Σ_k min(c_k·Q, q_k·n) / (n·Q)
 
 is an exact int64 sum followed by one correctly rounded division. The fast search and the naive reference compute
-the counts differently but share :func:`_score`, so their score maps are bit-for-bit equal and so are their best
-windows (ties go to the first window in row-major order of the score map).
+the counts, and the sum, differently (the fast one as Q·Σ min(c_k, T_k) + Σ_{c_k > T_k} R_k with T_k, R_k =
+divmod(q_k·n, Q), the same integer), then divide as :func:`_score` does, so their score maps are bit-for-bit equal
+and so are their best windows (ties go to the first window in row-major order of the score map).
 
 Speed
 -----
 The fast path slides column histograms (Perreault & Hébert): one h-tall histogram per column, moved down a row by
 removing one pixel and adding one, and a window histogram moved right by adding one column and removing one. Only
-bins where the model is non-zero are kept (others cannot add to the intersection), plus the count of usable pixels.
-Cost is O(area pixels + window positions × non-zero model bins), independent of the window size: at 1440×360 with
-50×50 windows and 17 model bins, about 2.4 ms to gather and slide the columns and 13 ns per window (8.3–9.5 ms for
-the whole ring, 0.4 ms for a 200×150 area). Measured and not kept (same exact scores, no faster on the 2-core
-machine): bins outermost with prefix sums over the columns, so windows are the vector lanes (the serial scan alone
-costs 2.5 ms); eight row bands as lanes (their column histograms leave the cache); window counts in fixed blocks of
-8 or 32 bins (numba unrolls them into scalar code); exact float64 scores instead of int64; numba ``parallel`` over
-row blocks (no gain in wall time on the shared cores, 2–5 % less CPU).
+bins where the model is non-zero are kept (others cannot add to the intersection), plus the count of usable pixels,
+in vectors of 32 int16 lanes (:mod:`core.search_vectors`): a column's change is two table rows, one per pixel; a
+window's move one vector add and subtract; its score a vector minimum, compare, select and two sums. Cost is O(area
+pixels + window positions × ⌈model bins / 31⌉), independent of the window size. At 1440×360 with 50×50 windows and
+17 model bins (``viewpoint bench vision``, CPU time at load 10 on the 2-core machine): 4.7 ms for the whole ring
+(0.9 ms moving the columns, 2.2 ms the windows, 0.6 ms the divisions, 0.5 ms checking and setting up), 0.23 ms for a
+200×150 area; the scalar kernel before it took 9.2 and 0.42 ms. The area is swept in strips of 512 windows so a
+strip's histograms stay in the level-1 cache. Measured and not kept (same exact scores): bins outermost with prefix
+sums over the columns, so windows are the vector lanes (the serial scan alone costs 2.5 ms); eight row bands as lanes
+(their column histograms leave the cache); 32-bin blocks written as numba loops (numba leaves LLVM's SLP vectoriser
+off, so they compile to scalar code) or as loops with a run-time trip count (set-up per window); prefix sums of the
+column histograms (memory-bound: 2× the sliding window); one-hot lanes by broadcast and compare (one port does both:
+2× the table rows); numba ``parallel`` over row blocks (no gain in wall time on the shared cores, 2–5 % less CPU).
 """
 
 from __future__ import annotations
@@ -39,7 +46,8 @@ from numba import njit
 from core.histogram import DARK, DEFAULT_SPEC, RgSpec, rg_bins, rg_bins_rect
 from core.search_vectors import LANES, USABLE, block_terms, move_rows, score_windows
 
-#: A float model histogram is quantised to integers with this total mass (resolution 6e-8 per bin).
+#: A float model histogram (or one of more counts) is quantised to integers with this total mass (resolution 6e-8 per
+#: bin). At most 2^24, so 32 remainders of q_k·n by it sum within int32.
 MODEL_SCALE = 1 << 24
 
 
@@ -127,6 +135,8 @@ def search(
     """
     bins, lut, q, total, area = _prepare(bins, model, window, area)
     w, h = window
+    if w * h >= 1 << 31:
+        raise ValueError(f"search window {w}×{h} has 2^31 pixels or more")
     n_columns = area.nx + w - 1  # the full ring too: its last w − 1 columns repeat its first, so no window wraps
     blocks = -(-q.shape[0] // _BINS_PER_BLOCK)
     columns = (area.x0 + np.arange(n_columns)) % bins.shape[1]  # area column → image column
@@ -228,9 +238,9 @@ def _prepare(
     model = np.ravel(model)
     if not np.all(np.isfinite(model)) or np.any(model < 0) or not model.sum() > 0:
         raise ValueError("model histogram must be non-negative with positive mass")
-    if np.issubdtype(model.dtype, np.integer) and 2 * w * h * int(model.sum()) * model.shape[0] < 1 << 62:
+    if np.issubdtype(model.dtype, np.integer) and int(model.sum()) <= MODEL_SCALE:
         weights = model.astype(np.int64)
-    else:  # float model, or integer counts so large that c·Q could overflow int64
+    else:  # float model, or integer counts so many that the kernel's 32-bit remainder sums could overflow
         weights = np.rint(model.astype(np.float64) * (MODEL_SCALE / float(model.sum()))).astype(np.int64)
     nonzero = np.flatnonzero(weights)
     lut = np.full(model.shape[0], -1, dtype=np.int32)
@@ -351,7 +361,6 @@ def _search_kernel(
     again with theirs. The divisions, as :func:`_score`'s, are done a row at a time (vectorised).
     """
     ny, nx = scores.shape
-    K = q.shape[0]
     blocks = changes.shape[0]
     strip = min(_STRIP, nx)
     stride = (strip + w) * LANES  # a block's column histograms in a strip, then the zero column
@@ -359,14 +368,11 @@ def _search_kernel(
     counts = _aligned(np.empty(blocks * strip * LANES + _ALIGN, dtype=changes.dtype), blocks * strip * LANES)
     counts = counts.reshape((blocks, strip * LANES))  # per block, the counts of each window of the strip's row
     wrap = (1 << (8 * changes.itemsize)) - 1  # a count read as unsigned
-    # Lanes without a model bin (the usable count, padding) get T = −1, R = 0: min(c, −1) = −1 whatever their count,
-    # and one is added back per such lane.
-    neutral = blocks * LANES - K
-    thresholds = _aligned(np.full(blocks * LANES + _ALIGN, -1, dtype=np.int32), blocks * LANES)
+    # Lanes without a model bin (the usable count, padding) have T = 0 and R = 0: they add nothing.
+    thresholds = _aligned(np.zeros(blocks * LANES + _ALIGN, dtype=changes.dtype), blocks * LANES)
     remainders = _aligned(np.zeros(blocks * LANES + _ALIGN, dtype=np.int32), blocks * LANES)
     full_thresholds, full_remainders = thresholds.copy(), remainders.copy()
     _thresholds(q, total, w * h, w * h, full_thresholds, full_remainders)
-    full_bias = np.array([LANES - min(_BINS_PER_BLOCK, K - _BINS_PER_BLOCK * b) for b in range(blocks)])
     numerators = np.empty(strip, dtype=np.int64)
     denominators = np.empty(strip, dtype=np.int64)
     row_scores = np.empty(strip)
@@ -386,16 +392,17 @@ def _search_kernel(
                 else:
                     move_rows(histograms, b * stride, bins[y0 + i - 1], bins[y0 + i + h - 1], 1, strip_columns, table,
                                B)
-            # Every window scored for all its pixels usable; those with dark pixels are scored again below.
-            others = 0
+            # Every window scored as if all its pixels were usable; those with dark pixels are scored again below.
+            fewest = w * h
             for b in range(blocks):
                 lanes = slice(b * LANES, (b + 1) * LANES)
-                found = score_windows(
+                usable = score_windows(
                     histograms, b * stride, w, counts[b, : n_windows * LANES], full_thresholds[lanes],
-                    full_remainders[lanes], total, full_bias[b], int(b == 0), numerators, denominators, w * h,
+                    full_remainders[lanes], total, int(b == 0), numerators,
                 )  # fmt: skip
-                others = found if b == 0 else others
-            for j in range(n_windows if others else 0):
+                fewest = usable if b == 0 else fewest
+            denominators[:] = 2 * w * h * np.int64(total)
+            for j in range(n_windows if fewest < w * h else 0):
                 usable = counts[0, j * LANES + USABLE] & wrap
                 if usable == w * h:
                     continue
@@ -405,13 +412,14 @@ def _search_kernel(
                 if usable != cached:
                     cached = usable
                     _thresholds(q, total, usable, w * h, thresholds, remainders)
-                below = np.int64(neutral)
+                below = np.int64(0)
                 above = np.int64(0)
                 for b in range(blocks):
                     low, high = block_terms(counts[b], j * LANES, thresholds[b * LANES :], remainders[b * LANES :])
                     below += low
                     above += high
                 numerators[j] = below * total + above
+                denominators[j] = 2 * usable * np.int64(total)
             out = scores[i, s0 : s0 + n_windows]
             for j in range(n_windows):  # vectorised (as the divisions of _score: both sides converted to float64)
                 value = np.float64(numerators[j]) / np.float64(denominators[j])
@@ -444,9 +452,9 @@ def _maximum(values: np.ndarray) -> float:
 def _thresholds(
     q: np.ndarray, total: int, usable: int, most: int, thresholds: np.ndarray, remainders: np.ndarray
 ) -> None:
-    """Set the lanes of the K model bins in ``thresholds`` and ``remainders`` (int32, 32 per block) for a window of
-    ``usable`` usable pixels (n = 2·usable counts): T_k, R_k = divmod(q_k·n, Q), T capped at ``most`` (= w·h, which
-    no count exceeds: then R = 0, never added)."""
+    """Set the lanes of the K model bins in ``thresholds`` (the counts' dtype, read as unsigned) and ``remainders``
+    (int32), 32 per block, for a window of ``usable`` usable pixels (n = 2·usable counts): T_k, R_k = divmod(q_k·n,
+    Q), T capped at ``most`` (= w·h, which no count exceeds: then R = 0, never added)."""
     n = 2 * np.int64(usable)  # each usable pixel counts once in r and once in g
     for m in range(q.shape[0]):
         lane = (m // _BINS_PER_BLOCK) * LANES + m % _BINS_PER_BLOCK

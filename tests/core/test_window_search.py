@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -28,13 +30,15 @@ def scenes(draw: st.DrawFn) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
     image = np.clip(image.astype(int) + rng.integers(-20, 21, image.shape), 0, 255).astype(np.uint8)
     w = draw(st.integers(1, W))
     h = draw(st.integers(1, H))
-    spec = RgSpec(bins=draw(st.sampled_from([4, 8, 16])), dark_threshold=48)
+    # up to 128 bins: models of more than 31 non-zero bins take more than one block of vector lanes
+    spec = RgSpec(bins=draw(st.sampled_from([4, 8, 16, 32, 64])), dark_threshold=48)
     if draw(st.booleans()):
         model = rg_counts(image[: max(1, H // 2), : max(1, W // 3)], spec=spec)
         if model.sum() == 0:
             model[spec.bins // 2] = 1
     else:
-        model = rng.random(spec.n_bins) * (rng.random(spec.n_bins) < 0.4)
+        density = draw(st.sampled_from([0.4, 1.0]))
+        model = rng.random(spec.n_bins) * (rng.random(spec.n_bins) < density)
         model[0] += 0.01
     return rg_bins(image, spec), model, (w, h)
 
@@ -191,6 +195,70 @@ def test_tracking_area_geometry() -> None:
     assert tracking_area(100, 60, (5, 5), (50, 50), (500, 500)) == full_area(100, 60, (50, 50))
 
 
+def test_windows_of_2_16_pixels_or_more_count_in_32_bit_lanes_exactly() -> None:
+    """A 256×256 window (65 536 pixels, too many for 16-bit lanes) across the seam, dark pixels included."""
+    rng = np.random.default_rng(3)
+    image = PALETTE[rng.integers(0, len(PALETTE), (262, 300))]
+    image = np.clip(image.astype(int) + rng.integers(-20, 21, image.shape), 0, 255).astype(np.uint8)
+    bins = rg_bins(image)
+    model = rg_counts(image[:40, :60])
+    area = SearchArea(280, 2, 40, 5)
+    fast, slow = (method(bins, model, (256, 256), area) for method in (search, naive_search))
+    assert np.array_equal(fast.scores, slow.scores)
+    assert (fast.x, fast.y, fast.score) == (slow.x, slow.y, slow.score)
+    assert 0.0 < fast.score < 1.0
+
+
+def test_ties_go_to_the_first_window_in_row_major_order_across_strips() -> None:
+    """The kernel sweeps strips of 512 window columns; two equal best windows, the later strip's in an earlier row."""
+    image = _scene(1200, 120)
+    person = _person(40, 30)
+    image[60:100, 100:130] = person  # strip 0, window row 60
+    image[10:50, 800:830] = person  # strip 1, window row 10: first in row-major order
+    found = search(rg_bins(image), rg_counts(person), (30, 40))
+    assert (found.x, found.y) == (800, 10) and found.score == 1.0
+    uniform = search(rg_bins(np.full((60, 1200, 3), 120, np.uint8)), rg_counts(person), (30, 40))
+    assert (uniform.x, uniform.y) == (0, 0) and np.all(uniform.scores == uniform.scores[0, 0])
+
+
+def test_a_model_of_more_than_2_24_counts_is_quantised_and_still_exact() -> None:
+    image = _scene(120, 60)
+    bins = rg_bins(image)
+    counts = rg_counts(image[10:40, 20:60]) * (1 << 20)  # ~2^31 counts
+    fast, slow = (method(bins, counts, (20, 20)) for method in (search, naive_search))
+    assert np.array_equal(fast.scores, slow.scores)
+    by_mass = search(bins, normalise(counts), (20, 20))
+    assert np.allclose(fast.scores, by_mass.scores, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "corrupt",
+    [
+        lambda b: b.__setitem__((3, 4, 0), 20),  # an r bin beyond the model
+        lambda b: b.__setitem__((3, 4, 0), 17),  # an r bin among the g bins
+        lambda b: b.__setitem__((3, 4, 1), 3),  # a g bin among the r bins
+        lambda b: b.__setitem__((3, 4, 1), -1),  # dark in the g plane only
+        lambda b: b.__setitem__((3, 4, 0), -7),  # below DARK
+    ],
+)
+def test_a_corrupt_bin_image_is_refused(corrupt: Callable[[np.ndarray], None]) -> None:
+    bins = rg_bins(_scene(60, 40))
+    corrupt(bins)
+    model = rg_counts(_person())
+    with pytest.raises(ValueError, match="bin"):
+        search(bins, model, (10, 10))
+    # outside the area it is not read
+    assert search(bins, model, (10, 10), SearchArea(20, 10, 10, 5)).scores.shape == (5, 10)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -1.0])
+def test_a_model_with_nan_inf_or_negative_mass_is_refused(bad: float) -> None:
+    model = rg_counts(_person()).astype(np.float64)
+    model[3] = bad
+    with pytest.raises(ValueError, match="model histogram"):
+        search(rg_bins(_scene(60, 40)), model, (10, 10))
+
+
 def test_bad_arguments_are_rejected() -> None:
     bins = rg_bins(_scene(60, 40))
     model = rg_counts(_person())
@@ -208,6 +276,8 @@ def test_warmup_compiles_what_a_real_search_uses() -> None:
     """After ``warmup`` on its tiny image, searches of a full-size panorama (count and float models, the whole ring
     and a tracking area) compile nothing more."""
     warm, new = signatures_beyond_warmup("from core.window_search import warmup\nwarmup()", """
+from collections.abc import Callable
+
 import numpy as np
 from core.histogram import RgSpec, rg_bins, rg_counts, rg_histogram
 from core.window_search import search, tracking_area
