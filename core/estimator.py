@@ -19,6 +19,9 @@ A new track starts tentative (SUSPECT) and is confirmed after ``confirm`` consec
 match cannot start an OK track. After ``drop_after`` rejections in a row, or ``horizon`` seconds without an accepted
 fix, the track is LOST and the next map-valid fix starts a new tentative one. The states are those of
 :class:`core.messages.TargetState`.
+
+Delay: a fix is applied at its bearings' mean stamp (frames from other hosts arrive late, stamped when taken) and
+the estimate predicted on to the cycle's time (``_fix_time``).
 """
 
 from __future__ import annotations
@@ -117,7 +120,7 @@ class TrackingEstimator:
     ) -> TargetEstimate:
         """Estimate the target at ``now`` (s) from this cycle's bearings (None where a camera has none) on the map
         ``occupied`` (bool (ny, nx), the scene's grid)."""
-        self._predict(now)
+        self._predict(self._fix_time((stationary, mobile), now))
         if self._x is not None and self._last_fix is not None and now - self._last_fix > self.config.horizon:
             self._drop()
         if stationary is None or mobile is None:
@@ -140,7 +143,7 @@ class TrackingEstimator:
         loss are those of :meth:`step`, which this equals for one stationary and one mobile bearing up to rounding.
         A non-finite bearing or origin gives no fix (the track coasts and the reason names the camera).
         """
-        self._predict(now)
+        self._predict(self._fix_time(bearings, now))
         if self._x is not None and self._last_fix is not None and now - self._last_fix > self.config.horizon:
             self._drop()
         if len(bearings) < 2:
@@ -152,6 +155,16 @@ class TrackingEstimator:
             return self._coast(now, str(exc))
         k = fix.kappa_n / self.config.heading_sigma**2
         return self._update(now, fix.z, fix.R, k, tuple(bearings), occupied)
+
+    def _fix_time(self, bearings: Sequence[Bearing | None], now: float) -> float:
+        """When this cycle's fix was seen (s): the mean stamp of its bearings (frames from other hosts arrive late,
+        stamped when they were taken), kept between the state's time and ``now``. The filter is updated at that
+        time and the estimate is then predicted to ``now``, which compensates a delay shorter than a cycle; an
+        older fix is taken at the state's time (bearings past the source's horizon never get here). Sources in
+        this process stamp bearings ``now``, for which nothing changes."""
+        stamps = [b.stamp for b in bearings if b is not None]
+        t = sum(stamps) / len(stamps) if stamps else now
+        return min(max(t, self._stamp), now) if math.isfinite(t) else now
 
     def _update(
         self, now: float, z: np.ndarray, R: np.ndarray, k: float, observers: tuple[Bearing, ...], occupied: np.ndarray
@@ -211,7 +224,7 @@ class TrackingEstimator:
             IKH = np.eye(4) - K @ _H
             self._P = IKH @ self._P @ IKH.T + K @ R @ K.T
             reason = "fix accepted"
-        self._last_fix = now
+        self._last_fix = self._stamp  # the fix's own time (see _fix_time)
         self._confirmed += 1
         self._rejected = 0
         if self._confirmed < self.config.confirm:
@@ -263,6 +276,7 @@ class TrackingEstimator:
     def _emit(
         self, now: float, state: TargetState, reason: str, k: float | None = None, score: float | None = None
     ) -> TargetEstimate:
+        self._predict(now)  # a fix taken before ``now`` (see _fix_time): the estimate is of ``now``
         if self._x is None or self._P is None:
             held = self.last.position if self.last is not None else None
             estimate = TargetEstimate(held, now, state, k, score, reason, last_fix_stamp=self._last_fix)

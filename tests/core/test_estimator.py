@@ -27,8 +27,8 @@ def bearings(target, robot=ROBOT, now=0.0):
 
 
 def track(estimator, points, t0=0.0, dt=0.1, occupied=FREE, robot=ROBOT):
-    """Feed a fix at each point, ``dt`` s apart; returns the estimates."""
-    return [estimator.step(*bearings(p, robot), t0 + i * dt, occupied) for i, p in enumerate(points)]
+    """Feed a fix at each point, ``dt`` s apart (bearings stamped at their cycle's time); returns the estimates."""
+    return [estimator.step(*bearings(p, robot, t0 + i * dt), t0 + i * dt, occupied) for i, p in enumerate(points)]
 
 
 def walking(n, start=(2.0, 3.0), velocity=(0.5, 0.0), dt=0.1):
