@@ -183,21 +183,23 @@ def _expose(out: np.ndarray, v: int, row: np.ndarray, noise: np.ndarray, noise_v
     """Write row ``v`` of ``out`` (H, W, 3) uint8: the (W, 3) radiance plus row ``noise_v`` of ``noise`` (H, W, 3)
     int8 shifted by ``noise_dx`` columns, rounded and saturated to 0 … 255."""
     W = row.shape[0]
-    noise_row = noise[noise_v]
-    out_row = out[v]
-    shift = noise_dx % W
-    for u in range(W):
-        nu = u + shift
-        if nu >= W:
-            nu -= W
-        for c in range(3):
-            out_row[u, c] = min(max(row[u, c] + noise_row[nu, c] + 0.5, 0.0), 255.0)
+    # Flat (3W,) views and the shifted noise in two runs (before and after its wrap), so the loops have no branch
+    # and vectorise: the same sums, 4× faster than a loop over pixels that wraps the noise column.
+    radiance = row.reshape(-1)
+    noise_row = noise[noise_v].reshape(-1)
+    out_row = out[v].reshape(-1)
+    shift = 3 * (noise_dx % W)
+    first = 3 * W - shift
+    for k in range(first):
+        out_row[k] = min(max(radiance[k] + noise_row[k + shift] + 0.5, 0.0), 255.0)
+    for k in range(first, 3 * W):
+        out_row[k] = min(max(radiance[k] + noise_row[k - first] + 0.5, 0.0), 255.0)
 
 
 @njit(cache=True, nogil=True)
 def _compose(
     out: np.ndarray,
-    codes: np.ndarray,
+    radiance: np.ndarray,
     tan_elev: np.ndarray,
     cos_az: np.ndarray,
     sin_az: np.ndarray,
@@ -238,10 +240,10 @@ def _compose(
     in memory. Bit-for-bit equal to :func:`_compose_reference`, and about 3× faster (1440×360, ``viewpoint bench
     vision``).
 
-    ``codes`` (H, W) int32 are the room's pixel codes (:func:`_room_codes`) of a camera standing still, or (0, W)
-    when there are none: with codes the room is shaded from them (:func:`_shade_room_row`, uniform light only, so
-    ``gradient`` must be 0), without them each row's pixels are classified as it is shaded (:func:`_room_row`). The
-    products that make a pixel are the same either way, so the images are bit-for-bit equal.
+    ``radiance`` (H, W, 3) float64 is the room of a camera standing still at unit light (:func:`_room_radiance`), or
+    (0, W, 3) when there is none: with it a row of the room is its radiance times ``gain`` (uniform light only, so
+    ``gradient`` must be 0), without it the row's pixels are classified and shaded (:func:`_room_row`). The products
+    that make a pixel are the same either way (a unit light multiplies exactly), so the images are bit-for-bit equal.
 
     ``tan_elev`` (H,) is tan(elevation) of each row, decreasing down the image; per column (W,): ray direction, wall
     range and surface, and the subject's range (inf where the ray misses it) and signed lateral offset (m).
@@ -260,12 +262,14 @@ def _compose(
     )  # fmt: skip
     row = np.empty((W, 3))
     code_row = np.empty(W, dtype=np.int32)
-    light_row = np.full(W, gain)  # the ceiling's and floor's light: uniform with codes, per row without
-    cached = codes.shape[0] == H
+    light_row = np.empty(W)
+    cached = radiance.shape[0] == H
+    flat_row = row.reshape(-1)
     for v in range(H):
         if cached:
-            _shade_room_row(row, codes[v], light_row, wall_light, surface, wall_rgb, wall_texel, surface_textures,
-                            floor_colors, ceiling_color)
+            room = radiance[v].reshape(-1)
+            for k in range(flat_row.shape[0]):
+                flat_row[k] = room[k] * gain
         else:
             _room_row(
                 row, code_row, light_row, tan_elev[v], cos_az, sin_az, dist, surface, wall_rgb, wall_light,
@@ -277,25 +281,42 @@ def _compose(
 
 
 @njit(cache=True, nogil=True)
-def _room_codes(
-    codes: np.ndarray,
+def _room_radiance(
+    radiance: np.ndarray,
     tan_elev: np.ndarray,
     cos_az: np.ndarray,
     sin_az: np.ndarray,
     dist: np.ndarray,
-    texture_size: int,
+    surface: np.ndarray,
+    across_x: np.ndarray,
+    along: np.ndarray,
+    surface_colors: np.ndarray,
+    surface_textures: np.ndarray,
+    stripe_wavelengths: np.ndarray,
+    floor_colors: np.ndarray,
+    ceiling_color: np.ndarray,
     eye_x: float,
     eye_y: float,
     eye_z: float,
     ceiling: float,
 ) -> None:
-    """Fill ``codes`` (H, W) int32 with what each pixel of the view sees (:func:`_room_code`), person left out."""
-    for v in range(codes.shape[0]):
+    """Fill ``radiance`` (H, W, 3) float64 with the view's room, person left out, at unit light: what
+    :func:`_room_row` shades before the light multiplies it (same arguments as :func:`_compose`)."""
+    H, W = radiance.shape[0], radiance.shape[1]
+    T = surface_textures.shape[1]
+    wall_rgb, unit, wall_texel = _wall_columns(
+        cos_az, sin_az, dist, surface, across_x, along, surface_colors, stripe_wavelengths, T - 1, eye_x, eye_y, 1.0,
+        0.0, 0.0, 0.0, 0.0, 0.0,
+    )  # fmt: skip
+    code_row = np.empty(W, dtype=np.int32)
+    for v in range(H):
         te = tan_elev[v]
         floor_range, ceiling_range = _row_ranges(te, eye_z, ceiling)
-        for u in range(codes.shape[1]):
-            codes[v, u] = _room_code(te, floor_range, ceiling_range, dist[u], cos_az[u], sin_az[u], eye_x, eye_y,
-                                     eye_z, texture_size)
+        for u in range(W):
+            code_row[u] = _room_code(te, floor_range, ceiling_range, dist[u], cos_az[u], sin_az[u], eye_x, eye_y,
+                                     eye_z, T)
+        _shade_room_row(radiance[v], code_row, unit, unit, surface, wall_rgb, wall_texel, surface_textures,
+                        floor_colors, ceiling_color)
 
 
 #: What a room pixel sees, in the low two bits of its code (:func:`_room_code`).
@@ -544,7 +565,7 @@ def _put_pixel(out: np.ndarray, v: int, u: int, r: float, g: float, b: float, li
 @njit(cache=True, nogil=True)
 def _compose_reference(
     out: np.ndarray,
-    codes: np.ndarray,
+    radiance: np.ndarray,
     tan_elev: np.ndarray,
     cos_az: np.ndarray,
     sin_az: np.ndarray,
@@ -581,8 +602,8 @@ def _compose_reference(
 
     Each pixel is shaded where it stands, column by column, and stored through a numba-IR-inlined ``_put_pixel``
     (that inlining alone made it twice as slow as the same arithmetic without it). Kept as the test reference of the
-    fast kernel and the anchor of ``viewpoint bench vision``; same arguments as :func:`_compose`, but ``codes`` is
-    not read: every pixel is classified as it is shaded.
+    fast kernel and the anchor of ``viewpoint bench vision``; same arguments as :func:`_compose`, but ``radiance``
+    is not read: every pixel is classified as it is shaded.
     """
     H, W = out.shape[0], out.shape[1]
     mask = surface_textures.shape[1] - 1
@@ -748,7 +769,7 @@ class PanoramaRenderer:
         self._surface = np.empty(W, dtype=np.int16)
         self._across_x = np.empty(W, dtype=np.bool_)
         self._along = np.empty(W)
-        self._no_codes = np.empty((0, W), dtype=np.int32)  # a view without pixel codes: shade from the geometry
+        self._no_radiance = np.empty((0, W, 3))  # a view without its room's radiance: shade from the geometry
         # Views seen lately (most recent last), for rendering a still camera from its cached room (see render).
         self._views: list[_View] = []
 
@@ -789,9 +810,9 @@ class PanoramaRenderer:
         out = np.empty(cal.shape, dtype=np.uint8)
         k = int(rng.integers(_NOISE_FIELDS))
         dy, dx = int(rng.integers(cal.height)), int(rng.integers(cal.width))
-        codes = view.codes if view is not None and view.codes is not None else self._no_codes
+        room = view.radiance if view is not None and view.radiance is not None else self._no_radiance
         self._shade(
-            out, codes, self._tan_elev, cos_az, sin_az, dist, surface, across_x, along, subject_dist, subject_offset,
+            out, room, self._tan_elev, cos_az, sin_az, dist, surface, across_x, along, subject_dist, subject_offset,
             self._surface_colors, self._surface_textures, self._stripes, self._floor_colors, self._ceiling_color,
             self._person_colors, self._person_texture, float(eye[0]), float(eye[1]), float(eye_height), self.ceiling,
             spec.height, spec.radius, light.gain(t), light.gradient / self._room_half_diagonal, self._room_centre[0],
@@ -832,16 +853,19 @@ class PanoramaRenderer:
 
         A camera that stands still (the stationary one always, the robot's while it holds) sees the same room frame
         after frame; only the light's gain, the person and the noise change. The first frame of a pose is shaded
-        in full and the pose remembered; the second classifies its pixels (:func:`_room_codes`), and from then on
-        frames are composed from them (:func:`_compose` given the codes, bit-for-bit the image it shades without them,
-        in about 0.8 of the time). The last ``_VIEWS`` poses are kept; only uniform light (no gradient) is cached,
-        and only with the fast kernel (the reference shades every frame)."""
+        in full and the pose remembered; the second shades its room at unit light (:func:`_room_radiance`), and from
+        then on frames are composed from it (:func:`_compose` given the radiance, bit-for-bit the image it shades
+        without it, in about 0.6 of the time). The last ``_VIEWS`` poses are kept; only uniform light (no gradient)
+        is cached, and only with the fast kernel (the reference shades every frame)."""
         for i, view in enumerate(self._views):
             if view.key == key and np.array_equal(view.occupied, occupied):
-                if view.codes is None:
-                    view.codes = np.empty(self.calibration.shape[:2], dtype=np.int32)
-                    _room_codes(view.codes, self._tan_elev, cos_az, sin_az, view.dist, self._surface_textures.shape[1],
-                                key[0], key[1], key[3], self.ceiling)
+                if view.radiance is None:
+                    view.radiance = np.empty(self.calibration.shape)
+                    _room_radiance(
+                        view.radiance, self._tan_elev, cos_az, sin_az, view.dist, view.surface, view.across_x,
+                        view.along, self._surface_colors, self._surface_textures, self._stripes, self._floor_colors,
+                        self._ceiling_color, key[0], key[1], key[3], self.ceiling,
+                    )  # fmt: skip
                 self._views.append(self._views.pop(i))
                 return view
         W = self.calibration.width
@@ -852,14 +876,14 @@ class PanoramaRenderer:
         return view
 
 
-#: Camera poses whose rays (and, once seen twice, pixel codes: 2 MB at 1440×360) a renderer keeps: both cameras.
+#: Camera poses whose rays (and, once seen twice, room radiance: 12 MB at 1440×360) a renderer keeps: both cameras.
 _VIEWS = 2
 
 
 @dataclass(slots=True, eq=False)
 class _View:
-    """One camera pose's traced rays on one map (each (W,), see :func:`_trace_columns`) and, once built, its pixel
-    ``codes`` (H, W) int32 (:func:`_room_codes`). Mutable: the codes are filled in on the pose's second frame."""
+    """One camera pose's traced rays on one map (each (W,), see :func:`_trace_columns`) and, once built, its room's
+    ``radiance`` (H, W, 3) float64 (:func:`_room_radiance`). Mutable: it is filled in on the pose's second frame."""
 
     key: tuple[float, float, float, float]
     occupied: np.ndarray
@@ -867,7 +891,7 @@ class _View:
     surface: np.ndarray
     across_x: np.ndarray
     along: np.ndarray
-    codes: np.ndarray | None = None
+    radiance: np.ndarray | None = None
 
 
 def _donut_maps(calibration: PanoramaCalibration) -> tuple[np.ndarray, np.ndarray]:

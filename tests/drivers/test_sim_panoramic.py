@@ -245,7 +245,7 @@ def test_a_frame_renders_in_a_few_ms() -> None:
 
 
 def test_a_still_camera_rendered_from_its_cached_view_gives_the_same_pixels() -> None:
-    """Frames of an unmoving camera are composed from its cached pixel codes: the same images as shading each in full,
+    """Frames of an unmoving camera are composed from its cached room radiance: the same images as shading each in full,
     while the light drifts, the person walks, the map is edited and a second camera renders in between."""
     lighting = Lighting(period=4.0)  # the gain moves a lot from frame to frame
     cached = PanoramaRenderer(SCENE, CAL, lighting=lighting, seed=3)
@@ -262,5 +262,5 @@ def test_a_still_camera_rendered_from_its_cached_view_gives_the_same_pixels() ->
         image = cached.render(eye, yaw, height, subject, t, occupied, np.random.default_rng(k))
         expected = reference.render(eye, yaw, height, subject, t, occupied, np.random.default_rng(k))
         assert np.array_equal(image, expected), f"frame {k}"
-    assert cached._views[-1].codes is not None  # the last frames came from the cache
+    assert cached._views[-1].radiance is not None  # the last frames came from the cache
 
