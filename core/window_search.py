@@ -145,9 +145,9 @@ def search(
         raise ValueError(f"bin image has r bins outside [0, {B}), g bins outside [{B}, {2 * B}) or pixels dark in one "
                          "plane only")
     # A window count is at most w·h: below 2^16, int16 lanes hold it (read as unsigned), 32 to a 512-bit vector.
-    dtype = np.int16 if w * h < 1 << 16 else np.int32
+    changes = _pixel_changes(lut, blocks, np.zeros(0, dtype=np.int16 if w * h < 1 << 16 else np.int32))
     scores = np.empty((area.ny, area.nx), dtype=np.float32)
-    best, score = _search_kernel(bins, _pixel_changes(lut, blocks, dtype), B, columns, area.y0, q, total, w, h, scores)
+    best, score = _search_kernel(bins, changes, B, columns, area.y0, q, total, w, h, scores)
     return _result(scores, divmod(best, area.nx), score, window, area, bins.shape[1])
 
 
@@ -281,20 +281,22 @@ def _score(window_counts: np.ndarray, q: np.ndarray, total: int) -> float:
 _BINS_PER_BLOCK = LANES - 1
 
 
-def _pixel_changes(lut: np.ndarray, blocks: int, dtype: type) -> np.ndarray:
-    """What one pixel adds to its column histogram, per bin pair: (blocks, (B + 1)², 32) of ``dtype``, the row of r bin
-    r and g bin B + g at (r + 1)·(B + 1) + g + 1 (row 0, a dark pixel: nothing). It counts one in each lane of a model
-    bin among the two (``lut``: bin → compact model index, −1 if none) and one in the usable lane."""
+@njit(cache=True, nogil=True)
+def _pixel_changes(lut: np.ndarray, blocks: int, like: np.ndarray) -> np.ndarray:
+    """What one pixel adds to its column histogram, per bin pair: (blocks, (B + 1)²·32) of ``like``'s dtype, the 32
+    lanes for r bin r and g bin B + g at row (r + 1)·(B + 1) + g + 1 (row 0, a dark pixel: nothing). It counts one in
+    each lane of a model bin among the two (``lut`` (2B,): bin → compact model index, −1 if none; an r bin and a g bin
+    are never the same model bin) and one in the usable lane."""
     B = lut.shape[0] // 2
-    changes = np.zeros((blocks, (B + 1) ** 2, LANES), dtype=dtype)
-    r, g = np.repeat(np.arange(B), B), np.tile(np.arange(B), B)
-    rows = (r + 1) * (B + 1) + g + 1
-    changes[0, rows, USABLE] = 1
-    for bin_ in (r, B + g):  # an r bin and a g bin are never the same model bin, so no lane is set twice
-        m = lut[bin_]
-        inside = m >= 0
-        changes[m[inside] // _BINS_PER_BLOCK, rows[inside], m[inside] % _BINS_PER_BLOCK] = 1
-    return changes.reshape(blocks, -1)
+    changes = np.zeros((blocks, (B + 1) ** 2 * LANES), dtype=like.dtype)
+    for r in range(B):
+        for g in range(B):
+            row = ((r + 1) * (B + 1) + g + 1) * LANES
+            changes[0, row + USABLE] = 1
+            for m in (lut[r], lut[B + g]):
+                if m >= 0:
+                    changes[m // _BINS_PER_BLOCK, row + m % _BINS_PER_BLOCK] = 1
+    return changes
 
 
 @njit(cache=True, nogil=True)

@@ -2,12 +2,13 @@
 
 Panorama 1440×360 (720×180 with ``quick``), 50×50 windows, stride 1, 16+16 bins, a 40×80 two-colour person on a
 textured background. Times are CPU times (``time.process_time``, so OpenCV's worker threads count), the best of
-several runs, in milliseconds, measured after :func:`warmup`. Every figure that has an anchor comes with its ratio
-against it, measured in the same run: the renderer (a moving camera, and one standing still, composed from its
-cached room) against its bit-identical reference kernel (the renderer before issue 11), the motion step against the
-same detector on the full-size frame (``scale=1``), the search against the naive per-window count, whose full-ring
-time is extrapolated from a band of window rows (it would take tens of seconds), and a tracking search from the
-frame (only the area's pixels binned) against binning the whole frame first.
+several runs (ten times as many for the sub-millisecond tracking searches), in milliseconds, measured after
+:func:`warmup`. Every figure that has an anchor comes with its ratio against it, measured in the same run: the
+renderer (a moving camera, and one standing still, composed from its cached room) against its bit-identical
+reference kernel (the renderer before issue 11), the motion step against the same detector on the full-size frame
+(``scale=1``), the search against the naive per-window count, whose full-ring time is extrapolated from a band of
+window rows (it would take tens of seconds), and a tracking search from the frame (only the area's pixels binned)
+against binning the whole frame first.
 """
 
 from __future__ import annotations
@@ -125,7 +126,9 @@ def run(quick: bool = False) -> list[dict]:
     full = full_area(width, height, WINDOW)
     fast_ms: dict[str, float] = {}
     for label, area in (("full", full), ("tracking", tracking)):
-        fast_ms[label] = _best_ms(partial(search, bins, model, WINDOW, area), repeats)
+        # a sub-millisecond call takes more tries for its best time to be its cost on a loaded machine
+        tries = repeats * (10 if label == "tracking" else 1)
+        fast_ms[label] = _best_ms(partial(search, bins, model, WINDOW, area), tries)
         # the naive method on a band of window rows, scaled to the whole area
         band_rows = min(area.ny, 2 if label == "full" else (10 if quick else area.ny))
         band = SearchArea(area.x0, area.y0, area.nx, band_rows)
@@ -146,8 +149,8 @@ def run(quick: bool = False) -> list[dict]:
 
     # What a tracking step costs from the frame: the area's pixels binned alone (search_image), against binning the
     # whole frame first (the search before issue 11's binning change); the same result.
-    from_frame_ms = _best_ms(partial(search_image, image, model, WINDOW, tracking), repeats)
-    whole_ms = _best_ms(lambda: search(rg_bins(image), model, WINDOW, tracking), repeats)
+    from_frame_ms = _best_ms(partial(search_image, image, model, WINDOW, tracking), repeats * 10)
+    whole_ms = _best_ms(lambda: search(rg_bins(image), model, WINDOW, tracking), repeats * 10)
     results += _ratio("vision.search.tracking.from_frame", from_frame_ms, whole_ms, "whole_frame_binned", **size)
 
     calchist_ms = _best_ms(lambda: _calchist_search(bins, model, tracking), 1)
