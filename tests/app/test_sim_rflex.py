@@ -1,8 +1,9 @@
 """The sim-rflex robot: the pipeline closed loop through the real rFLEX driver, a pty and the simulated base.
 
-The paper scene runs 60 s in real time (the subject stops at about 17 s) with ideal bearings and must meet the same
-criteria as with the direct simulated robot. Mid-run the serial device is unplugged for a second: the pipeline's
-RobotStatus must show LINK LOST, tracking must end, and the driver must reconnect. Separate short tests measure contact
+The paper scene runs 40 s in real time with ideal bearings and must meet the same criteria as with the direct
+simulated robot (the subject stops at about 15 s, the simulated robot at about 18 s). At 25 s, once the robot has
+settled, the serial device is unplugged for a second: the pipeline's RobotStatus must show LINK LOST, tracking must
+end, and the driver must reconnect (within 4 s, well before the end). Separate short tests measure contact
 against a wall and the times to rest after E-STOP and after a runtime freeze (the driver's watchdog).
 """
 
@@ -23,8 +24,8 @@ from core.scene import load_scene
 # End to end on the wall clock: the closed loop runs in real time through the rFLEX driver, a pty, the sim base.
 pytestmark = pytest.mark.wallclock
 
-DURATION_S = 60.0
-UNPLUG_AT_S = 35.0
+DURATION_S = 40.0
+UNPLUG_AT_S = 25.0
 UNPLUG_FOR_S = 1.0
 
 
