@@ -35,6 +35,7 @@ ROOT = Path(__file__).resolve().parents[2]
 # ---- one robot, one console
 
 
+@pytest.mark.wallclock  # a bound on real time, on real sockets
 def test_a_busy_port_is_an_error_not_a_silent_move(scene, tmp_path, make_setup):
     with socket.socket() as holder:
         holder.bind(("127.0.0.1", 0))
@@ -46,6 +47,7 @@ def test_a_busy_port_is_an_error_not_a_silent_move(scene, tmp_path, make_setup):
         assert time.monotonic() - t0 < 3.0
 
 
+@pytest.mark.wallclock  # a bound on real time, on real sockets
 @pytest.mark.parametrize("host, port, message", [
     ("127.0.0.1", 99999, "must be in 0..65535"),
     ("127.0.0.1", -1, "must be in 0..65535"),
@@ -60,6 +62,7 @@ def test_bad_host_or_port_fails_fast_with_one_line(host, port, message):
     assert "\n" not in str(err.value)
 
 
+@pytest.mark.wallclock  # a bound on real time, through a real process
 @pytest.mark.parametrize("flags", [["--port", "99999"], ["--host", "10.99.99.99", "--port", "8080"],
                                    ["--allow-origin", "javascript:alert(1)"], ["--allow-origin", "https://a/b?c"],
                                    ["--allow-host", "evil..example"]])
