@@ -61,7 +61,7 @@ LONG_TESTS: dict[str, float] = {
     "tests/app/test_headless.py::test_scene_meets_the_criteria[l_room]": 37.0,
     "tests/app/test_headless.py::test_scene_meets_the_criteria[two_rooms]": 25.0,
     "tests/app/test_sim_rflex.py": 55.0,
-    "tests/app/test_bench.py::test_quick_json_stdout_is_pure_json": 50.0,
+    "tests/app/test_bench.py": 50.0,
     "tests/app/test_warmup.py": 25.0,
 }
 BROWSER_DEFAULT_S = 60.0
