@@ -34,13 +34,16 @@ from core.objectives import (
     Objective,
     ObjectiveName,
     PrecisionConstraints,
+    SideChoice,
     VisibilityConstraints,
+    choose_side,
     distances_from,
     line_band_mask,
     precision_constraints,
     precision_labels,
     visibility_constraints,
     visibility_labels,
+    visibility_on_side,
 )
 from core.scene import Ordering, PlannerSpec, Scene
 from core.visibility import visible_from
@@ -107,7 +110,8 @@ class Plan:
     are None for a single-objective ordering). Arrays are (ny, nx) on the scene's grid: ``kappa`` float64 with
     ``kappa_valid`` bool, ``visible`` bool (cells that see the target and the visible region), ``cspace`` bool.
     ``target`` is the world position (m) planned for. ``kappa_descent`` is what the final kappa descent inside the
-    goal sets needs (``core.compose``).
+    goal sets needs (``core.compose``). ``side`` is the side of the singular line the goals were kept to
+    (``core.objectives.choose_side``; None for a ``core.team`` member planning among several observers).
     """
 
     stamp: float
@@ -123,6 +127,7 @@ class Plan:
     sweeps: dict[str, int] = field(default_factory=dict)
     converged: bool = True
     kappa_descent: KappaDescent | None = None
+    side: SideChoice | None = None
 
     @property
     def objectives(self) -> tuple[SolvedObjective, ...]:
@@ -275,6 +280,25 @@ class Planner:
             return None
         return KappaDescent(self.scene.camera.position, target, admissible, self.scene.robot.max_accel)
 
+    def _side(
+        self,
+        target: tuple[float, float],
+        robot_cell: tuple[int, int],
+        masks: TaskMasks,
+        cspace: np.ndarray,
+        scored: np.ndarray,
+        clearance: float,
+    ) -> SideChoice | None:
+        """Which side of the singular line to plan on (:func:`core.objectives.choose_side`), comparing kappa over the
+        ``scored`` cells (bool (ny, nx)); None for a ``core.team`` member (its ``task_masks`` overridden) among more
+        than one other observer, whose kappa has no one singular line."""
+        alone = len(self.scene.cameras) == 1 and len(self.scene.robots) == 1
+        if type(self).task_masks is not Planner.task_masks and not alone:
+            return None
+        passable = ~(cspace | masks.keepout)
+        return choose_side(self.grid, self.scene.camera.position, target, robot_cell, masks.kappa, scored, passable,
+                           masks.band, clearance)
+
     def _solve(self, key: str, objective: Objective, sweeps: dict[str, int]) -> tuple[SolvedObjective, bool]:
         """Solve ``objective`` as ``key``: reuse the last field if its labels are unchanged, else solve only the box
         the goals reach, seeded with the last field there."""
@@ -340,16 +364,19 @@ class Planner:
             cspace = cspace | keep_clear
         kappa, kappa_valid = masks.kappa, masks.kappa_valid
 
+        dom_name, sub_name = _names(settings.ordering)
+        seen = visibility_constraints(cspace, visible, masks.keepout, settings.visibility_margin, grid.resolution)
+        admissible = precision_admissible(cspace, masks)
+        side = self._side(target, robot_cell, masks, cspace, admissible & seen.goal_cells
+                          if "visibility" in (dom_name, sub_name) else admissible, settings.clearance)
+
         def constraints(name: ObjectiveName) -> VisibilityConstraints | PrecisionConstraints:
             if name == "visibility":
-                return visibility_constraints(
-                    cspace, visible, masks.keepout, settings.visibility_margin, grid.resolution
-                )
+                return seen if side is None else visibility_on_side(seen, side)
             return precision_constraints(
-                kappa, kappa_valid, cspace, masks.keepout, masks.band, masks.clearance, settings.precision_goals
+                kappa, kappa_valid, cspace, masks.keepout, masks.band, masks.clearance, settings.precision_goals, side
             )
 
-        dom_name, sub_name = _names(settings.ordering)
         # Built once: the objective on its own and within the dominant one differ only in ``allowed``.
         shared = {name: constraints(name) for name in (dom_name, sub_name) if name is not None}
 
@@ -380,5 +407,6 @@ class Planner:
             cspace=cspace,
             sweeps=sweeps,
             converged=ok_d and ok_s and ok_w,
-            kappa_descent=self._kappa_descent(target, precision_admissible(cspace, masks)),
+            kappa_descent=self._kappa_descent(target, admissible),
+            side=side,
         )

@@ -212,9 +212,10 @@ def plan_target(
     estimate says nothing about where on the ray the person is: the middle of the hidden part is looked at then.
     ``seeks_sight`` is False for an ordering without the visibility objective: planning for another point would not
     bring the person into sight, so while the mobile camera does not see them such a plan is for the point of the
-    stationary ray at the range of the last target (or of the estimate), while the ray passes within a cell of it,
-    and for the estimate until the horizon otherwise. The region to see (``PlanTarget.region``) is the person's
-    outline of ``person_radius`` (m) around an estimate, and the hidden stretch of the ray around a ray target.
+    stationary ray at the range of the last target (or of the estimate), while the ray passes within a cell of it
+    (the last target itself while within half a cell), and for the estimate until the horizon otherwise. The
+    region to see (``PlanTarget.region``) is the person's outline of ``person_radius`` (m) around an estimate, and
+    the hidden stretch of the ray around a ray target.
     """
     if stationary is None and mobile is None:
         return PlanTarget(Aim.SEARCHING, None, "SEARCHING: neither camera sees the target")
@@ -233,14 +234,17 @@ def plan_target(
         # the ray sideways. The last target, not the estimate, is the anchor, since a coasting estimate drifts off
         # the ray on its last velocity (blind_side: 0.18 m in 3 s), and a stale one compared with each noisy ray
         # against a one-cell threshold came and went with the noise ("no target" in 105 of 600 cycles).
+        # A last target within half a cell of the ray stays as it is: moved onto each noisy ray, it jittered by
+        # centimetres, and with it precision's goals, which the robot then wandered between.
         kept = previous.target if previous is not None and previous.aim is Aim.ESTIMATE else None
         for anchor in (kept, estimate.position):
             if anchor is None:
                 continue
             off, point = _on_ray(anchor, stationary)
             if off <= grid.resolution:
-                return PlanTarget(Aim.ESTIMATE, point, "the stationary camera still sees the target there",
-                                  outline(point, person_radius))
+                held = anchor if anchor is kept and off <= 0.5 * grid.resolution else point
+                return PlanTarget(Aim.ESTIMATE, held, "the stationary camera still sees the target there",
+                                  outline(held, person_radius))
     fresh = estimate.fix_age(estimate.stamp) <= horizon and estimate.state is not TargetState.LOST
     if estimate.position is not None and fresh:
         return PlanTarget(Aim.ESTIMATE, estimate.position, "", outline(estimate.position, person_radius))

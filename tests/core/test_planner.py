@@ -14,7 +14,14 @@ from hypothesis import strategies as st
 from core import harmonic
 from core.geometry import kappa_field
 from core.grid import FREE, GOAL, LABEL_DTYPE, OBSTACLE
-from core.objectives import disc_mask, line_band_mask, precision_objective, visibility_objective
+from core.objectives import (
+    choose_side,
+    disc_mask,
+    line_band_mask,
+    precision_objective,
+    visibility_constraints,
+    visibility_objective,
+)
 from core.planner import Plan, Planner, PlannerInputError, _goal_connected_box
 from core.scene import Ordering, load_scene
 from core.visibility import visible_from
@@ -46,20 +53,25 @@ def reference_labels(scene, target, robot_xy, occupied, spec) -> dict[str, np.nd
     kappa, valid = kappa_field(grid, scene.camera.position, target)
     band = line_band_mask(grid, scene.camera.position, target, spec.singular_band)
     clearance = disc_mask(grid, target, spec.clearance)
-
-    def build(name, allowed):
-        if name == "visibility":
-            return visibility_objective(cspace, visible, keepout, spec.visibility_margin, grid.resolution, allowed,
-                                        robot_cell)
-        return precision_objective(kappa, valid, cspace, keepout, band, clearance, spec.precision_goals, allowed,
-                                   robot_cell)
-
     dom, sub = {
         Ordering.PRECISION_SUBJECT_TO_VISIBILITY: ("visibility", "precision"),
         Ordering.VISIBILITY_SUBJECT_TO_PRECISION: ("precision", "visibility"),
         Ordering.VISIBILITY_ONLY: ("visibility", None),
         Ordering.PRECISION_ONLY: ("precision", None),
     }[spec.ordering]
+    # The side of the singular line: kappa compared where every objective of the ordering can hold.
+    scored = ~(cspace | keepout | clearance | band | ~valid)
+    if "visibility" in (dom, sub):
+        scored &= visibility_constraints(cspace, visible, keepout, spec.visibility_margin, grid.resolution).goal_cells
+    side = choose_side(grid, scene.camera.position, target, robot_cell, kappa, scored, ~(cspace | keepout), band,
+                       spec.clearance)
+
+    def build(name, allowed):
+        if name == "visibility":
+            return visibility_objective(cspace, visible, keepout, spec.visibility_margin, grid.resolution, allowed,
+                                        robot_cell, side)
+        return precision_objective(kappa, valid, cspace, keepout, band, clearance, spec.precision_goals, allowed,
+                                   robot_cell, side)
     out = {dom: build(dom, None).labels}
     if sub is not None:
         out[sub] = build(sub, None).labels

@@ -121,8 +121,20 @@ def test_without_the_visibility_objective_a_drifted_estimate_on_a_noisy_ray_stay
     offsets = [abs(math.sin(r.bearing - bearing(CAMERA, drifted))) * math.dist(CAMERA, drifted) for r in rays[:2]]
     assert min(offsets) < GRID.resolution < max(offsets)
     previous = None
+    targets = set()
     for r in rays:
         previous = plan_target(GRID, BLOCK, lost, r, None, robot, 3.0, previous, seeks_sight=False)
         assert previous.aim is Aim.ESTIMATE and previous.target is not None
-        assert abs(wrap_angle(bearing(CAMERA, previous.target) - r.bearing)) < 1e-9  # on this cycle's ray
+        off = abs(math.sin(bearing(CAMERA, previous.target) - r.bearing)) * math.dist(CAMERA, previous.target)
+        assert off <= 0.5 * GRID.resolution  # on this cycle's ray, to within the noise
         assert math.dist(previous.target, person) < math.dist(drifted, person)  # nearer the person than the drift
+        targets.add(previous.target)
+    assert len(targets) == 1  # the noise does not move the target (nor, with it, precision's goals)
+    # A person who walks sideways is followed along the ray, half a cell at a time.
+    walked = previous
+    for k in range(1, 6):
+        turned = Bearing("stationary", CAMERA, true_bearing + k * math.radians(2.0), 0.0)
+        walked = plan_target(GRID, BLOCK, lost, turned, None, robot, 3.0, walked, seeks_sight=False)
+        assert walked.aim is Aim.ESTIMATE and walked.target is not None
+        off = abs(math.sin(bearing(CAMERA, walked.target) - turned.bearing)) * math.dist(CAMERA, walked.target)
+        assert off <= 0.5 * GRID.resolution
