@@ -14,7 +14,11 @@ Each :meth:`Correspondence.step` takes one stationary and one mobile frame and d
    cut to the columns where the stationary ray's free part can appear, so a distractor of the person's colour
    elsewhere cannot be matched. A track drops to LOST after ``lost_after`` consecutive steps without a match scoring
    at least ``min_score``; a LOST track is looked for with full searches until found again.
-4. **Heading refinement** inside the best window of either camera (:func:`refine_column`).
+4. **The other way round.** When the stationary camera has lost the person (no motion blob, and its tracking
+   search found nothing) and the mobile camera is tracking them, the stationary camera searches for the model over
+   only the columns where the free part of the mobile ray can appear (:func:`core.sight.ray_arc` from the robot),
+   so a look-alike elsewhere in its view is never matched either.
+5. **Heading refinement** inside the best window of either camera (:func:`refine_column`).
 
 Headings are in each camera's own frame (see :mod:`core.panorama`); world bearings need the camera's world yaw. What
 happened is the result's :class:`Event` (for code) and ``reason`` (one line, for people).
@@ -70,6 +74,7 @@ class StationarySource(enum.Enum):
     NONE = ""
     MOTION = "motion"
     TRACKING = "tracking"
+    MOBILE_RAY = "mobile ray"  # searched for along the mobile camera's ray, after motion and tracking found nothing
 
 
 #: How a successful match is reported, by the state it was found in.
@@ -293,6 +298,11 @@ class Correspondence:
             column=column,
         )
         notes.insert(0, f"{event.value} (score {found.score:.2f})")
+        # Only a tracked match leads the stationary search: a first match from a full search may be a look-alike.
+        if seen.stationary is None and event is Event.TRACKING and sight is not None and "stationary" in cylinders:
+            match = self._along_the_mobile_ray(cylinders["stationary"], mobile_match, sight, notes)
+            if match is not None:
+                seen = replace(seen, stationary=match, source=StationarySource.MOBILE_RAY)
         return self._result(event, notes, seen, mobile_match, found)
 
     # ---- the stationary camera
@@ -326,15 +336,38 @@ class Correspondence:
         w, h = self._stationary_window
         size = (w + _TRACK_MARGIN[0], h + _TRACK_MARGIN[1])
         area = tracking_area(cal.width, cal.height, self._stationary_xy, (w, h), size)
-        found = search_image(image, self._model, (w, h), area, self._config.spec)
+        tracked = self._stationary_search(image, area, "stationary tracking", "tracking a still person", notes)
+        return None, tracked, StationarySource.NONE if tracked is None else StationarySource.TRACKING
+
+    def _along_the_mobile_ray(self, image: np.ndarray, mobile: Match, sight: Sight, notes: list[str]) -> Match | None:
+        """The stationary heading searched for over the stationary columns where the person on the mobile ray can
+        appear (the stationary camera lost them, the mobile camera tracks them), or None."""
+        cal = self._cylinders["stationary"]
+        arc = ray_arc(sight, sight.mobile, mobile.heading_rad, sight.stationary)
+        if arc is None:
+            return None
+        window = self._stationary_window
+        columns = arc_columns(cal, arc, window[0])
+        area = constrain(full_area(cal.width, cal.height, window), columns, cal.width)
+        return self._stationary_search(image, area, f"stationary search of {area.nx} columns along the mobile ray",
+                                       "found along the mobile ray", notes)
+
+    def _stationary_search(
+        self, image: np.ndarray, area: SearchArea, what: str, found_how: str, notes: list[str]
+    ) -> Match | None:
+        """The still-person window searched for over ``area`` of the stationary cylinder ``image``: its match if it
+        scores at least ``min_score`` (the track then continues from it), else None. ``what`` and ``found_how``
+        name the search in ``notes``."""
+        assert self._model is not None
+        cal = self._cylinders["stationary"]
+        found = search_image(image, self._model, self._stationary_window, area, self._config.spec)
         if found.score < self._config.min_score:
-            notes.append(f"stationary tracking score {found.score:.2f} is below {self._config.min_score:.2f}")
-            return None, None, StationarySource.NONE
+            notes.append(f"{what}: score {found.score:.2f} is below {self._config.min_score:.2f}")
+            return None
         self._stationary_xy = (found.x, found.y)
-        notes.append(f"stationary camera tracking a still person (score {found.score:.2f})")
+        notes.append(f"stationary camera {found_how} (score {found.score:.2f})")
         column = refine_column(image, self._model, found.x, found.y, found.window, self._config.spec)
-        match = Match(float(cal.column_to_heading(column)), found.score, (found.x, found.y) + found.window, column)
-        return None, match, StationarySource.TRACKING
+        return Match(float(cal.column_to_heading(column)), found.score, (found.x, found.y) + found.window, column)
 
     # ---- the mobile camera
 

@@ -8,8 +8,9 @@ import cv2
 import numpy as np
 import pytest
 
-from core.correspondence import Correspondence, CorrespondenceConfig, TrackState
+from core.correspondence import Correspondence, CorrespondenceConfig, StationarySource, TrackState
 from core.frames import Frame
+from core.motion import Blob, MotionDetector
 from core.panorama import DonutGeometry, PanoramaCalibration, wrap_angle
 
 H, W = 120, 360
@@ -201,3 +202,70 @@ def test_the_stationary_ray_keeps_a_distractor_of_the_persons_colour_out_of_the_
     best = results["with"].mobile
     assert best is not None and _column_error(best.column, 219.5) <= 6
     assert results["with"].search.area.nx < 90 and "along the stationary ray" in results["with"].reason
+
+
+class _Quietable(MotionDetector):
+    """A real motion detector that can be told to report no blob: a person who stood still long enough for the
+    background to absorb them."""
+
+    quiet = False
+
+    def step(self, image: np.ndarray) -> Blob | None:
+        blob = super().step(image)
+        return None if self.quiet else blob
+
+
+def test_the_mobile_ray_keeps_a_distractor_of_the_persons_colour_out_of_the_stationary_search() -> None:
+    """The other way round: the stationary camera lost a still person (no blob, and they stand outside its tracking
+    area); the mobile camera tracks them. A wider look-alike in the stationary view, which a whole-ring search
+    prefers, is never matched: only the columns the free part of the mobile ray can appear in are searched."""
+    from core.grid import GridSpec
+    from core.messages import Pose2D
+    from core.sight import Sight
+    from core.window_search import full_area, search_image
+
+    room = Room()
+    x_person, x_distractor = 150, 240  # stationary columns; the person was first seen at 0
+    heading = float(STATIONARY.column_to_heading(x_person + 19.5))
+    u = np.array([math.cos(heading), math.sin(heading)])
+    v = np.array([u[1], -u[0]])  # u turned clockwise
+    camera = np.array([1.0, 1.0])
+    person = camera + 3.0 * u
+    robot = person + 2.0 * v
+    grid = GridSpec((80, 80), 0.2, origin=(-8.0, -8.0))
+    occupied = np.zeros(grid.shape, dtype=bool)
+    ix, iy = grid.world_to_cell(person - 0.6 * v)
+    occupied[iy - 1 : iy + 2, ix - 1 : ix + 2] = True  # the mobile ray's free part ends just past the person
+    yaw = math.atan2(*(person - robot)[::-1]) - float(MOBILE.column_to_heading(200 + 19.5))
+    sight = Sight(Pose2D(1.0, 1.0, 0.0), Pose2D(robot[0], robot[1], yaw), grid, occupied, 0.25, math.radians(1.0))
+
+    def stationary_view() -> np.ndarray:
+        frame = room.view("stationary", x_person)
+        # Farther now, the person is 30 px wide (their 40-px window scores 0.75); the look-alike fills it (1.0).
+        frame[:, x_person + 30 : x_person + 40] = room.backgrounds["stationary"][:, x_person + 30 : x_person + 40]
+        frame[30:60, x_distractor : x_distractor + 50] = SHIRT
+        frame[60:90, x_distractor : x_distractor + 50] = TROUSERS
+        return frame
+
+    motion = _Quietable()
+    stage = Correspondence(STATIONARY, MOBILE, CorrespondenceConfig(min_score=0.6), motion)
+    _warm_up(stage, room)
+    first = stage.step(room.view("stationary", 0), room.view("mobile", 200), 0.0, None)
+    assert first.stationary_source is StationarySource.MOTION and first.mobile is not None
+    motion.quiet = True
+    # The threat is real: searched over the whole ring, the stationary view's best window is the look-alike.
+    window = first.stationary.window[2:]
+    whole = search_image(stationary_view(), first.blob.counts, window, full_area(W, H, window))
+    assert _column_error(whole.x + window[0] / 2, x_distractor + 25) <= 15
+    for k in range(1, 11):
+        result = stage.step(stationary_view(), room.view("mobile", 200), 0.1 * k, sight)
+        assert result.mobile is not None and result.stationary is not None, result.reason
+        assert _column_error(result.stationary.column, x_person + 14.5) <= 6, result.reason
+        if k == 1:
+            assert result.stationary_source is StationarySource.MOBILE_RAY and "along the mobile ray" in result.reason
+    # Without the mobile ray the stationary camera has no heading (nothing searches the ring for it).
+    blind = Correspondence(STATIONARY, MOBILE, CorrespondenceConfig(min_score=0.6), quiet := _Quietable())
+    _warm_up(blind, room)
+    blind.step(room.view("stationary", 0), room.view("mobile", 200), 0.0, None)
+    quiet.quiet = True
+    assert blind.step(stationary_view(), room.view("mobile", 200), 0.1, None).stationary is None
