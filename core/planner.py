@@ -365,13 +365,17 @@ class Planner:
         kappa, kappa_valid = masks.kappa, masks.kappa_valid
 
         dom_name, sub_name = _names(settings.ordering)
-        seen = visibility_constraints(cspace, visible, masks.keepout, settings.visibility_margin, grid.resolution)
         admissible = precision_admissible(cspace, masks)
-        side = self._side(target, robot_cell, masks, cspace, admissible & seen.goal_cells
-                          if "visibility" in (dom_name, sub_name) else admissible, settings.clearance)
+        seen = None  # visibility's constraints before the side is chosen, for the orderings that have it
+        scored = admissible
+        if "visibility" in (dom_name, sub_name):
+            seen = visibility_constraints(cspace, visible, masks.keepout, settings.visibility_margin, grid.resolution)
+            scored = admissible & seen.goal_cells
+        side = self._side(target, robot_cell, masks, cspace, scored, settings.clearance)
 
         def constraints(name: ObjectiveName) -> VisibilityConstraints | PrecisionConstraints:
             if name == "visibility":
+                assert seen is not None
                 return seen if side is None else visibility_on_side(seen, side)
             return precision_constraints(
                 kappa, kappa_valid, cspace, masks.keepout, masks.band, masks.clearance, settings.precision_goals, side
