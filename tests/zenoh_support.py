@@ -87,10 +87,12 @@ class LocalBus:
                 if message is not None:
                     callback(message)
 
-    def subscribe(self, key_expr: str, hint: Any, callback: Callable[[Any], None]) -> None:
+    def subscribe(self, key_expr: str, hint: Any, callback: Callable[[Any], None]) -> Callable[[], None]:
         opener = Opener(self.hub.site, self.hub.key, clock=self.hub.clock)
         self.openers.append(opener)
-        self.hub.routes.append((key_expr, hint, callback, opener))
+        route = (key_expr, hint, callback, opener)
+        self.hub.routes.append(route)
+        return lambda: self.hub.routes.remove(route)
 
     @property
     def rejected(self) -> Counter[str]:

@@ -143,7 +143,11 @@ class RemoteBearings:
         self._frames_ok = (False, False)
         self._stepped: dict[str, float] = {}  # the frame time of each camera's report at the last step
         self.dropped: collections.Counter[str] = collections.Counter()
-        bus.subscribe(every(bus.site, Kind.CAMERA, Topic.BEARING), Bearing | None, self.receive)
+        self._unsubscribe = bus.subscribe(every(bus.site, Kind.CAMERA, Topic.BEARING), Bearing | None, self.receive)
+
+    def close(self) -> None:
+        """End the subscription (the bus is the set-up's to close)."""
+        self._unsubscribe()
 
     def receive(self, message: Message) -> None:
         """Keep a camera node's report if it is newer than the one held (the bus's callback)."""

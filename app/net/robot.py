@@ -59,7 +59,9 @@ class Transport(Protocol):
 
     def publish(self, key_expr: str, hint: Any, value: Any, stamp: float | None = None) -> None: ...
 
-    def subscribe(self, key_expr: str, hint: Any, callback: Callable[[Message], None]) -> None: ...
+    def subscribe(self, key_expr: str, hint: Any, callback: Callable[[Message], None]) -> Callable[[], None]:
+        """Deliver the messages of ``key_expr`` that open; returns the function that ends the subscription."""
+        ...
 
     def close(self) -> None: ...
 
@@ -184,8 +186,10 @@ class RemoteRobot:
         self._clear = False
         self._started = clock()
         self._command_key = key(bus.site, Kind.ROBOT, name, Topic.COMMAND)
-        bus.subscribe(key(bus.site, Kind.ROBOT, name, Topic.ODOMETRY), Odometry, self._on_odometry)
-        bus.subscribe(key(bus.site, Kind.ROBOT, name, Topic.STATUS), RobotReport, self._on_status)
+        self._subscriptions = (
+            bus.subscribe(key(bus.site, Kind.ROBOT, name, Topic.ODOMETRY), Odometry, self._on_odometry),
+            bus.subscribe(key(bus.site, Kind.ROBOT, name, Topic.STATUS), RobotReport, self._on_status),
+        )
 
     def _on_odometry(self, message: Message) -> None:
         odometry: Odometry = message.body
@@ -226,5 +230,8 @@ class RemoteRobot:
         self._clear = True
 
     def close(self) -> None:
-        """Send a stop; the bus is the set-up's to close (the node's watchdog stops the base anyway)."""
+        """Send a stop and end the subscriptions; the bus is the set-up's to close (the node's watchdog stops the
+        base anyway)."""
         self.send(Command.stop(self._clock()))
+        for unsubscribe in self._subscriptions:
+            unsubscribe()

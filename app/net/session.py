@@ -100,7 +100,6 @@ class Bus:
         self._openers: list[Opener] = []
         self._session = open_session(options)
         self._publishers: dict[str, Any] = {}
-        self._subscribers: list[Any] = []
         self._lock = threading.Lock()
         self._closed = False
 
@@ -115,9 +114,10 @@ class Bus:
                 publisher = self._publishers[key_expr] = self._session.declare_publisher(key_expr)
             publisher.put(payload)
 
-    def subscribe(self, key_expr: str, hint: Any, callback: Callable[[Message], None]) -> None:
+    def subscribe(self, key_expr: str, hint: Any, callback: Callable[[Message], None]) -> Callable[[], None]:
         """Call ``callback`` with every message on ``key_expr`` (wildcards allowed) that opens with a body of type
-        ``hint``; refused ones are only counted (``rejected``)."""
+        ``hint``; refused ones are only counted (``rejected``, which keeps them after the subscription ends).
+        Returns the function that ends the subscription."""
         opener = Opener(self.site, self._key)
 
         def received(sample: Any) -> None:
@@ -129,9 +129,17 @@ class Bus:
                     log.exception("zenoh: callback for %s failed", key_expr)
 
         with self._lock:
-            if not self._closed:
-                self._openers.append(opener)
-                self._subscribers.append(self._session.declare_subscriber(key_expr, received))
+            if self._closed:
+                return _nothing
+            self._openers.append(opener)
+            subscriber = self._session.declare_subscriber(key_expr, received)
+
+        def unsubscribe() -> None:
+            with self._lock:
+                if not self._closed:
+                    subscriber.undeclare()
+
+        return unsubscribe
 
     @property
     def rejected(self) -> Counter[str]:
@@ -152,6 +160,10 @@ class Bus:
             self._session.close()
         except Exception:  # closing a session whose peers have gone is not an error worth raising
             log.debug("zenoh: session close failed", exc_info=True)
+
+
+def _nothing() -> None:
+    """The unsubscribe of a subscription a closed bus never made."""
 
 
 def endpoints(text: Sequence[str]) -> tuple[str, ...]:
