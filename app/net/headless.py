@@ -34,6 +34,7 @@ def run_remote(scene: Scene, duration: float, options: SetupOptions,
     setup = build_setup(scene, options)
     runtime = Runtime(setup, tracking=True)
     states: Counter[str] = Counter()
+    reasons: Counter[str] = Counter()
     red: Counter[str] = Counter()
     samples = 0
     period = 1.0 / SAMPLE_HZ
@@ -48,6 +49,8 @@ def run_remote(scene: Scene, duration: float, options: SetupOptions,
             samples += 1
             estimate = snapshot.estimate
             states[(estimate.state if estimate is not None else TargetState.LOST).value] += 1
+            if estimate is not None and not estimate.ok:
+                reasons[estimate.reason.split(":")[0]] += 1
             health = snapshot.health
             gauges = {"stationary_camera": health.stationary_camera, "mobile_camera": health.mobile_camera,
                       "robot_link": health.link}
@@ -65,6 +68,8 @@ def run_remote(scene: Scene, duration: float, options: SetupOptions,
         "samples": samples,
         "ok_fraction": round(states[TargetState.OK.value] / n, 3),
         "lost_fraction": round(states[TargetState.LOST.value] / n, 3),
+        "target_states": {state.value: states[state.value] for state in TargetState},
+        "not_ok_reasons": dict(reasons.most_common(5)),
         **{f"{name}_red_s": round(count * period, 2) for name, count in red.items()},
         "refused_messages": dict(robot.bus.rejected),
         "dropped_bearings": dict(bearings.dropped),
