@@ -26,16 +26,21 @@ LANES = 32
 USABLE = 31
 
 
+def _alignment(vector: ir.VectorType) -> int:
+    """The alignment (bytes) of one element of ``vector``: all these vectors are promised."""
+    return 8 if isinstance(vector.element, ir.DoubleType) else vector.element.width // 8
+
+
 def _load(builder: ir.IRBuilder, data: ir.Value, index: ir.Value, vector: ir.VectorType) -> ir.Value:
     """The ``vector`` at element ``index`` of the array data pointer ``data`` (aligned to its element only)."""
     pointer = builder.bitcast(builder.gep(data, [index]), vector.as_pointer())
-    return builder.load(pointer, align=vector.element.width // 8)
+    return builder.load(pointer, align=_alignment(vector))
 
 
 def _store(builder: ir.IRBuilder, value: ir.Value, data: ir.Value, index: ir.Value) -> None:
     """Store the vector ``value`` at element ``index`` of ``data``."""
     pointer = builder.bitcast(builder.gep(data, [index]), value.type.as_pointer())
-    builder.store(value, pointer, align=value.type.element.width // 8)
+    builder.store(value, pointer, align=_alignment(value.type))
 
 
 def _splat(builder: ir.IRBuilder, value: ir.Value, vector: ir.VectorType) -> ir.Value:
@@ -120,87 +125,86 @@ def _move_rows(
 
 @intrinsic
 def _score_windows(
-    typingctx: Any, histograms: Any, first: Any, w: Any, counts: Any, thresholds: Any, remainders: Any, total: Any,
-    block_zero: Any, numerators: Any,
+    typingctx: Any, histograms: Any, first: Any, w: Any, thresholds: Any, remainders: Any, expected: Any,
+    weights: Any, total: Any, block_zero: Any, usable: Any, numerators: Any,
 ) -> Any:
-    """Slide a window of ``w`` columns along one block's column histograms (``histograms``[first …]) and score it
-    with ``thresholds`` and ``remainders``; return the fewest usable pixels of any window (lane :data:`USABLE`,
-    meaningful in block 0).
+    """Slide a window of ``w`` columns along one block's column histograms (``histograms``[first …]), and add each
+    window's part of its score's numerator, Σ_k min(c_k·Q, q_k·n), to ``numerators``[j] (float64; stored, not added,
+    when ``block_zero`` is 1), for j < len(numerators). The column after the last window's must exist (the zero
+    column); the counts, thresholds and weights stay in registers from window to window.
 
-    For window j < len(counts) / 32: ``counts``[j·32 …] = its 32 lane counts, and its part of the score's numerator,
-    Q·Σ_k min(c_k, T_k) + Σ_{c_k > T_k} R_k (Q = ``total``; T the first 32 of ``thresholds``, of the counts' dtype,
-    compared as unsigned; R the first 32 int32 ``remainders``), is stored in ``numerators``[j] when ``block_zero`` is
-    1 and added to it otherwise. The column after the last window's must exist (the zero column). Counts, T and R
-    stay in registers from window to window.
+    c are the window's 32 lane counts (read as unsigned), Q = ``total`` and n = 2·``usable``[j], twice the window's
+    usable pixels: block 0 stores them there (from its lane :data:`USABLE`), other blocks read them. A window of
+    ``expected`` usable pixels (all of them) is summed as Q·Σ min(c_k, T_k) + Σ_{c_k > T_k} R_k from that count's
+    ``thresholds`` T (the counts' dtype, compared as unsigned) and int32 ``remainders`` R (:func:`_terms`); any other
+    directly, min(c_k·Q, q_k·n) with q the block's float64 ``weights``: every product and sum is an integer below
+    2^53, so that float64 arithmetic is exact (and its sum may be taken in any order). Lanes of no model bin have
+    T = R = q = 0.
     """
-    signature = types.int64(histograms, first, w, counts, thresholds, remainders, total, block_zero, numerators)
+    signature = types.void(
+        histograms, first, w, thresholds, remainders, expected, weights, total, block_zero, usable, numerators
+    )
 
     def codegen(context: Any, builder: ir.IRBuilder, sig: Any, args: Any) -> Any:
-        histograms_ty, _, _, counts_ty, thresholds_ty, remainders_ty, _, _, numerators_ty = sig.args
+        histograms_ty, _, _, thresholds_ty, remainders_ty, _, weights_ty, _, _, usable_ty, numerators_ty = sig.args
         histograms_data = _data(context, builder, histograms_ty, args[0])
-        count_array = context.make_array(counts_ty)(context, builder, args[3])
-        numerators_data = _data(context, builder, numerators_ty, args[8])
+        usable_data = _data(context, builder, usable_ty, args[9])
+        numerator_array = context.make_array(numerators_ty)(context, builder, args[10])
         element = ir.IntType(histograms_ty.dtype.bitwidth)
         vector = ir.VectorType(element, LANES)
+        double = ir.DoubleType()
+        doubles = ir.VectorType(double, LANES)
         i64 = ir.IntType(64)
-        zero_index = ir.Constant(args[1].type, 0)
-        thresholds = _load(builder, _data(context, builder, thresholds_ty, args[4]), zero_index, vector)
-        remainders = _load(builder, _data(context, builder, remainders_ty, args[5]), zero_index,
+        index = args[1].type
+        lanes, zero_index = ir.Constant(index, LANES), ir.Constant(index, 0)
+        thresholds = _load(builder, _data(context, builder, thresholds_ty, args[3]), zero_index, vector)
+        remainders = _load(builder, _data(context, builder, remainders_ty, args[4]), zero_index,
                            ir.VectorType(ir.IntType(32), LANES))
-        total, block_zero = (builder.sext(a, i64) if a.type.width < 64 else a for a in (args[6], args[7]))
-        lanes = ir.Constant(args[1].type, LANES)
+        weights = _load(builder, _data(context, builder, weights_ty, args[6]), zero_index, doubles)
+        expected = builder.sext(args[5], i64) if args[5].type.width < 64 else args[5]
+        total = builder.sext(args[7], i64) if args[7].type.width < 64 else args[7]
+        total_d = builder.sitofp(total, double)
+        zeroth = builder.icmp_signed("!=", args[8], ir.Constant(args[8].type, 0))
         running = cgutils.alloca_once(builder, vector)  # type: ignore[no-untyped-call]  # entry block: a register
+        part = cgutils.alloca_once(builder, double)  # type: ignore[no-untyped-call]
         builder.store(ir.Constant(vector, None), running)
         with cgutils.for_range(builder, args[2]) as loop:
             column = builder.add(args[1], builder.mul(loop.index, lanes))
             builder.store(builder.add(builder.load(running), _load(builder, histograms_data, column, vector)), running)
-        fewest = cgutils.alloca_once(builder, vector)  # type: ignore[no-untyped-call]
-        builder.store(ir.Constant(vector, [(1 << element.width) - 1] * LANES), fewest)
         span = builder.mul(args[2], lanes)
-        with cgutils.for_range(builder, builder.udiv(count_array.nitems, lanes)) as loop:
-            offset = builder.mul(loop.index, lanes)
+        add = cgutils.get_or_insert_function(  # type: ignore[no-untyped-call]
+            builder.module, ir.FunctionType(double, [double, doubles]), f"llvm.vector.reduce.fadd.v{LANES}f64"
+        )
+        with cgutils.for_range(builder, numerator_array.nitems) as loop:
             current = builder.load(running)
-            _store(builder, current, count_array.data, offset)
-            smaller = builder.icmp_unsigned("<", current, builder.load(fewest))
-            builder.store(builder.select(smaller, current, builder.load(fewest)), fewest)
-            below, above = _terms(builder, current, thresholds, remainders)
-            part = builder.add(builder.mul(below, total), above)
-            numerator = builder.gep(numerators_data, [loop.index])
-            with builder.if_else(builder.icmp_signed("!=", block_zero, ir.Constant(i64, 0))) as (zeroth, later):
-                with zeroth:
-                    builder.store(part, numerator)
-                with later:
-                    builder.store(builder.add(builder.load(numerator), part), numerator)
-            start = builder.add(args[1], offset)
+            pointer = builder.gep(usable_data, [loop.index])
+            own = builder.extract_element(current, ir.Constant(ir.IntType(32), USABLE))
+            own = builder.zext(own, i64) if element.width < 64 else own
+            with builder.if_then(zeroth):
+                builder.store(own, pointer)
+            count = builder.load(pointer)
+            with builder.if_else(builder.icmp_signed("==", count, expected)) as (all_usable, some_dark):
+                with all_usable:
+                    below, above = _terms(builder, current, thresholds, remainders)
+                    builder.store(builder.sitofp(builder.add(builder.mul(below, total), above), double), part)
+                with some_dark:
+                    n = builder.sitofp(builder.mul(count, ir.Constant(i64, 2)), double)
+                    bound = builder.fmul(weights, _splat(builder, n, doubles))
+                    window = builder.fmul(builder.uitofp(current, doubles), _splat(builder, total_d, doubles))
+                    smaller = builder.select(builder.fcmp_ordered("<", window, bound), window, bound)
+                    builder.store(builder.call(add, [ir.Constant(double, 0.0), smaller], fastmath=("reassoc",)), part)
+            numerator = builder.gep(numerator_array.data, [loop.index])
+            value = builder.load(part)
+            builder.store(builder.select(zeroth, value, builder.fadd(builder.load(numerator), value)), numerator)
+            start = builder.add(args[1], builder.mul(loop.index, lanes))
             leaving = _load(builder, histograms_data, start, vector)
             entering = _load(builder, histograms_data, builder.add(start, span), vector)
             builder.store(builder.add(current, builder.sub(entering, leaving)), running)
-        usable = builder.extract_element(builder.load(fewest), ir.Constant(ir.IntType(32), USABLE))
-        return builder.zext(usable, i64) if element.width < 64 else usable
-
-    return signature, codegen
-
-
-@intrinsic
-def _block_terms(typingctx: Any, counts: Any, offset: Any, thresholds: Any, remainders: Any) -> Any:
-    """(Σ_k min(c_k, T_k), Σ_{c_k > T_k} R_k) as int64 over one block's 32 lanes: c = ``counts``[offset + k], T the
-    first 32 of ``thresholds`` (the counts' dtype; both read as unsigned), R the first 32 int32 of ``remainders``."""
-    signature = types.UniTuple(types.int64, 2)(counts, offset, thresholds, remainders)  # type: ignore[no-untyped-call]
-
-    def codegen(context: Any, builder: ir.IRBuilder, sig: Any, args: Any) -> Any:
-        counts_ty, _, thresholds_ty, remainders_ty = sig.args
-        lanes_ty = ir.VectorType(ir.IntType(32), LANES)
-        zero = ir.Constant(args[1].type, 0)
-        vector = ir.VectorType(ir.IntType(counts_ty.dtype.bitwidth), LANES)
-        counts = _load(builder, _data(context, builder, counts_ty, args[0]), args[1], vector)
-        thresholds = _load(builder, _data(context, builder, thresholds_ty, args[2]), zero, vector)
-        remainders = _load(builder, _data(context, builder, remainders_ty, args[3]), zero, lanes_ty)
-        return context.make_tuple(builder, sig.return_type, _terms(builder, counts, thresholds, remainders))
+        return context.get_dummy_value()
 
     return signature, codegen
 
 
 # The intrinsics as they are called from njit code (mypy would take the typing context for a first argument).
 move_rows = cast(Callable[..., None], _move_rows)
-score_windows = cast(Callable[..., int], _score_windows)
-block_terms = cast(Callable[..., tuple[int, int]], _block_terms)
+score_windows = cast(Callable[..., None], _score_windows)

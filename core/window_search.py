@@ -14,8 +14,9 @@ counts c_k with n = 2·N (each of its N usable pixels counts in r and in g), and
 
 is an exact int64 sum followed by one correctly rounded division. The fast search and the naive reference compute
 the counts, and the sum, differently (the fast one as Q·Σ min(c_k, T_k) + Σ_{c_k > T_k} R_k with T_k, R_k =
-divmod(q_k·n, Q), the same integer), then divide as :func:`_score` does, so their score maps are bit-for-bit equal
-and so are their best windows (ties go to the first window in row-major order of the score map).
+divmod(q_k·n, Q), or in float64 lanes where every product and sum is an integer below 2^53: the same integer),
+then divide as :func:`_score` does, so their score maps are bit-for-bit equal and so are their best windows (ties
+go to the first window in row-major order of the score map).
 
 Speed
 -----
@@ -23,17 +24,19 @@ The fast path slides column histograms (Perreault & Hébert): one h-tall histogr
 removing one pixel and adding one, and a window histogram moved right by adding one column and removing one. Only
 bins where the model is non-zero are kept (others cannot add to the intersection), plus the count of usable pixels,
 in vectors of 32 int16 lanes (:mod:`core.search_vectors`): a column's change is two table rows, one per pixel; a
-window's move one vector add and subtract; its score a vector minimum, compare, select and two sums. Cost is O(area
-pixels + window positions × ⌈model bins / 31⌉), independent of the window size. At 1440×360 with 50×50 windows and
-17 model bins (``viewpoint bench vision``, CPU time at load 10 on the 2-core machine): 4.7 ms for the whole ring
-(0.9 ms moving the columns, 2.2 ms the windows, 0.6 ms the divisions, 0.5 ms checking and setting up), 0.23 ms for a
-200×150 area; the scalar kernel before it took 9.2 and 0.42 ms. The area is swept in strips of 512 windows so a
+window's move one vector add and subtract; its score, when all its pixels are usable, a vector minimum, compare,
+select and two sums with T and R fixed for the search (with dark pixels, min(c_k·Q, q_k·n) in exact float64 lanes).
+Cost is O(area pixels + window positions × ⌈model bins / 31⌉), independent of the window size. At 1440×360 with 50×50
+windows and 17 model bins (``viewpoint bench vision``, CPU time at load 13–20 on the 2-core machine): 4.1–4.9 ms for
+the whole ring, 0.19–0.34 ms for a 200×150 area, where the scalar kernel before took 9.2 and 0.42 ms; with 1 % of the
+pixels dark (most windows then have one), 6 ms against 9–10. The area is swept in strips of 512 windows so a
 strip's histograms stay in the level-1 cache. Measured and not kept (same exact scores): bins outermost with prefix
 sums over the columns, so windows are the vector lanes (the serial scan alone costs 2.5 ms); eight row bands as lanes
 (their column histograms leave the cache); 32-bin blocks written as numba loops (numba leaves LLVM's SLP vectoriser
 off, so they compile to scalar code) or as loops with a run-time trip count (set-up per window); prefix sums of the
 column histograms (memory-bound: 2× the sliding window); one-hot lanes by broadcast and compare (one port does both:
-2× the table rows); numba ``parallel`` over row blocks (no gain in wall time on the shared cores, 2–5 % less CPU).
+2× the table rows); every window summed in float64 (1.4×); numba ``parallel`` over row blocks (before the vector
+kernel: no gain in wall time on the shared cores, 2–5 % less CPU).
 """
 
 from __future__ import annotations
@@ -44,10 +47,11 @@ import numpy as np
 from numba import njit
 
 from core.histogram import DARK, DEFAULT_SPEC, RgSpec, rg_bins, rg_bins_rect
-from core.search_vectors import LANES, USABLE, block_terms, move_rows, score_windows
+from core.search_vectors import LANES, USABLE, move_rows, score_windows
 
 #: A float model histogram (or one of more counts) is quantised to integers with this total mass (resolution 6e-8 per
-#: bin). At most 2^24, so 32 remainders of q_k·n by it sum within int32.
+#: bin). At most 2^24, so with windows below 2^28 pixels every product and sum the kernel forms, q_k·n ≤ Q·n < 2^53,
+#: is exact in float64.
 MODEL_SCALE = 1 << 24
 
 
@@ -135,8 +139,8 @@ def search(
     """
     bins, lut, q, total, area = _prepare(bins, model, window, area)
     w, h = window
-    if w * h >= 1 << 31:
-        raise ValueError(f"search window {w}×{h} has 2^31 pixels or more")
+    if w * h >= 1 << 28:
+        raise ValueError(f"search window {w}×{h} has 2^28 pixels or more")
     n_columns = area.nx + w - 1  # the full ring too: its last w − 1 columns repeat its first, so no window wraps
     blocks = -(-q.shape[0] // _BINS_PER_BLOCK)
     columns = (area.x0 + np.arange(n_columns)) % bins.shape[1]  # area column → image column
@@ -357,10 +361,10 @@ def _search_kernel(
     the histogram of its h pixels in the current row band, then one column stays zero. Per row band the column
     histograms move down a row (a pixel leaves, one enters: :func:`~core.search_vectors.move_rows`), and a window's
     counts slide right along them (a column enters, one leaves: :func:`~core.search_vectors.score_windows`). Its
-    score's numerator Σ min(c_k·Q, q_k·n) is summed as Q·Σ min(c_k, T_k) + Σ_{c_k > T_k} R_k, with T_k and R_k the
-    quotient and remainder of q_k·n by Q (c_k·Q ≤ q_k·n exactly when c_k ≤ T_k): a vector minimum, compare and select
-    per block. T and R are first those of a window whose pixels are all usable; windows with dark pixels are scored
-    again with theirs. The divisions, as :func:`_score`'s, are done a row at a time (vectorised).
+    score's numerator Σ min(c_k·Q, q_k·n) is summed, for a window whose pixels are all usable, as Q·Σ min(c_k, T_k)
+    + Σ_{c_k > T_k} R_k, with T_k and R_k the quotient and remainder of q_k·n by Q for that n (c_k·Q ≤ q_k·n exactly
+    when c_k ≤ T_k): a vector minimum, compare and select per block; for any other window directly, in exact float64
+    lanes. The divisions, as :func:`_score`'s, are done a row at a time (vectorised).
     """
     ny, nx = scores.shape
     blocks = changes.shape[0]
@@ -369,16 +373,21 @@ def _search_kernel(
     histograms = _aligned(np.zeros(blocks * stride + _ALIGN, dtype=changes.dtype), blocks * stride)
     counts = _aligned(np.empty(blocks * strip * LANES + _ALIGN, dtype=changes.dtype), blocks * strip * LANES)
     counts = counts.reshape((blocks, strip * LANES))  # per block, the counts of each window of the strip's row
-    wrap = (1 << (8 * changes.itemsize)) - 1  # a count read as unsigned
-    # Lanes without a model bin (the usable count, padding) have T = 0 and R = 0: they add nothing.
+    # Per lane: q_k and, for a window whose w·h pixels are all usable (n = 2·w·h), T_k, R_k = divmod(q_k·n, Q), T
+    # capped at w·h (which no count exceeds: then R = 0, never added); 0 in lanes of no model bin.
+    weights = _aligned(np.zeros(blocks * LANES + _ALIGN), blocks * LANES)
     thresholds = _aligned(np.zeros(blocks * LANES + _ALIGN, dtype=changes.dtype), blocks * LANES)
     remainders = _aligned(np.zeros(blocks * LANES + _ALIGN, dtype=np.int32), blocks * LANES)
-    full_thresholds, full_remainders = thresholds.copy(), remainders.copy()
-    _thresholds(q, total, w * h, w * h, full_thresholds, full_remainders)
-    numerators = np.empty(strip, dtype=np.int64)
-    denominators = np.empty(strip, dtype=np.int64)
+    n = 2 * np.int64(w * h)
+    for m in range(q.shape[0]):
+        lane = (m // _BINS_PER_BLOCK) * LANES + m % _BINS_PER_BLOCK
+        weights[lane] = q[m]
+        quotient = (q[m] * n) // total
+        thresholds[lane] = min(quotient, w * h)
+        remainders[lane] = q[m] * n - quotient * total if quotient < w * h else 0
+    numerators = np.empty(strip)
+    usable = np.empty(strip, dtype=np.int64)
     row_scores = np.empty(strip)
-    cached = -1
     best, best_i, best_j = -1.0, 0, 0
     for s0 in range(0, nx, strip):
         n_windows = min(strip, nx - s0)
@@ -394,37 +403,14 @@ def _search_kernel(
                 else:
                     move_rows(histograms, b * stride, bins[y0 + i - 1], bins[y0 + i + h - 1], 1, strip_columns, table,
                                B)
-            # Every window scored as if all its pixels were usable; those with dark pixels are scored again below.
-            fewest = w * h
             for b in range(blocks):
                 lanes = slice(b * LANES, (b + 1) * LANES)
-                usable = score_windows(
-                    histograms, b * stride, w, counts[b, : n_windows * LANES], full_thresholds[lanes],
-                    full_remainders[lanes], total, int(b == 0), numerators,
-                )  # fmt: skip
-                fewest = usable if b == 0 else fewest
-            denominators[:] = 2 * w * h * np.int64(total)
-            for j in range(n_windows if fewest < w * h else 0):
-                usable = counts[0, j * LANES + USABLE] & wrap
-                if usable == w * h:
-                    continue
-                if usable == 0:
-                    numerators[j], denominators[j] = 0, 1
-                    continue
-                if usable != cached:
-                    cached = usable
-                    _thresholds(q, total, usable, w * h, thresholds, remainders)
-                below = np.int64(0)
-                above = np.int64(0)
-                for b in range(blocks):
-                    low, high = block_terms(counts[b], j * LANES, thresholds[b * LANES :], remainders[b * LANES :])
-                    below += low
-                    above += high
-                numerators[j] = below * total + above
-                denominators[j] = 2 * usable * np.int64(total)
+                score_windows(histograms, b * stride, w, thresholds[lanes], remainders[lanes], w * h, weights[lanes],
+                              total, int(b == 0), usable, numerators[:n_windows])
             out = scores[i, s0 : s0 + n_windows]
-            for j in range(n_windows):  # vectorised (as the divisions of _score: both sides converted to float64)
-                value = np.float64(numerators[j]) / np.float64(denominators[j])
+            for j in range(n_windows):  # vectorised; as _score: the exact sum over n·Q, and 0 for no usable pixel
+                denominator = np.float64(2 * usable[j]) * total
+                value = numerators[j] / denominator if usable[j] > 0 else 0.0
                 row_scores[j] = value
                 out[j] = value
             # The row's maximum, in four chains (one would wait on each comparison); its first window only where it
@@ -448,18 +434,3 @@ def _maximum(values: np.ndarray) -> float:
     for j in range(n - n % 4, n):
         m0 = max(m0, values[j])
     return float(max(max(m0, m1), max(m2, m3)))
-
-
-@njit(cache=True, nogil=True)
-def _thresholds(
-    q: np.ndarray, total: int, usable: int, most: int, thresholds: np.ndarray, remainders: np.ndarray
-) -> None:
-    """Set the lanes of the K model bins in ``thresholds`` (the counts' dtype, read as unsigned) and ``remainders``
-    (int32), 32 per block, for a window of ``usable`` usable pixels (n = 2·usable counts): T_k, R_k = divmod(q_k·n,
-    Q), T capped at ``most`` (= w·h, which no count exceeds: then R = 0, never added)."""
-    n = 2 * np.int64(usable)  # each usable pixel counts once in r and once in g
-    for m in range(q.shape[0]):
-        lane = (m // _BINS_PER_BLOCK) * LANES + m % _BINS_PER_BLOCK
-        quotient = (q[m] * n) // total
-        thresholds[lane] = min(quotient, most)
-        remainders[lane] = q[m] * n - quotient * total if quotient < most else 0

@@ -308,3 +308,20 @@ def test_exact_at_the_cameras_size_across_the_seam() -> None:
     ring = search(bins, model, (50, 50))
     band = SearchArea(0, 119, 1440, 2)
     assert np.array_equal(ring.scores[119:121], naive_search(bins, model, (50, 50), band).scores)
+
+
+def test_exact_at_the_cameras_size_with_dark_pixels_scattered() -> None:
+    """Windows whose pixels are not all usable are summed another way (directly, in exact float64): 1 % of the pixels
+    dark, so most windows have some; two window rows of the ring and a tracking area across the seam."""
+    rng = np.random.default_rng(12)
+    image = _scene(1440, 360, seed=6)
+    image[140:200][:, np.arange(1420, 1460) % 1440] = _person()
+    image[rng.random((360, 1440)) < 0.01] = 4
+    bins, model = rg_bins(image), rg_counts(_person())
+    ring = search(bins, model, (50, 50))
+    band = SearchArea(0, 139, 1440, 2)
+    assert np.array_equal(ring.scores[139:141], naive_search(bins, model, (50, 50), band).scores)
+    area = tracking_area(1440, 360, (1410, 140), (50, 50), (200, 150))
+    fast, slow = (method(bins, model, (50, 50), area) for method in (search, naive_search))
+    assert np.array_equal(fast.scores, slow.scores)
+    assert (fast.x, fast.y, fast.score) == (slow.x, slow.y, slow.score) and slow.score > 0.7
