@@ -187,8 +187,8 @@ class RemoteBearings:
                 self._stepped[name] = report.stamp
             fresh.append(new and age <= HORIZON_S)
             b = report.bearing if report is not None and age <= HORIZON_S else None
-            if report is not None and report.bearing is not None and b is None:
-                self.dropped["too old"] += 1
+            if new and report is not None and report.bearing is not None and b is None:
+                self.dropped["too old"] += 1  # arrived too late to be used at all
             out.append(None if b is None else Bearing(part, b.origin, b.bearing, now - max(age, 0.0), b.score))
         self._frames_ok = (fresh[0], fresh[1])
         stationary, mobile = out

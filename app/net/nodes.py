@@ -110,7 +110,8 @@ def _robot_of(scene: Scene, name: str) -> Scene:
 
 
 def run_robot_node(args: argparse.Namespace) -> int:
-    """``viewpoint node robot``: the rig's rFLEX base with ``--rig``, else the simulated base of ``--scene``."""
+    """``viewpoint node robot``: the rig's rFLEX base with ``--rig``, else the simulated base of ``--scene``
+    (``--robot sim``, or ``sim-rflex``: the same base behind the rFLEX driver on a pty, its own 0.5 s failsafe too)."""
     from app.robots import RobotKind, make_robot, make_world, robot_from_rig
     from core.messages import Pose2D
     from core.rig import load_rig
@@ -127,8 +128,9 @@ def run_robot_node(args: argparse.Namespace) -> int:
         scene = load_scene(args.scene)
         name = check_name("--name", args.name or scene.robot.name)
         scene = _robot_of(scene, name)
-        world = make_world(RobotKind.SIM, scene)
-        robot, _ = make_robot(RobotKind.SIM, world, seed=args.seed)
+        kind = RobotKind.parse(args.robot)
+        world = make_world(kind, scene)
+        robot, _ = make_robot(kind, world, seed=args.seed)
     try:
         bus = Bus(options, name)
     except BaseException:
@@ -181,6 +183,11 @@ def add_node_parser(node: argparse.ArgumentParser, bounded: Callable[[Limit], Ca
                             "a stationary camera of the scene, or a robot of it for the camera on that robot")
         p.add_argument("--scene", default=DEFAULT_SCENE, help="scene name or path (default: %(default)s)")
         if kind == "robot":
+            from app.robots import ROBOT_KINDS
+
+            p.add_argument("--robot", choices=ROBOT_KINDS, default="sim",
+                           help="'sim' drives the simulated base directly; 'sim-rflex' through the rFLEX driver and "
+                                "protocol on a pseudo-terminal (default: %(default)s)")
             p.add_argument("--rig", type=Path, default=None, help="a rig file: drive its rFLEX base instead")
         add_net_flags(p)
         p.add_argument("--sim-epoch", type=bounded(limits["sim_epoch"]), default=None,

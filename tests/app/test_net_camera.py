@@ -57,7 +57,7 @@ def test_both_cameras_see_the_same_person_at_the_shared_simulation_time() -> Non
 
 def test_old_bearings_are_dropped_and_ages_are_carried() -> None:
     clock = FakeClock()
-    _hub, stationary, _mobile, remote = cameras(clock, clock.t)
+    hub, stationary, _mobile, remote = cameras(clock, clock.t)
     stationary._clock = clock
     stationary.tick()
     clock.t += 0.1
@@ -68,7 +68,13 @@ def test_old_bearings_are_dropped_and_ages_are_carried() -> None:
     assert s is not None and remote.frames_ok == (False, False)
     clock.t += HORIZON_S
     s, _ = remote.step(Pose2D(0, 0, 0), now=50.4)
-    assert s is None and remote.frames_ok == (False, False) and remote.dropped["too old"] == 1
+    assert s is None and remote.frames_ok == (False, False) and not remote.dropped  # used, then aged out
+    from app.net.keys import Kind, Topic, key
+
+    late = Bearing("stationary", SCENE.camera.position, 1.0, clock.t - HORIZON_S - 0.01)  # delayed on the way
+    hub.bus("stationary").publish(key("lab", Kind.CAMERA, "stationary", Topic.BEARING), Bearing | None, late)
+    s, _ = remote.step(Pose2D(0, 0, 0), now=50.5)
+    assert s is None and remote.dropped == {"too old": 1}
 
 
 def test_a_pair_taken_too_far_apart_keeps_only_the_newer() -> None:
