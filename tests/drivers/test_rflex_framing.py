@@ -60,6 +60,8 @@ frames_strategy = st.builds(
     data=st.binary(max_size=255),
     ident=st.integers(0, 255),
 )
+#: The wire bytes of such frames, escaped for an even ident and plain for an odd one (both families on one stream).
+wire_frames = frames_strategy.map(lambda f: encode(f.port, f.opcode, f.data, f.ident, escape=f.ident % 2 == 0))
 
 
 @settings(max_examples=300, deadline=None)
@@ -281,8 +283,7 @@ def test_encode_rejects_oversized_data() -> None:
 @settings(max_examples=300, deadline=None)
 @given(pieces=st.lists(st.one_of(st.binary(max_size=40),
                                  st.sampled_from([b"\x1b", b"\x1b\x02", b"\x1b\x03", b"\x1b\x00", b"\x1b\x01"]),
-                                 frames_strategy.map(lambda f: encode(f.port, f.opcode, f.data, f.ident,
-                                                                      escape=f.ident % 2 == 0))),
+                                 wire_frames),
                        max_size=30),
        family=st.sampled_from(list(Family)))
 def test_arbitrary_streams_never_raise_and_only_yield_valid_frames(pieces, family) -> None:
@@ -377,8 +378,7 @@ def test_the_longest_frames_still_decode() -> None:
 @settings(max_examples=200, deadline=None)
 @given(pieces=st.lists(st.one_of(st.binary(max_size=40), st.just(START), st.just(FILLER * 50),
                                  st.sampled_from([b"\x1b", b"\x1b\x03", b"\x1b\x00"]),
-                                 frames_strategy.map(lambda f: encode(f.port, f.opcode, f.data, f.ident,
-                                                                      escape=f.ident % 2 == 0))),
+                                 wire_frames),
                        max_size=40),
        family=st.sampled_from(list(Family)))
 def test_streams_with_fillers_keep_the_buffer_bounded_and_yield_only_valid_frames(pieces, family) -> None:
