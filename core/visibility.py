@@ -19,29 +19,29 @@ from core.grid import GridSpec
 
 
 @njit(cache=True, nogil=True)
+def _axis(a: float, i: int, d: float) -> tuple[int, float, float]:
+    """One axis of the grid walk of a segment from ``a`` (cell units, in cell ``i``) moving ``d`` along it: the cell
+    step (+1 or -1), the segment parameter between two crossings of cell boundaries, and the parameter of the first
+    crossing (1e300 for both when the segment does not move along this axis)."""
+    inf = 1e300
+    t_d = abs(1.0 / d) if d != 0.0 else inf
+    if d > 0:
+        first = (i + 1 - a) * t_d
+    elif d < 0:
+        first = (a - i) * t_d
+    else:
+        first = inf
+    return (1 if d > 0 else -1), t_d, first
+
+
+@njit(cache=True, nogil=True)
 def _clear(occupied: np.ndarray, ax: float, ay: float, bx: float, by: float) -> bool:
     """True when the segment a-b (continuous cell units) crosses no occupied cell other than its two end cells."""
     ny, nx = occupied.shape
     ix, iy = int(math.floor(ax)), int(math.floor(ay))
     ex, ey = int(math.floor(bx)), int(math.floor(by))
-    dx, dy = bx - ax, by - ay
-    step_x = 1 if dx > 0 else -1
-    step_y = 1 if dy > 0 else -1
-    inf = 1e300
-    t_dx = abs(1.0 / dx) if dx != 0.0 else inf
-    t_dy = abs(1.0 / dy) if dy != 0.0 else inf
-    if dx > 0:
-        t_x = (ix + 1 - ax) * t_dx
-    elif dx < 0:
-        t_x = (ax - ix) * t_dx
-    else:
-        t_x = inf
-    if dy > 0:
-        t_y = (iy + 1 - ay) * t_dy
-    elif dy < 0:
-        t_y = (ay - iy) * t_dy
-    else:
-        t_y = inf
+    step_x, t_dx, t_x = _axis(ax, ix, bx - ax)
+    step_y, t_dy, t_y = _axis(ay, iy, by - ay)
     n = abs(ex - ix) + abs(ey - iy)
     for _ in range(n):
         if t_x < t_y:
