@@ -27,8 +27,10 @@ CORRECTED_FLOOR = 1e-280
 # INV is the reciprocal of the diagonal (0 on inactive cells): the smoother multiplies instead of dividing.
 INV, LEAK, WU, WD, WL, WR, G = range(7)
 
-# The fine-level correction is raised to this power (see core.harmonic: block corrections under-correct).
+# The fine-level correction is raised to this power (see core.harmonic: block corrections under-correct), and the
+# coarse levels' corrections to a smaller one (under-corrections compound over the levels).
 FINE_POWER = 1.6
+COARSE_POWER = 1.5
 # Cycles of the next coarser level per cycle of a level: 2 is a W-cycle (and what the K-cycle step combines).
 GAMMA = 2
 # The coarsest level (at most 2x2) is smoothed to this relative change, in at most this many sweeps.
@@ -366,17 +368,18 @@ def _correct_fine(v: np.ndarray, active: np.ndarray, y: np.ndarray, power: float
 
 @numba.njit(cache=True, nogil=True)
 def _correct(u: np.ndarray, c: np.ndarray, y: np.ndarray) -> None:
-    """``u *= y_B`` on the active cells of a coarse level."""
+    """``u *= _over_correct(y_B, COARSE_POWER)`` on the active cells of a coarse level."""
     my, mx = _blocks(u)
     for by in range(1, my + 1):
         for bx in range(1, mx + 1):
             yb = y[by, bx]
             if yb == 1.0:
                 continue
+            f = _over_correct(yb, COARSE_POWER)
             for r in (2 * by - 1, 2 * by):
                 for col in (2 * bx - 1, 2 * bx):
                     if c[INV, r, col] > 0.0:
-                        u[r, col] *= yb
+                        u[r, col] *= f
 
 
 @numba.njit(cache=True, nogil=True)
