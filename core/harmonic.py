@@ -59,7 +59,19 @@ Figures below: 2-core machine shared with other jobs, office ("rooms") maps of `
   start's first factors are 1e5 and more; over-correcting them pushed a one-cell corridor below the 1e-300 floor,
   where a multiplicative correction cannot lift it again), and within 1 % of 1 a second-order expansion replaces
   ``pow`` (the correction pass went from 4.8 to 1.4 ms at 1024**2). A linear over-correction ``1 + 1.8 (y - 1)``
-  was as cheap but needed 53 cycles instead of 21 on a warm start after a 3-cell goal move.
+  was as cheap but needed 53 cycles instead of 21 on a warm start after a 3-cell goal move. (Figures in this bullet
+  were measured before the coarse levels were over-corrected too; see the next bullet.)
+* *Coarse over-correction.* The coarse levels' corrections are raised to the power 1.5 as well
+  (``harmonic_mg.COARSE_POWER``; the fine level keeps 1.6). The same under-correction happens at every level, and
+  it compounds over the levels. On the 1024**2 office map after a one-cell goal move, the exactly solved level-1
+  problem gives +0.029 decades where +0.047 are needed, the same near the goal and in the far corner. One W-cycle of
+  unraised coarse corrections gave +0.023 beside the goal and +0.0000 in the far corner, so the far field waited
+  for 5 cycles (below). Powers 1.0 / 1.2 / 1.3 / 1.4 / 1.5 / 1.6 on the coarse levels, cycles cold / warm after the
+  goal move / warm after the added obstacle (full cycles, no box): 1024**2 office 22 / 18 / 12, 20 / 15 / 10,
+  19 / 14 / 10, 19 / 13 / 9, 18 / 12 / 9, 18 / 12 / 9; 256**2 office 15 / 12 / 11, 15 / 11 / 10, 15 / 11 / 10,
+  14 / 11 / 10, 14 / 10 / 10, 14 / 10 / 10; open 256**2 16 / 11 / 13, 15 / 11 / 12, 14 / 10 / 12, 13 / 10 / 12,
+  13 / 10 / 11, 13 / 10 / 11. 1.5 is as good as 1.6 and further from the divergence of 1.8 at every level. The
+  snake corridor and the 600-cell line of the tests take 104 and 130 cycles, as before.
 * *Local sweeps.* Every cycle but a cold first one begins with 8 Gauss-Seidel sweeps over the active cells within
   8 cells (Chebyshev) of a goal or of a cell whose label changed since the seed (found from the seed alone, see
   ``_mark_sources``), unless those are more than 1/16 of the active cells; then only those near a changed cell,
@@ -84,7 +96,7 @@ Figures below: 2-core machine shared with other jobs, office ("rooms") maps of `
   change, each a per-cell maximum computed inside the kernels (no copy of the iterate, no separate convergence
   pass). The solve stops once that bound is ``<= tol``. The cycle contracts the error by ~0.2-0.4 per cycle, and
   the bound runs ~10x above the true error: at ``tol = 1e-8`` the error against a direct solve is below 2e-9
-  decades on every benchmark and test map (15 cycles at 256**2, 22 at 1024**2; ~90 on the one-cell snake corridor
+  decades on every benchmark and test map (14 cycles at 256**2, 18 at 1024**2; ~100 on the one-cell snake corridor
   of the tests, where every 2x2 block straddles a wall).
 * *Threads.* Kernels are serial ``njit(nogil=True)``. A ``prange``-over-rows red-black sweep took 1.55 ms at best
   against 2.7 ms serial at 1024**2, but 17 ms at the median on the shared 2-core machine, and cannot be fused.
@@ -134,18 +146,19 @@ sweeps (too many changed cells), which costs a few cycles at most. A seed with N
 it would mean the caller's state is corrupt, and silently discarding it would hide that.
 
 *Box cycles.* A warm start runs one full cycle and then finds the box of the active cells that this cycle moved by
-more than ``tol`` (grown by ``harmonic_mg.BOX_MARGIN`` = 16 cells, in whole 2x2 blocks). If the box holds at most half
-the grid, cycles run on the box alone until it passes the stopping test. The box is a padded grid of its own, and the
-ring of cells around it holds the iterate's values as Dirichlet data. Full cycles then run until the test passes on
-every cell, so the box can save work but never decides the answer. A change leaves most cells of a large map alone.
-An obstacle added at cells ``c`` lowers ``v`` by ``u(x) = sum_c v(c) H(x, c)``, where ``H(x, c)`` is the probability
-that a walk from ``x`` enters ``c`` before a goal or another wall: a quarter of the expected visits ``G(x, n)`` to
-``c``'s free neighbours ``n``. The Green's function is symmetric, so ``G(x, n) = H(n, x) G(x, x)``, and
-``H(n, x) v(x) <= v(n)`` (a walk from ``n`` that visits ``x`` still has to reach a goal). Together,
-``u(x) / v(x) <= sum_c sum_n v(c) v(n) G(x, x) / (4 v(x)**2)``: the ratio enters squared, and ``G(x, x)`` grows
-only logarithmically with the map, so cells many decades above the changed ones do not move. Measured on the
-1024**2 office map with a 3x3 obstacle at its centre: 2 full cycles plus 11 box cycles on 32 % of the cells,
-0.27-0.3x a cold solve (before: 12 full cycles, 0.55x), 5.9e-10 decades off a direct solve. The cells that this
+more than ``tol`` (grown by ``harmonic_mg.BOX_MARGIN`` = 16 cells, in whole 2x2 blocks). If the box holds at most
+half the grid, cycles run on the box alone until it passes the stopping test. The box is a padded grid of its own,
+and the ring of cells around it holds the iterate's values as Dirichlet data. Full cycles then run until the test
+passes on every cell, so the box can save work but never decides the answer. A change leaves most cells of a large
+map alone. An obstacle added at cells ``c`` lowers ``v`` by ``u(x) = sum_c v(c) H(x, c)``, where ``H(x, c)`` is the
+probability that a walk from ``x`` enters ``c`` before a goal or another wall: a quarter of the expected visits
+``G(x, n)`` to ``c``'s free neighbours ``n``. The Green's function is symmetric, so ``G(x, n) = H(n, x) G(x, x)``,
+and ``H(n, x) v(x) <= v(n)`` (a walk from ``n`` that visits ``x`` still has to reach a goal). Together, ``u(x) /
+v(x) <= sum_c sum_n v(c) v(n) G(x, x) / (4 v(x)**2)``: the ratio enters squared, and ``G(x, x)`` grows only
+logarithmically with the map, so cells many decades above the changed ones do not move. Measured on the 1024**2
+office map with a 3x3 obstacle at its centre: 2 full cycles plus 8 box cycles on 34 % of the cells, 0.33x the CPU
+time of an 18-cycle cold solve, 8.9e-11 decades off a direct solve. Before the box it took 12 full cycles, 0.55x a
+22-cycle cold solve, and before the coarse over-correction it took 2 + 11 cycles, 0.27-0.3x. The cells that this
 obstacle moves by more than ``tol`` fill a box of 87 % of the 256**2 map, where the box is not used. A goal move
 moves every cell, so it never uses the box; there the box costs one copy of the iterate and one pass to find it.
 
@@ -163,26 +176,29 @@ goal cells. What a cycle does with each part, measured on the same map:
   stiff for a smooth correction (a block-constant correction carries the energy of its jumps), and the
   over-correction power and the K-cycle step repay only part of that. Bilinear interpolation of the coarse factors
   over the same coarse operators was slower: 17-25 cycles cold and 13-23 warm, against 16 and 12.
-* *The near-constant far field on 1024**2* is not removed in one cycle either. For 5 cycles the far-field error stays
-  at 0.051, 0.048, 0.047, 0.045 and 0.037 decades, while a front of corrected cells crosses the map from the goal
-  (~150 cells a cycle). The v-weighted aggregation gives each coarse block the factor of its largest cells, which are
-  the goal's neighbours. Far blocks follow that factor, because the seed is harmonic there and their equations
-  balance exactly. So the far field gets its own factor only once the near field's block shapes have converged,
-  level by level. Two coarse solves per cycle remove the stall (12 cycles instead of 18), but they cost as much as
-  the cycles they save. Front-loading them (2 or 3 in the first cycles only) saved 2-3 cycles for the same time, and
-  more cycles on the deep levels (gamma 3 or 4 from level 3, 4, 5 or 6) saved 0-2 cycles.
+* *The near-constant far field on 1024**2* is not removed in one cycle either. Before the coarse over-correction,
+  the far-field error stayed at 0.051, 0.048, 0.047, 0.045 and 0.037 decades for 5 cycles, while a front of
+  corrected cells crossed the map from the goal (~150 cells a cycle). The exact level-1 solution carries the
+  goal's factor to the far field unchanged: the seed is harmonic there, so the far blocks' coarse equations
+  balance exactly and they follow their neighbours towards the goal. The W-cycle brought it there only as far as
+  the compounded under-correction let it. Two coarse solves per cycle removed the stall (12 cycles instead of 18),
+  but they cost as much as the cycles they saved. Front-loading them (2 or 3 in the first cycles only) saved 2-3
+  cycles for the same time, and more cycles on the deep levels (gamma 3 or 4 from level 3, 4, 5 or 6) saved 0-2
+  cycles. With the coarse over-correction the error is 0.15, 0.046, 0.022 and 0.0018 decades after 0-3 cycles,
+  and 12 cycles reach ``tol``.
 
 From the seed's 0.15 decades down to ``tol``, a warm and a cold solve contract alike, by 0.15-0.4 per cycle. A warm
-solve therefore saves at most about the cycles that a cold one needs to reach 0.15 decades: 5 of 15 on 256**2 and 11
-of 22 on 1024**2 (``cold_cycles_to_seed_error`` in ``viewpoint bench harmonic``). That puts the floor at 10 and 11
-cycles, 0.67x and 0.5x a cold solve. The measured warm solves take 12 and 18 cycles (0.83x and 0.86x in CPU time),
-the second with the stall above. A warm solve at 0.3x a cold one would have to cover ~8 decades in 4-6 cycles,
-which needs a cycle that cuts a smooth relative error ~100x: a different coarse space (smoothed aggregation built from
-positive sums only), not a better seed. Other first cycles were tried and saved nothing: no fine pre-sweep (12
-cycles), four times the local sweeps (12), and a seed made exact over the goal's room (same rate). The local sweeps
-around the changed cells are what a warm start gains beyond the seed itself (21 to 12 cycles). A local solve around
-the change before the global cycles was measured earlier and saved nothing beyond them. Re-solving unchanged labels
-from their own field takes 1-2 cycles.
+solve therefore saves at most about the cycles that a cold one needs to reach 0.15 decades: 4 of 14 on 256**2 and 9
+of 18 on 1024**2 (``cold_cycles_to_seed_error`` in ``viewpoint bench harmonic``). That puts the floor at 10 and 9
+cycles, 0.71x and 0.5x a cold solve. The measured warm solves take 10 and 12 cycles, 0.78x a cold solve's CPU time
+on both maps (0.66x and 0.62x in wall time, one run at load average 16). Before the coarse over-correction they took
+12 of 15 and 18 of 22 cycles, 0.83x and 0.86x. A warm solve at 0.3x a cold one would have to cover ~8 decades in 4-6
+cycles, which needs a cycle that cuts a smooth relative error ~100x: a different coarse space (smoothed aggregation
+built from positive sums only), not a better seed. Other first cycles were tried (before the coarse over-correction)
+and saved nothing: no fine pre-sweep (12 cycles), four times the local sweeps (12), and a seed made exact over the
+goal's room (same rate). The local sweeps around the changed cells are what a warm start gains beyond the seed
+itself (21 to 12 cycles). A local solve around the change before the global cycles was measured earlier and saved
+nothing beyond them. Re-solving unchanged labels from their own field takes 1-2 cycles.
 """
 
 from __future__ import annotations
@@ -375,7 +391,7 @@ def _default_max_sweeps(shape: tuple[int, int]) -> int:
 
 
 def _default_max_cycles(shape: tuple[int, int]) -> int:
-    # Office maps need 20 cycles at 256**2 and 24 at 1024**2, a folded one-cell corridor ~120 (every 2x2 block
+    # Office maps need 14 cycles at 256**2 and 18 at 1024**2, a folded one-cell corridor ~105 (every 2x2 block
     # straddles a wall); the margin grows with the levels, and still stops a pathological map within seconds.
     return 200 + 20 * max(shape).bit_length()
 
