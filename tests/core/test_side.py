@@ -171,3 +171,18 @@ def test_the_robot_stays_on_its_side_when_the_other_is_not_clearly_better(orderi
     assert plan.side is not None and not plan.side.crossing
     own, far = plan.side.best
     assert far * SIDE_FACTOR >= own
+
+
+def test_in_blind_side_the_orderings_give_different_runs_and_visibility_binds():
+    """Issue 10 item 8 with the side choice on: precision alone stays where the panel hides the person (its kappa
+    is as good as the far side's), the two subject-to orderings see them from across the line, by different ways."""
+    from core.visibility import line_of_sight
+
+    occupied = BLIND.obstacle_mask()
+    paths = {o: drive(still_person(BLIND, o), seconds=40.0) for o in (
+        Ordering.PRECISION_SUBJECT_TO_VISIBILITY, Ordering.VISIBILITY_SUBJECT_TO_PRECISION, Ordering.PRECISION_ONLY)}
+    sees = {o: line_of_sight(occupied, BLIND.grid, path[-1], PERSON) for o, path in paths.items()}
+    assert sees == {Ordering.PRECISION_SUBJECT_TO_VISIBILITY: True, Ordering.VISIBILITY_SUBJECT_TO_PRECISION: True,
+                    Ordering.PRECISION_ONLY: False}
+    for a, b in itertools.combinations(paths.values(), 2):
+        assert max(math.dist(p, q) for p, q in zip(a, b, strict=True)) > 0.3  # different ways, not one path
