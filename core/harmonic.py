@@ -402,7 +402,7 @@ def _check_labels(labels: np.ndarray) -> np.ndarray:
         raise HarmonicInputError(f"harmonic.solve: labels must be int8 (FREE/OBSTACLE/GOAL), got dtype {labels.dtype}")
     if labels.ndim != 2:
         raise HarmonicInputError(f"harmonic.solve: labels must be 2-D (ny, nx), got shape {labels.shape}")
-    if not np.isin(labels, (FREE, OBSTACLE, GOAL)).all():
+    if not ((labels == FREE) | (labels == OBSTACLE) | (labels == GOAL)).all():  # np.isin took 10x as long
         raise HarmonicInputError("harmonic.solve: labels may only hold FREE (0), OBSTACLE (1) or GOAL (2)")
     return np.ascontiguousarray(labels)
 
