@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import viser
+from support import CHROMIUM, CHROMIUM_ARGS, SCREENSHOTS
 from support import wait_for as _wait_for
 
 sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")
-CHROMIUM = "/usr/bin/chromium"
 if not Path(CHROMIUM).exists():
     pytest.skip(f"{CHROMIUM} is missing (apt-get install -y chromium)", allow_module_level=True)
 
@@ -28,11 +28,6 @@ from app.setup import SetupOptions, build_setup  # noqa: E402
 from core.compose import Leaf  # noqa: E402
 from core.scene import Ordering, load_scene  # noqa: E402
 
-OUTPUT = Path(__file__).resolve().parents[2] / "test-output"
-ARGS = [
-    "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-    "--disable-component-update", "--disable-sync", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-]
 SINGLE_LEAVES = {Leaf.CONVERGED, Leaf.KAPPA_DESCENT, Leaf.RUNNING, Leaf.DOMINANT_SADDLE, Leaf.BLOCKED, Leaf.NO_TARGET,
                  Leaf.HOLD}  # 1κ: the final kappa descent follows a single objective too
 
@@ -48,8 +43,8 @@ def browser(tmp_path_factory):
     sync_api.expect.set_options(timeout=30_000)
     with sync_api.sync_playwright() as p:
         context = p.chromium.launch_persistent_context(
-            str(tmp_path_factory.mktemp("chromium-profile")), executable_path=CHROMIUM, headless=True, args=ARGS,
-            viewport={"width": 1600, "height": 1000},
+            str(tmp_path_factory.mktemp("chromium-profile")), executable_path=CHROMIUM, headless=True,
+            args=CHROMIUM_ARGS, viewport={"width": 1600, "height": 1000},
         )
         yield context
         context.close()
@@ -159,8 +154,8 @@ def test_an_obstacle_drawn_by_clicking_changes_the_plan(page, console):
     pairs = zip(after.objectives, before.objectives, strict=True)
     changed = any(not np.array_equal(a.labels, b.labels) for a, b in pairs)
     assert changed, "the objectives' boundary conditions follow the new obstacle"
-    OUTPUT.mkdir(exist_ok=True)
-    page.screenshot(path=str(OUTPUT / "console_edit.png"))
+    SCREENSHOTS.mkdir(exist_ok=True)
+    page.screenshot(path=str(SCREENSHOTS / "console_edit.png"))
 
 
 def test_the_ordering_dropdown_changes_the_decision_tree_mode(page, console):
@@ -179,9 +174,9 @@ def test_the_ordering_dropdown_changes_the_decision_tree_mode(page, console):
     assert wait_for(lambda: runtime.snapshot.settings.ordering is Ordering.PRECISION_SUBJECT_TO_VISIBILITY, 5.0)
     assert wait_for(lambda: runtime.snapshot.decision.leaf not in SINGLE_LEAVES - {Leaf.HOLD, Leaf.NO_TARGET}, 5.0)
     page.get_by_role("tab", name="Layers").click()
-    OUTPUT.mkdir(exist_ok=True)
+    SCREENSHOTS.mkdir(exist_ok=True)
     time.sleep(1.0)
-    page.screenshot(path=str(OUTPUT / "console.png"))
+    page.screenshot(path=str(SCREENSHOTS / "console.png"))
 
 
 def test_camera_views_show_images(browser, tmp_path):
@@ -196,8 +191,8 @@ def test_camera_views_show_images(browser, tmp_path):
         )
         sync_api.expect(page.get_by_text("stationary camera").first).to_be_visible()
         assert images.count() >= 2
-        OUTPUT.mkdir(exist_ok=True)
-        page.screenshot(path=str(OUTPUT / "console_vision.png"))
+        SCREENSHOTS.mkdir(exist_ok=True)
+        page.screenshot(path=str(SCREENSHOTS / "console_vision.png"))
         page.close()
     finally:
         console.stop()

@@ -25,7 +25,7 @@ from app.console.layers import ray_to_ground, screen_ray  # noqa: E402 (after th
 
 browser = _base.browser
 wait_for = _base.wait_for
-OUTPUT = _base.OUTPUT
+OUTPUT = _base.SCREENSHOTS
 
 #: An empty patch of the paper room (ix 15..18, iy 10..12), clear of the desks, the camera and the robot's start.
 #: Free cells off every line of sight from the stationary camera to the person's walk: an edit there must not hide
