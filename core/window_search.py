@@ -35,8 +35,9 @@ sums over the columns, so windows are the vector lanes (the serial scan alone co
 (their column histograms leave the cache); 32-bin blocks written as numba loops (numba leaves LLVM's SLP vectoriser
 off, so they compile to scalar code) or as loops with a run-time trip count (set-up per window); prefix sums of the
 column histograms (memory-bound: 2× the sliding window); one-hot lanes by broadcast and compare (one port does both:
-2× the table rows); every window summed in float64 (1.4×); numba ``parallel`` over row blocks (before the vector
-kernel: no gain in wall time on the shared cores, 2–5 % less CPU).
+2× the table rows); every window summed in float64 (1.4×); the strips in numba ``prange`` on both cores (same scores;
+at load 16 the kernel's CPU time went from 4.1 to 7.1 ms and its wall time from 6.1 to 19 ms: the threads wait for
+the busy cores).
 """
 
 from __future__ import annotations
