@@ -30,7 +30,7 @@ import numpy as np
 from app.net.envelope import Message
 from app.net.keys import Kind, Topic, every, key
 from app.net.messages import Alive, Odometry
-from app.net.robot import ALIVE_HZ, Every, Transport
+from app.net.robot import ALIVE_HZ, Every, Transport, plausible
 from core.messages import Bearing, Pose2D
 from drivers.sim.observations import SimulatedBearings
 from drivers.sim.world import SimWorld
@@ -155,7 +155,7 @@ class RemoteBearings:
         if name not in self.parts:
             return
         b: Bearing | None = message.body
-        if b is not None and (b.camera != name or not 0.0 <= b.score <= 1.0):
+        if b is not None and (b.camera != name or not 0.0 <= b.score <= 1.0 or not plausible(*b.origin)):
             self.dropped["inconsistent"] += 1
             return
         stamp = message.stamp if b is None else b.stamp

@@ -68,9 +68,10 @@ def agree_epoch(bus: Transport, scene: str, wait: threading.Event, wait_s: float
             heard.append(beat.sim_epoch)
             wait.set()
 
-    for kind in Kind:
-        bus.subscribe(every(bus.site, kind, Topic.ALIVE), Alive, alive)
+    subscriptions = [bus.subscribe(every(bus.site, kind, Topic.ALIVE), Alive, alive) for kind in Kind]
     wait.wait(wait_s)
+    for unsubscribe in subscriptions:
+        unsubscribe()
     return min(heard) if heard else None
 
 

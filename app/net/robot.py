@@ -45,6 +45,14 @@ ALIVE_HZ = 2.0
 TICK_HZ = 50.0
 #: The pipeline's twin counts the link lost once no status has arrived for this long (s); shown within 1 s.
 LINK_TIMEOUT_S = 0.5
+#: A pose or origin from the network farther than this from the world origin (m, either axis) is refused: no map
+#: is that large, and the grid's cell arithmetic overflows long before a finite float does.
+MAX_COORDINATE_M = 1e6
+
+
+def plausible(x: float, y: float) -> bool:
+    """Whether a position (world m) from another node is within :data:`MAX_COORDINATE_M` on both axes."""
+    return abs(x) <= MAX_COORDINATE_M and abs(y) <= MAX_COORDINATE_M
 
 
 class Transport(Protocol):
@@ -184,6 +192,7 @@ class RemoteRobot:
         self._report: RobotReport | None = None
         self._report_at = -math.inf  # when the last report arrived (s, own clock)
         self._clear = False
+        self.implausible = 0  # odometry refused for a pose off any map
         self._started = clock()
         self._command_key = key(bus.site, Kind.ROBOT, name, Topic.COMMAND)
         self._subscriptions = (
@@ -193,6 +202,9 @@ class RemoteRobot:
 
     def _on_odometry(self, message: Message) -> None:
         odometry: Odometry = message.body
+        if not plausible(odometry.pose.x, odometry.pose.y):
+            self.implausible += 1
+            return
         if self._odometry is None or odometry.stamp > self._odometry.stamp:
             self._odometry = odometry  # one reference swap: readers see the old or the new, whole
 
