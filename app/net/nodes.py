@@ -9,10 +9,12 @@ started one after another walk the same person without being told when the run b
 from __future__ import annotations
 
 import argparse
+import logging
 import signal
 import sys
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -32,6 +34,10 @@ from drivers.robot import Robot
 
 #: How long a node without ``--sim-epoch`` listens for its site's epoch (s).
 EPOCH_WAIT_S = 1.0
+#: How often a node logs the messages it refused (s), when it refused any.
+REPORT_EVERY_S = 10.0
+
+log = logging.getLogger("viewpoint.net")
 
 
 def net_options(args: argparse.Namespace) -> NetOptions:
@@ -91,6 +97,8 @@ def _serve(what: str, bus: Bus, run: Callable[[threading.Event], None]) -> int:
 
     previous = signal.signal(signal.SIGTERM, stop_on_signal)
     print(f"viewpoint: {what} on site {bus.site}: running", file=sys.stderr, flush=True)
+    reporter = threading.Thread(target=report_refusals, args=(bus, stop), name="refusals", daemon=True)
+    reporter.start()
     try:
         run(stop)
     except KeyboardInterrupt:
@@ -99,6 +107,18 @@ def _serve(what: str, bus: Bus, run: Callable[[threading.Event], None]) -> int:
         signal.signal(signal.SIGTERM, previous)
         bus.close()
     return 0
+
+
+def report_refusals(bus: Transport, stop: threading.Event, every_s: float = REPORT_EVERY_S) -> None:
+    """Every ``every_s`` until ``stop``, log one warning with the messages the bus refused since the last, if any:
+    a node of another site or without the key on the same ports shows up here."""
+    seen: Counter[str] = Counter()
+    while not stop.wait(every_s):
+        now = bus.rejected
+        new = now - seen
+        if new:
+            log.warning("refused %s", ", ".join(f"{n} ({reason})" for reason, n in sorted(new.items())))
+        seen = now
 
 
 def _robot_of(scene: Scene, name: str) -> Scene:

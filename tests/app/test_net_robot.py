@@ -124,3 +124,31 @@ def test_the_link_is_lost_when_status_stops_and_recovers_when_it_returns() -> No
     rig.hub.cut.discard("robot")
     rig.run(0.2, Command(0.1, 0.0, 0.0))
     assert rig.remote.status().link_ok
+
+
+def test_a_node_logs_what_it_refused(caplog: pytest.LogCaptureFixture) -> None:
+    import threading
+
+    from app.net.nodes import report_refusals
+
+    rig = Rig()
+    wrong = Sealer("lab", "console", SiteKey(b"a different site key, long enough"), clock=rig.clock)
+    command_key = key("lab", Kind.ROBOT, "robot", Topic.COMMAND)
+    route = next(r for r in rig.hub.routes if r[0] == command_key)
+    for _ in range(3):
+        route[3].open(command_key, wrong.seal(command_key, RobotOrder, RobotOrder(Command.stop(0.0))), RobotOrder)
+
+    class Once(threading.Event):
+        """Lets the reporter run one round, then stops it."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.rounds = 0
+
+        def wait(self, timeout: float | None = None) -> bool:
+            self.rounds += 1
+            return self.rounds > 1
+
+    with caplog.at_level("WARNING", logger="viewpoint.net"):
+        report_refusals(rig.node.bus, Once())
+    assert "refused 3 (bad MAC)" in caplog.text
