@@ -2,7 +2,8 @@
 
 Shows: on a recorded headless run the report prints metrics equal to its ``metrics.json`` and writes the plots
 into the run's ``report/``; a folder of runs reports each; bad inputs (a missing path, an empty folder, a garbage
-file, a file cut short before its first cycle, a file from a newer format) exit 2 with one line on stderr.
+file, a file cut short before its first cycle, a file from a newer format) exit 2 with one line on stderr (these
+through ``app.cli.main`` in the test's process).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from pathlib import Path
 import pytest
 from mcap.writer import Writer
 
+from app.cli import main
 from app.headless import run_headless
 from app.recording.messages import FORMAT_VERSION
 from app.recording.run import MCAP_NAME, METRICS_NAME, RecordSpec
@@ -92,8 +94,10 @@ def _cut(run_dir: Path, to: Path, size: int) -> Path:
     (lambda run, tmp: _cut(run, tmp / "cut.mcap", 200), "recording"),
     (lambda run, tmp: _newer(tmp / "newer.mcap"), f"recorded in format {FORMAT_VERSION + 1}, newer"),
 ])
-def test_bad_inputs_are_one_line_and_exit_2(run_dir, tmp_path, make, words) -> None:
-    done = _viewpoint("report", str(make(run_dir, tmp_path)))
-    assert done.returncode == 2, (done.stdout, done.stderr)
-    lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and words in lines[0] and "Traceback" not in done.stderr, done.stderr
+def test_bad_inputs_are_one_line_and_exit_2(run_dir, tmp_path, make, words, capsys) -> None:
+    # In-process (the two tests above run the real command): a fresh interpreter per case cost 1.6 s of CPU each.
+    status = main(["report", str(make(run_dir, tmp_path))])
+    out, err = capsys.readouterr()
+    assert status == 2, (out, err)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and words in lines[0] and "Traceback" not in err, err
