@@ -176,14 +176,14 @@ def test_fuzz_more_than_a_megabyte_never_raises_and_never_yields_a_bad_frame() -
     assert len(stream) >= 1_000_000
 
     decoder = FrameDecoder(Family.AUTO)
-    started = time.perf_counter()
+    started = time.process_time()
     got: list[Frame] = []
     i = 0
     while i < len(stream):
         n = rng.randint(1, 4096)
         got += decoder.feed(stream[i:i + n])
         i += n
-    elapsed = time.perf_counter() - started
+    elapsed = time.process_time() - started
     for frame in got:
         _assert_valid(frame)
 
@@ -318,14 +318,15 @@ def test_endless_fillers_after_a_start_stay_bounded_and_linear(chunk_size: int) 
     stream = (START + FILLER * (total // 2))[:total]
     tail = encode(2, 33, bytes(25), 5)
     decoder = FrameDecoder(Family.AUTO)
-    started = time.perf_counter()
+    started = time.process_time()
     largest = 0
     for i in range(0, len(stream), chunk_size):
         assert decoder.feed(stream[i:i + chunk_size]) == []
         largest = max(largest, decoder.buffered)
     assert decoder.feed(tail) == [Frame(2, 33, bytes(25), 5)]
-    elapsed = time.perf_counter() - started
+    elapsed = time.process_time() - started
     assert largest < MAX_FRAME_WIRE
+    # CPU time, here and below: the bounds catch quadratic time, and a loaded machine stretches wall time several-fold.
     assert elapsed < 10.0, elapsed  # measured about 0.01 s (4096-byte chunks) and 0.15 s (bytes); was hours
     print(f"\nfillers: {len(stream) / 1e6:.1f} MB in {chunk_size}-byte chunks, {elapsed:.3f} s, "
           f"largest buffer {largest} bytes")
@@ -336,11 +337,11 @@ def test_many_restarts_among_fillers_are_linear() -> None:
     piece = START + FILLER * 300
     stream = piece * 6000  # 3.6 MB
     decoder = FrameDecoder()
-    started = time.perf_counter()
+    started = time.process_time()
     for i in range(0, len(stream), 4096):
         assert decoder.feed(stream[i:i + 4096]) == []
         assert decoder.buffered < MAX_FRAME_WIRE
-    elapsed = time.perf_counter() - started
+    elapsed = time.process_time() - started
     assert elapsed < 15.0, elapsed
     assert decoder.stats.rejected >= 6000 - 1
 
@@ -352,10 +353,10 @@ def test_a_waiting_candidate_is_not_rescanned_on_every_byte() -> None:
     piece = START + FILLER * 259
     stream = piece * 200  # 104 KB
     decoder = FrameDecoder()
-    started = time.perf_counter()
+    started = time.process_time()
     for i in range(len(stream)):
         assert decoder.feed(stream[i:i + 1]) == []
-    elapsed = time.perf_counter() - started
+    elapsed = time.process_time() - started
     assert decoder.stats.rejected == 199
     assert elapsed < 3.0, elapsed  # measured 0.3 s; 7.5 s before the scan was resumed
     print(f"\nbyte-at-a-time starts among fillers: {len(stream) / elapsed / 1e3:.0f} KB/s")
