@@ -1,4 +1,7 @@
-"""The headless runner: the same pipeline as the console, stepped on a simulated clock, deterministic for a seed."""
+"""The headless runner: the same pipeline as the console, stepped on a simulated clock, deterministic for a seed.
+
+It runs one robot or a team (every stationary camera and robot of the scene); ``viewpoint team`` is a front end
+to it (``app.team_headless``)."""
 
 from __future__ import annotations
 
@@ -8,7 +11,7 @@ from collections.abc import Callable
 from typing import TextIO
 
 from app.events import EventKind, EventLog
-from app.metrics import RunMetrics
+from app.metrics import RunMetrics, TeamTally
 from app.observations import Observations
 from app.pipeline import Pipeline
 from app.recording.recorder import Recorder
@@ -72,6 +75,7 @@ def run_headless(
     cameras: CameraWrap | None = None,
     start_tracking_at: float = 0.0,
     record: RecordSpec = NO_RECORD,
+    team_summary: bool | None = None,
 ) -> dict:
     """Run ``scene`` for ``duration`` simulated seconds and return the summary metrics (see ``RunMetrics.summary``).
 
@@ -94,6 +98,12 @@ def run_headless(
     inline after every control cycle (deterministic), ``events.jsonl``, ``scene.toml`` and, at the end,
     ``metrics.json`` with the summary returned. If recording stops early (size cap, disk error) one line says so on
     stderr and the run goes on.
+
+    A scene of several stationary cameras or robots runs them all (``app.pipeline``; every robot has a simulated
+    world of its own); the summary's single-robot figures are the first robot's and the first camera's, and
+    ``"team"`` holds ``app.metrics.TeamTally``'s (collisions of every robot, each one's visible fraction, κₙ against
+    the best single pair). ``team_summary`` adds (True) or leaves out (False) ``"team"`` whatever the scene (None:
+    only for more than one camera and one robot).
     """
     _check_arguments(duration, seed, start_tracking_at)
     options = SetupOptions.parse(robot, observations, seed=seed, cameras=cameras)
@@ -116,8 +126,9 @@ def run_headless(
             events.subscribe(recorder.event)
         events.record(EventKind.SESSION, f"headless run of {scene.name} started ({duration:g} s, seed {seed})",
                       scene=scene.name, seed=seed, duration_s=duration)
+        team = team_summary if team_summary is not None else len(scene.cameras) + len(scene.robots) > 2
         summary = _loop(setup, pacer(options.robot), duration, progress, on_cycle, start_tracking_at, events,
-                        recorder)
+                        recorder, TeamTally(scene) if team else None)
     finally:
         try:
             if recorder is not None:
@@ -155,6 +166,7 @@ def _loop(
     start_tracking_at: float,
     event_log: EventLog,
     recorder: Recorder | None,
+    team: TeamTally | None,
 ) -> dict:
     """The body of :func:`run_headless` once the set-up exists (the caller closes it)."""
     scene, world, vision, bearings = setup.scene, setup.world, setup.vision, setup.bearings
@@ -166,7 +178,9 @@ def _loop(
     # A run whose first tracking event starts tracking is idle until then.
     starts_idle = bool(switches) and switches[0] is Action.START_TRACKING
     pipeline = Pipeline(scene, setup.robot, bearings, truth=setup.truth, on_map_changed=setup.map_changed,
-                        tracking=not starts_idle, events=event_log)
+                        tracking=not starts_idle, events=event_log, extra_robots=setup.extra_robots,
+                        views=setup.views)
+    worlds = setup.worlds
     player = ScenarioPlayer(scene, events)
     metrics = RunMetrics(scene)
     physics_dt = 1.0 / scene.simulation.physics_rate_hz
@@ -208,6 +222,9 @@ def _loop(
             robot_xy = (world.pose.x, world.pose.y)
             metrics.control(now, world.occupied, robot_xy, world.subject_position(), estimate, pipeline.tracking,
                             output.decision.leaf.value, cycle_ms)
+            if team is not None:
+                team.control([w.pose for w in worlds], world.subject_position(), world.occupied, estimate,
+                             [out.decision.leaf.value for out in pipeline.outputs], pipeline.guarded)
             if on_cycle is not None:
                 on_cycle(pipeline, world)
             next_control += control_dt
@@ -215,11 +232,17 @@ def _loop(
                 bar.update(now)
         if k == steps:
             break
-        world.step(physics_dt)
+        for w in worlds:
+            w.step(physics_dt)
         state = world.state()
         metrics.physics(state.clearance, state.bumped)
+        if team is not None:
+            team.physics([w.pose for w in worlds])
     if bar is not None:
         bar.close()
+    extra = {} if team is None else {"team": team.summary(
+        [w.pose for w in worlds], world.subject_position(), sum(w.bumps for w in worlds),
+        pipeline.planner.viewpoints)}
     return metrics.summary(
         duration,
         world.occupied,
@@ -227,4 +250,4 @@ def _loop(
         world.subject_position(),
         pipeline.settings,
     ) | {"seed": setup.options.seed, "ordering": pipeline.settings.ordering.value,
-         "subject_stops_at_s": round(world.walk.end_time, 2)}
+         "subject_stops_at_s": round(world.walk.end_time, 2)} | extra

@@ -2,18 +2,22 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from core.angles import wrap_angle
+from core.fusion import kappa_n
 from core.geometry import NoFix, kappa
-from core.messages import TargetEstimate, TargetState
+from core.messages import Pose2D, TargetEstimate, TargetState
 from core.objectives import component_of
 from core.planner import allowed_cells, task_masks
 from core.scene import PlannerSpec, Scene
+from core.team import contact_distance
 from core.visibility import line_of_sight, visible_from
 
 
@@ -214,4 +218,117 @@ class RunMetrics:
             "acquisitions": self.acquisitions,
             "final_robot_m": [round(robot_xy[0], 3), round(robot_xy[1], 3)],
             "final_subject_m": [round(subject_xy[0], 3), round(subject_xy[1], 3)],
+        }
+
+
+def best_pair_kappa(observers: Sequence[tuple[float, float]], target: tuple[float, float]) -> float | None:
+    """The lowest κ (m²/rad², σ = 1) of any two of ``observers`` (world m) for ``target``, or None if no pair has a
+    fix."""
+    best = None
+    for pair in itertools.combinations(observers, 2):
+        try:
+            k = kappa_n(list(pair), target)
+        except NoFix:
+            continue
+        best = k if best is None else min(best, k)
+    return best
+
+
+@dataclass
+class TeamTally:
+    """What a headless run of many observers counts besides ``RunMetrics`` (which follows the first robot and the
+    first stationary camera): per control cycle once the person has first been fixed, each robot's line of sight
+    and the team's κₙ (σ = 1, at the true person, every stationary camera and robot) against the best single
+    pair's; per physics step, contacts between robots, judged on the footprints' circumscribed discs, which touch
+    before the footprints do (so ``robot_contacts`` counts at least every real one)."""
+
+    scene: Scene
+    cycles: int = 0
+    fixed: bool = False
+    seen: list[int] = field(default_factory=list)
+    kappa_team: list[float] = field(default_factory=list)
+    kappa_pair: list[float] = field(default_factory=list)
+    contacts: int = 0
+    touching: frozenset[tuple[int, int]] = frozenset()
+    min_gap: float = math.inf
+    guard_stops: int = 0
+    leaves: list[Counter] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.seen = [0] * len(self.scene.robots)
+        self.leaves = [Counter() for _ in self.scene.robots]
+
+    def control(self, poses: Sequence[Pose2D], subject: tuple[float, float], occupied: np.ndarray,
+                estimate: TargetEstimate | None, leaves: Sequence[str], guarded: Sequence[str]) -> None:
+        """One control cycle: the robots at ``poses``, the true person at ``subject`` (world m), the map
+        ``occupied`` (bool (ny, nx)), the pipeline's ``estimate``, each robot's decision leaf and guard reason."""
+        self.guard_stops += sum(1 for why in guarded if why)
+        for counts, leaf in zip(self.leaves, leaves, strict=True):
+            counts[leaf] += 1
+        self.fixed = self.fixed or (estimate is not None and estimate.state is TargetState.OK)
+        if not self.fixed:
+            return
+        self.cycles += 1
+        for k, p in enumerate(poses):
+            self.seen[k] += line_of_sight(occupied, self.scene.grid, (p.x, p.y), subject)
+        positions = [(p.x, p.y) for p in poses]
+        team = self.kappa_n(positions, subject)
+        pair = best_pair_kappa([c.position for c in self.scene.cameras] + positions, subject)
+        if team is not None and pair is not None:
+            self.kappa_team.append(team)
+            self.kappa_pair.append(pair)
+
+    def kappa_n(self, positions: Sequence[tuple[float, float]], subject: tuple[float, float]) -> float | None:
+        """κₙ (m²/rad², σ = 1) of every stationary camera and the robots at ``positions`` (world m), None: no fix."""
+        try:
+            return kappa_n([c.position for c in self.scene.cameras] + list(positions), subject)
+        except NoFix:
+            return None
+
+    def physics(self, poses: Sequence[Pose2D]) -> None:
+        """One physics step: count robot-robot contacts (a new pair of discs touching is one collision)."""
+        touching = set()
+        for (i, a), (j, b) in itertools.combinations(enumerate(poses), 2):
+            gap = math.hypot(a.x - b.x, a.y - b.y) - contact_distance(self.scene.robots[i], self.scene.robots[j])
+            self.min_gap = min(self.min_gap, gap)
+            if gap <= 0.0:
+                touching.add((i, j))
+        self.contacts += len(touching - self.touching)
+        self.touching = frozenset(touching)
+
+    def summary(self, poses: Sequence[Pose2D], subject: tuple[float, float], wall_bumps: int,
+                viewpoints: Sequence[tuple[float, float]] | None) -> dict:
+        """The run's team figures (see the README) for the robots' final ``poses``, the person's final position,
+        the walls' and the person's bumps of every robot and the last plan's ``viewpoints``."""
+        robots = self.scene.robots
+        final = [(p.x, p.y) for p in poses]
+        cycles = max(self.cycles, 1)
+
+        def rounded(x: float | None, digits: int = 4) -> float | None:
+            return None if x is None or not math.isfinite(x) else round(x, digits)
+
+        def by_robot(points: Sequence[tuple[float, float]]) -> dict[str, list[float]]:
+            return {r.name: [round(x, 3), round(y, 3)] for r, (x, y) in zip(robots, points, strict=True)}
+
+        return {
+            "robots": [r.name for r in robots],
+            "cameras": [c.name for c in self.scene.cameras],
+            "collisions": self.contacts + wall_bumps,
+            "robot_contacts": self.contacts,
+            "wall_bumps": wall_bumps,
+            "min_robot_gap_m": rounded(self.min_gap if len(robots) > 1 else None),
+            "guard_stops": self.guard_stops,
+            "visible_fraction": rounded(float(np.mean(self.seen)) / cycles),
+            "visible_fraction_by_robot": {r.name: rounded(s / cycles) for r, s in zip(robots, self.seen,
+                                                                                     strict=True)},
+            "kappa_n_final": rounded(self.kappa_n(final, subject)),
+            "best_pair_kappa_final": rounded(best_pair_kappa([c.position for c in self.scene.cameras] + final,
+                                                             subject)),
+            "kappa_n_mean": rounded(float(np.mean(self.kappa_team)) if self.kappa_team else None),
+            "best_pair_kappa_mean": rounded(float(np.mean(self.kappa_pair)) if self.kappa_pair else None),
+            "final_robots_m": by_robot(final),
+            "final_viewpoints_m": None if viewpoints is None else by_robot(viewpoints),
+            "final_subject_m": [round(subject[0], 3), round(subject[1], 3)],
+            "tracked_cycles": self.cycles,
+            "leaves": {r.name: dict(counts) for r, counts in zip(robots, self.leaves, strict=True)},
         }

@@ -2,7 +2,8 @@
 
 Threads (all daemonic, each the one writer of its state):
 
-* ``physics`` (simulation only) advances the simulated world to the wall clock at ``simulation.physics_rate_hz``;
+* ``physics`` (simulation only) advances the simulated worlds (one per robot) to the wall clock at
+  ``simulation.physics_rate_hz``;
 * ``sense`` calls ``Pipeline.sense`` at ``planner.control_rate_hz`` (writes pose and target estimate);
 * ``plan`` calls ``Pipeline.plan`` at ``planner.plan_rate_hz`` (writes the plan);
 * ``control`` calls ``Pipeline.control`` at ``planner.control_rate_hz`` (drains operator commands, writes the command
@@ -163,7 +164,7 @@ class StageThread:
 
 
 class Runtime:
-    """Runs one ``Setup`` through one ``Pipeline`` on the wall clock, a thread per stage.
+    """Runs one ``Setup`` (one robot or a team) through one ``Pipeline`` on the wall clock, a thread per stage.
 
     ``now()`` is seconds since ``start()`` on a monotonic clock; the simulated world's time follows it. Commands
     come in through ``submit`` (any thread) and ``teleop`` (hand drive, with a deadman).
@@ -190,7 +191,7 @@ class Runtime:
         self.pipeline = Pipeline(
             setup.scene, setup.robot, setup.bearings, truth=setup.truth, on_map_changed=setup.map_changed,
             tracking=tracking, latch=latch, events=events, true_speed=setup.true_speed,
-            health_limits=setup.health_limits,
+            health_limits=setup.health_limits, extra_robots=setup.extra_robots, views=setup.views,
         )
         self.player = ScenarioPlayer(setup.scene)
         # Written only by ``teleop`` (the console side); read by the control thread's deadman.
@@ -219,15 +220,14 @@ class Runtime:
     # ---- stages
 
     def _physics(self, now: float, dt: float) -> None:
-        world = self.setup.world
-        assert world is not None
-        # Step the world up to the wall clock so command stamps and the base's failsafe share one time base.
-        steps = 0
-        while world.t + 1e-9 < now and steps < 20:
-            world.step(min(dt, now - world.t))
-            steps += 1
-        if now - world.t > 1.0:
-            world.t = now  # fell far behind (a stall): jump rather than replay seconds of physics
+        # Step every robot's world up to the wall clock so command stamps and the base's failsafe share one time base.
+        for world in self.setup.worlds:
+            steps = 0
+            while world.t + 1e-9 < now and steps < 20:
+                world.step(min(dt, now - world.t))
+                steps += 1
+            if now - world.t > 1.0:
+                world.t = now  # fell far behind (a stall): jump rather than replay seconds of physics
 
     def _sense(self, now: float, dt: float) -> None:
         self.pipeline.sense(now)
@@ -247,10 +247,11 @@ class Runtime:
             self.recorder.cycle(snapshot, self.setup.bearings.last)  # queues only: never waits for the disk
 
     def _control_failed(self, now: float) -> None:
-        try:
-            self.setup.robot.send(Command.stop(now))
-        except Exception as exc:  # already failing; the base's own watchdog is the last line of defence
-            log.error("could not stop the robot after a control error: %s", exc)
+        for robot in self.setup.robots:
+            try:
+                robot.send(Command.stop(now))
+            except Exception as exc:  # already failing; the base's own watchdog is the last line of defence
+                log.error("could not stop a robot after a control error: %s", exc)
 
     # ---- lifecycle
 
@@ -280,14 +281,14 @@ class Runtime:
         self.started = True
 
     def stop(self) -> None:
-        """Stop every thread, then stop and close the robot."""
+        """Stop every thread, then stop and close the robots."""
         for t in self.threads:
             t.stop()
         for t in self.threads:
             t.join()
         self.started = False
         try:
-            self.setup.robot.send(Command.stop(self.now()))
+            self._control_failed(self.now())
         finally:
             try:
                 self.setup.close()

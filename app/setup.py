@@ -19,8 +19,8 @@ What a set-up is made of:
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -28,9 +28,9 @@ import numpy as np
 from app.health import frames_ok
 from app.net.session import NetOptions
 from app.observations import Observations
-from app.pipeline import BearingSource
+from app.pipeline import BearingSource, ObserverSource
 from app.robots import RobotKind, make_robot, make_world, robot_from_rig
-from app.vision import FrameSource, VisionBearings, simulated_vision
+from app.vision import CAMERAS, FrameSource, VisionBearings, simulated_vision
 from core.errors import ViewpointError
 from core.health import DEFAULT_HEALTH_LIMITS, HealthLimits
 from core.messages import Bearing, Pose2D
@@ -45,15 +45,27 @@ CameraWrap = Callable[[str, FrameSource], FrameSource]
 
 
 class BearingTap:
-    """A BearingSource that passes another's bearings through and keeps the last (stationary, mobile) pair."""
+    """A BearingSource that passes another's bearings through and keeps the last (stationary, mobile) pair: the first
+    stationary camera's and the first robot's (of a team's ``observe_all``, ``cameras`` being the number of stationary
+    cameras, which come first)."""
 
-    def __init__(self, inner: BearingSource):
+    def __init__(self, inner: BearingSource, cameras: int = 1):
         self.inner = inner
+        self.cameras = cameras
         self.last: tuple[Bearing | None, Bearing | None] = (None, None)
 
     def step(self, robot_pose: Pose2D, now: float) -> tuple[Bearing | None, Bearing | None]:
         self.last = self.inner.step(robot_pose, now)
         return self.last
+
+    def observe_all(self, poses: Sequence[Pose2D], now: float) -> tuple[Bearing | None, ...]:
+        """Every observer's bearing (``app.pipeline.ObserverSource``); a ViewpointError (one line) if the inner
+        source gives only the pair (the vision stage)."""
+        if not isinstance(self.inner, ObserverSource):
+            raise ViewpointError(f"{type(self.inner).__name__} gives one stationary and one robot bearing only")
+        observed = self.inner.observe_all(poses, now)
+        self.last = (observed[0], observed[self.cameras])
+        return observed
 
     @property
     def frames_ok(self) -> tuple[bool, bool]:
@@ -101,7 +113,10 @@ class Setup:
     """What a pipeline drives: a robot and a bearing source, plus the simulated world when there is one.
 
     ``scene`` is the scene run (a rig's replaces the one asked for); ``observations`` says which bearing source is
-    in use and ``vision`` is the vision stage when it is ``Observations.VISION``. ``notes`` are one-line remarks for
+    in use and ``vision`` is the vision stage when it is ``Observations.VISION``. ``robot`` and ``world`` are the
+    scene's first robot and its world; ``extra_robots`` and ``extra_worlds`` the others' (``robots`` and ``worlds``
+    all of them, in the scene's order; each simulated robot has a world of its own, sharing the map and the
+    person's walk, see ``app.metrics.TeamTally`` for contacts between robots). ``notes`` are one-line remarks for
     the operator; ``closers`` run after the robot is closed (a rig's cameras). ``health_limits`` grade the health
     gauges (the rig's ``[health]`` table; the defaults in simulation).
     """
@@ -116,6 +131,23 @@ class Setup:
     notes: tuple[str, ...] = ()
     closers: tuple[Callable[[], None], ...] = ()
     health_limits: HealthLimits = DEFAULT_HEALTH_LIMITS
+    extra_robots: tuple[Robot, ...] = ()
+    extra_worlds: tuple[SimWorld, ...] = ()
+
+    @property
+    def robots(self) -> tuple[Robot, ...]:
+        return (self.robot, *self.extra_robots)
+
+    @property
+    def views(self) -> tuple[str | None, ...]:
+        """Each observer's camera-view key in ``vision.status`` (``app.pipeline.ObserverState.view``); empty
+        without the vision stage (no observer has an image)."""
+        return CAMERAS if self.vision is not None else ()
+
+    @property
+    def worlds(self) -> tuple[SimWorld, ...]:
+        """Every robot's simulated world (empty on hardware)."""
+        return () if self.world is None else (self.world, *self.extra_worlds)
 
     @property
     def truth(self) -> Callable[[], tuple[float, float]] | None:
@@ -129,16 +161,17 @@ class Setup:
         return (lambda: abs(world.v)) if world is not None else None
 
     def map_changed(self, occupied: np.ndarray) -> None:
-        """Operator map edits (bool (ny, nx)) reach the simulated world and the vision stage's ray cut."""
-        if self.world is not None:
-            self.world.occupied = occupied.copy()
+        """Operator map edits (bool (ny, nx)) reach the simulated worlds and the vision stage's ray cut."""
+        for world in self.worlds:
+            world.occupied = occupied.copy()
         if self.vision is not None:
             self.vision.occupied = occupied
 
     def close(self) -> None:
-        """Close the robot (it stops itself), then whatever else the set-up opened. Idempotent as the robot is."""
+        """Close the robots (each stops itself), then whatever else the set-up opened. Idempotent as the robots are."""
         try:
-            self.robot.close()
+            for robot in self.robots:
+                robot.close()
         finally:
             for close in self.closers:
                 close()
@@ -157,17 +190,28 @@ def build_setup(scene: Scene, options: SetupOptions | None = None) -> Setup:
         raise ViewpointError("observations: 'remote' bearings come from camera nodes: give --zenoh")
     if options.rig is not None:
         return _rig_setup(options)
+    team = len(scene.robots) > 1 or len(scene.cameras) > 1
+    if team and options.observations is Observations.VISION:
+        # The correspondence searches one robot's view along one stationary camera's ray (core.correspondence).
+        raise ViewpointError(f"{scene.name}: --observations vision runs one stationary camera and one robot; this "
+                             f"scene has {len(scene.cameras)} and {len(scene.robots)} (use simulated)")
     world = make_world(options.robot, scene)
-    base, _ = make_robot(options.robot, world, seed=options.seed)
+    worlds = [world] + [make_world(options.robot, replace(scene, robot=r)) for r in scene.extra_robots]
+    robots: list[Robot] = []
     try:
+        for w in worlds:
+            robots.append(make_robot(options.robot, w, seed=options.seed)[0])
+        base, extra = robots[0], tuple(robots[1:])
         if options.observations is Observations.VISION:
             vision, _, _ = simulated_vision(world, options.seed, cameras=options.cameras)
             return Setup(scene, options, base, BearingTap(vision), world, Observations.VISION, vision)
         rng = np.random.default_rng(options.seed)
-        bearings = SimulatedBearings(world, scene.simulation.bearing_noise, rng)
-        return Setup(scene, options, base, BearingTap(bearings), world, Observations.SIMULATED)
+        bearings = SimulatedBearings(world, scene.simulation.bearing_noise, rng, worlds[1:])
+        return Setup(scene, options, base, BearingTap(bearings, len(scene.cameras)), world, Observations.SIMULATED,
+                     extra_robots=extra, extra_worlds=tuple(worlds[1:]))
     except BaseException:
-        base.close()
+        for robot in robots:
+            robot.close()
         raise
 
 

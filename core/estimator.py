@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.fusion import fuse
+from core.fusion import fuse, kappa_n
 from core.geometry import NoFix, kappa, triangulate, viewpoint_jacobian
 from core.grid import GridSpec
 from core.messages import Bearing, TargetEstimate, TargetState
@@ -66,14 +66,18 @@ class TrackerConfig:
 
 
 def fix_covariance(
-    c1: tuple[float, float], c2: tuple[float, float], fix: np.ndarray, heading_sigma: float
+    c1: tuple[float, float], c2: tuple[float, float], fix: np.ndarray,
+    heading_sigma: float | tuple[float, float],
 ) -> np.ndarray:
     """The fix's covariance ``J Σθ Jᵀ`` (m², (2, 2)) for observers ``c1``, ``c2`` and fix (world m, (2,)).
 
-    ``heading_sigma`` is each bearing's standard deviation (rad). Raises ``NoFix`` on the singular line.
+    ``heading_sigma`` is the bearings' standard deviation (rad): one for both, or ``(σ1, σ2)``, so that
+    ``Σθ = diag(σ1², σ2²)``. Raises ``NoFix`` on the singular line.
     """
     j = viewpoint_jacobian(c1, c2, fix)
-    covariance: np.ndarray = heading_sigma**2 * (j @ j.T)
+    s1, s2 = heading_sigma if isinstance(heading_sigma, tuple) else (heading_sigma, heading_sigma)
+    # Equal σ keeps the scalar form, so a scene of equal cameras tracks exactly as before per-camera σ existed.
+    covariance: np.ndarray = s1**2 * (j @ j.T) if s1 == s2 else (j * np.square((s1, s2))) @ j.T
     return covariance
 
 
@@ -116,10 +120,12 @@ class TrackingEstimator:
         self.last: TargetEstimate | None = None
 
     def step(
-        self, stationary: Bearing | None, mobile: Bearing | None, now: float, occupied: np.ndarray
+        self, stationary: Bearing | None, mobile: Bearing | None, now: float, occupied: np.ndarray,
+        sigmas: tuple[float, float] | None = None,
     ) -> TargetEstimate:
         """Estimate the target at ``now`` (s) from this cycle's bearings (None where a camera has none) on the map
-        ``occupied`` (bool (ny, nx), the scene's grid)."""
+        ``occupied`` (bool (ny, nx), the scene's grid). ``sigmas`` (rad) are the two cameras' heading noise
+        (default: ``config.heading_sigma`` for both)."""
         self._predict(self._fix_time((stationary, mobile), now))
         if self._x is not None and self._last_fix is not None and now - self._last_fix > self.config.horizon:
             self._drop()
@@ -128,15 +134,19 @@ class TrackingEstimator:
             return self._coast(now, f"no bearing from the {missing} camera")
         try:
             z = triangulate(stationary.origin, stationary.bearing, mobile.origin, mobile.bearing)
-            R = fix_covariance(stationary.origin, mobile.origin, z, self.config.heading_sigma)
+            R = fix_covariance(stationary.origin, mobile.origin, z,
+                               self.config.heading_sigma if sigmas is None else sigmas)
             k = kappa(stationary.origin, mobile.origin, z)
         except NoFix as exc:
             return self._coast(now, str(exc))
         return self._update(now, z, R, k, (stationary, mobile), occupied)
 
-    def step_all(self, bearings: Sequence[Bearing], now: float, occupied: np.ndarray) -> TargetEstimate:
-        """Estimate the target at ``now`` (s) from every bearing of this cycle (any number of cameras, each with the
-        heading noise ``config.heading_sigma``) on the map ``occupied`` (bool (ny, nx)).
+    def step_all(
+        self, bearings: Sequence[Bearing], now: float, occupied: np.ndarray, sigmas: Sequence[float] | None = None
+    ) -> TargetEstimate:
+        """Estimate the target at ``now`` (s) from every bearing of this cycle (any number of cameras, with the
+        heading noise ``sigmas``, rad, one per bearing; default ``config.heading_sigma`` for every one) on the map
+        ``occupied`` (bool (ny, nx)).
 
         The fix is ``core.fusion.fuse``'s weighted least-squares point and its covariance ``I⁻¹``; the estimate's
         ``kappa`` is the fix's κₙ with σ = 1 rad (m²/rad², the paper's κ for two cameras). Gating, confirmation and
@@ -150,10 +160,10 @@ class TrackingEstimator:
             seen = ", ".join(b.camera for b in bearings) or "none"
             return self._coast(now, f"bearings from {len(bearings)} camera(s) ({seen}): a fix needs two")
         try:
-            fix = fuse(bearings, self.config.heading_sigma)
+            fix = fuse(bearings, self.config.heading_sigma if sigmas is None else sigmas)
+            k = kappa_n([b.origin for b in bearings], fix.z)  # σ = 1: the paper's units, whatever the cameras' σ
         except ValueError as exc:  # NoFix, or a non-finite bearing from a broken source: coast and say which
             return self._coast(now, str(exc))
-        k = fix.kappa_n / self.config.heading_sigma**2
         return self._update(now, fix.z, fix.R, k, tuple(bearings), occupied)
 
     def _fix_time(self, bearings: Sequence[Bearing | None], now: float) -> float:

@@ -18,6 +18,9 @@ GOAL: int = 2
 
 LABEL_DTYPE = np.int8
 
+#: The largest cell index ``GridSpec.world_to_cell`` returns (far beyond any grid ``core.limits`` allows).
+FAR_CELL = 10**15
+
 
 @dataclass(frozen=True, slots=True)
 class GridSpec:
@@ -42,11 +45,14 @@ class GridSpec:
         return (ox, ox + self.nx * self.resolution, oy, oy + self.ny * self.resolution)
 
     def world_to_cell(self, xy: np.ndarray | tuple[float, float]) -> tuple[int, int]:
-        """The cell ``(ix, iy)`` holding world point ``xy`` (m); it may lie outside the grid (see ``contains_cell``)."""
+        """The cell ``(ix, iy)`` holding world point ``xy`` (m); it may lie outside the grid (see ``contains_cell``).
+
+        A finite point so far off that its cell index overflows a float (a corrupt pose of 1e307 m) is clamped to
+        ``±FAR_CELL``, still outside every grid."""
         x, y = float(xy[0]), float(xy[1])
         return (
-            int(np.floor((x - self.origin[0]) / self.resolution)),
-            int(np.floor((y - self.origin[1]) / self.resolution)),
+            int(np.clip(np.floor((x - self.origin[0]) / self.resolution), -FAR_CELL, FAR_CELL)),
+            int(np.clip(np.floor((y - self.origin[1]) / self.resolution), -FAR_CELL, FAR_CELL)),
         )
 
     def world_to_cells(self, xy: np.ndarray) -> np.ndarray:

@@ -120,12 +120,15 @@ ROBOT_LIMITS: dict[str, Limit] = {
     "max_accel": Limit(0.01, 20.0, "m/s^2"),
     "max_turn_accel": Limit(0.01, 50.0, "rad/s^2"),
     "camera_height": Limit(0.01, 10.0, "m"),
+    # The robot camera's bearing σ: above 0 (the fusion weighs by 1/σ²) and below a bearing that says nothing.
+    "heading_sigma": Limit(math.radians(0.01), math.radians(45.0), "rad"),
 }
 
 #: CameraSpec fields (the stationary camera).
 CAMERA_LIMITS: dict[str, Limit] = {
     "yaw": Limit(-2 * math.pi, 2 * math.pi, "rad"),
     "height": Limit(0.01, 10.0, "m"),
+    "heading_sigma": Limit(math.radians(0.01), math.radians(45.0), "rad"),
 }
 
 #: SubjectSpec fields; ``waypoint_count`` is the number of waypoints and ``walk_cells`` the walk's length in cells (the

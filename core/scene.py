@@ -34,6 +34,7 @@ from core.limits import (
     SIMULATION_LIMITS,
     SUBJECT_LIMITS,
     TEAM_LIMITS,
+    Limit,
     apply_settings,
     margin_problem,
 )
@@ -86,15 +87,24 @@ class Obstacle:
     color: tuple[int, int, int] = (90, 90, 96)
 
 
+#: Each observer's bearing standard deviation (rad) unless its table sets ``heading_sigma_deg``: what the fusion and
+#: the tracking filter assume about a camera (the weights 1/(r²σ²) of ``core.fusion``). The simulated bearings draw
+#: each observer's noise as ``[simulation] bearing_noise`` scaled by ``heading_sigma / HEADING_SIGMA``, so a camera
+#: declared twice as noisy is simulated twice as noisy and a scene that sets no σ is simulated as before.
+HEADING_SIGMA = math.radians(1.0)
+
+
 @dataclass(frozen=True, slots=True)
 class CameraSpec:
-    """A stationary panoramic camera: position (m), yaw of its heading zero (rad), lens height (m), and its ``name``
-    (unique among a scene's observers; bearings carry it)."""
+    """A stationary panoramic camera: position (m), yaw of its heading zero (rad), lens height (m), its ``name``
+    (unique among a scene's observers; bearings carry it) and ``heading_sigma``, the standard deviation (rad) of its
+    bearings (see :data:`HEADING_SIGMA`)."""
 
     position: tuple[float, float]
     yaw: float = 0.0
     height: float = 1.2
     name: str = "stationary"
+    heading_sigma: float = HEADING_SIGMA
 
 
 @dataclass(frozen=True, slots=True)
@@ -105,7 +115,8 @@ class RobotSpec:
     the planner's, below the base's own clamps.
 
     The configuration space inflates obstacles by the footprint's circumscribed radius plus ``inflation``, so the
-    robot may turn in place anywhere in free space. ``name`` is unique among a scene's observers.
+    robot may turn in place anywhere in free space. ``name`` is unique among a scene's observers. ``heading_sigma``
+    (rad) is the standard deviation of its camera's bearings (see :data:`HEADING_SIGMA`).
     """
 
     start: tuple[float, float]
@@ -118,6 +129,7 @@ class RobotSpec:
     max_turn_accel: float = 1.55
     camera_height: float = 1.0
     name: str = "robot"
+    heading_sigma: float = HEADING_SIGMA
 
     @property
     def radius(self) -> float:
@@ -502,9 +514,16 @@ def _parse_camera(t: Table, grid: GridSpec, name: str) -> CameraSpec:
         yaw=t.number("yaw_rad", d["yaw"], limit=CAMERA_LIMITS["yaw"]),
         height=t.number("height_m", d["height"], limit=CAMERA_LIMITS["height"]),
         name=t.string("name", name, max_length=MAX_NAME_CHARS),
+        heading_sigma=_heading_sigma(t, CAMERA_LIMITS["heading_sigma"], d["heading_sigma"]),
     )
     t.finish()
     return camera
+
+
+def _heading_sigma(t: Table, limit: Limit, default: float) -> float:
+    """``heading_sigma_deg`` of an observer's table, in rad (the file says degrees)."""
+    return math.radians(t.number("heading_sigma_deg", math.degrees(default),
+                                 limit=limit.scaled(180.0 / math.pi, "deg")))
 
 
 def _parse_robot(r: Table, grid: GridSpec, name: str) -> RobotSpec:
@@ -521,6 +540,7 @@ def _parse_robot(r: Table, grid: GridSpec, name: str) -> RobotSpec:
         max_turn_accel=r.number("max_turn_accel_radps2", d["max_turn_accel"], limit=ROBOT_LIMITS["max_turn_accel"]),
         camera_height=r.number("camera_height_m", d["camera_height"], limit=ROBOT_LIMITS["camera_height"]),
         name=r.string("name", name, max_length=MAX_NAME_CHARS),
+        heading_sigma=_heading_sigma(r, ROBOT_LIMITS["heading_sigma"], d["heading_sigma"]),
     )
     # The configuration space dilates the map by the robot's radius: bound the kernel before it is allocated.
     radius = cspace_radius(robot.radius, grid.resolution)

@@ -107,9 +107,6 @@ class _MemberPlanner(Planner):
 
     def task_masks(self, settings: PlannerSpec, target: tuple[float, float], robot_cell: tuple[int, int]) -> TaskMasks:
         base = task_masks(self.scene, settings, target, robot_cell)
-        alone = self.taken is None and np.array_equal(self.others, np.array([self.scene.camera.position]))
-        if alone:
-            return base  # a team of one: the single robot's planner exactly
         others = self.others[np.hypot(*(self.others - np.asarray(target)).T) >= MIN_RANGE]
         kappa, valid = kappa_n_field(self.grid, others, target)
         direction = singular_direction(others, target)
@@ -129,7 +126,11 @@ class TeamPlanner:
 
     def __init__(self, scene: Scene, solver_options: dict[str, Any] | None = None):
         self.scene = scene
-        self.members = tuple(_MemberPlanner(replace(scene, robot=r), solver_options) for r in scene.robots)
+        # One robot with one stationary camera is the paper's case: the single robot's planner, exactly (with its
+        # final κ descent, which a member's κₙ field would not follow).
+        alone = len(scene.robots) == 1 and len(scene.cameras) == 1
+        kind = Planner if alone else _MemberPlanner
+        self.members: tuple[Planner, ...] = tuple(kind(replace(scene, robot=r), solver_options) for r in scene.robots)
         self.viewpoints: tuple[tuple[float, float], ...] | None = None
 
     def step(
@@ -139,9 +140,11 @@ class TeamPlanner:
         occupied: np.ndarray,
         settings: PlannerSpec,
         now: float,
+        visible_region: np.ndarray | None = None,
     ) -> TeamPlan:
         """One best-response round for ``target`` (world m) with the robots at ``positions`` (world m, one per
-        robot in the scene's order) on map ``occupied`` (bool (ny, nx)). Raises PlannerInputError for a wrong
+        robot in the scene's order) on map ``occupied`` (bool (ny, nx)); ``visible_region`` (world m, (n, 2)) is
+        what every robot must see besides the target (``Planner.step``). Raises PlannerInputError for a wrong
         number of positions or a non-finite one (and as ``Planner.step`` for the rest)."""
         robots = self.scene.robots
         if len(positions) != len(robots):
@@ -155,15 +158,17 @@ class TeamPlanner:
         plans = []
         for k, member in enumerate(self.members):
             others = [j for j in range(len(robots)) if j != k]
-            member.others = np.array(cameras + [held[j] for j in others], dtype=np.float64).reshape(-1, 2)
             keep_clear = taken = None
             for j in others:
                 gap = self.scene.team.keep_apart(robots[k], robots[j])
                 near, aimed = disc_mask(grid, here[j], gap), disc_mask(grid, held[j], gap)
                 keep_clear = near if keep_clear is None else keep_clear | near
                 taken = aimed if taken is None else taken | aimed
-            member.taken = taken
-            plan = member.step(goal, here[k], occupied, settings, now, keep_clear=keep_clear)
+            if isinstance(member, _MemberPlanner):
+                member.others = np.array(cameras + [held[j] for j in others], dtype=np.float64).reshape(-1, 2)
+                member.taken = taken
+            plan = member.step(goal, here[k], occupied, settings, now, keep_clear=keep_clear,
+                               visible_region=visible_region)
             held[k] = plan_viewpoint(plan, grid, here[k])
             plans.append(plan)
         self.viewpoints = tuple(held)

@@ -18,12 +18,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from app.pipeline import Pipeline
 from app.team_headless import run_team
 from app.warmup import warmup
-from core.messages import Pose2D
 from core.planner import Planner
 from core.scene import Scene, load_scene
 from core.team import TeamPlanner
+from drivers.sim.world import SimWorld
 
 SCENE = "two_teams"
 DURATION_S, QUICK_DURATION_S = 40.0, 8.0
@@ -40,13 +41,19 @@ class RoundInput:
 
 
 def record_rounds(scene: Scene, duration: float) -> list[RoundInput]:
+    """The input of every planning round of a ``viewpoint team`` run of ``scene`` (simulated bearings, seed 0)."""
     trace: list[RoundInput] = []
+    last = [-1.0]
 
-    def on_plan(target: tuple[float, float] | None, poses: list[Pose2D], occupied: np.ndarray) -> None:
-        if target is not None:
-            trace.append(RoundInput(target, tuple((p.x, p.y) for p in poses), occupied.copy()))
+    def on_cycle(pipeline: Pipeline, world: SimWorld) -> None:
+        plan = pipeline.team_plan
+        # A control cycle that also planned leaves a new round; the robots have not moved since it was made.
+        if plan is not None and plan.stamp > last[0]:
+            last[0] = plan.stamp
+            positions = tuple((p.x, p.y) for p in pipeline.poses if p is not None)
+            trace.append(RoundInput(plan.target, positions, pipeline.occupied))
 
-    run_team(scene, duration, 0, on_plan=on_plan)
+    run_team(scene, duration, 0, on_cycle=on_cycle)
     return trace
 
 

@@ -52,13 +52,13 @@ from app.console.panel import ClientPanel
 from app.console.security import Access, refuse_share_tunnel
 from app.console.session import Session
 from app.console.source import ViewSource
-from app.console.status import events_html, status_html
-from app.pipeline import EditCells, Snapshot
+from app.console.status import OBSERVER_COLOURS, events_html, observers_html, status_html
+from app.pipeline import EditCells, ObserverKind, Snapshot
 from app.recording.run import RecordSpec
 from app.runtime import LoopStats, Runtime
 from app.setup import Setup
 from core.errors import ViewpointError
-from core.scene import Scene
+from core.scene import RobotSpec, Scene
 from core.scene import load_scene as read_scene
 
 log = logging.getLogger("viewpoint")
@@ -252,6 +252,7 @@ class Console:
             self._build_estop()
         self.status = gui.add_html(status_html(None, {}), order=1)
         gui.add_html(MARKER_LEGEND, order=2)
+        self.observers_view = gui.add_html(observers_html(None), order=3)
         self.camera_folder = gui.add_folder("Camera views", order=60)
         with self.camera_folder:
             self.camera_note = gui.add_markdown("")
@@ -317,20 +318,30 @@ class Console:
         border = np.array([[xmin, ymin], [xmax, ymin], [xmax, ymax], [xmin, ymax], [xmin, ymin]])
         sc.add_line_segments("/world/border", polyline_segments(border, 0.005), (60, 60, 68), thickness=3.0,
                              thickness_units="screen")
+        team = len(scene.cameras) + len(scene.robots) > 2
         cpos = scene.camera.position
         sc.add_cylinder("/world/camera", radius=0.1, height=scene.camera.height, color=CAMERA,
                         position=(cpos[0], cpos[1], scene.camera.height / 2.0))
-        sc.add_label("/world/camera_label", "stationary camera",
+        sc.add_label("/world/camera_label", scene.camera.name if team else "stationary camera",
                      position=(cpos[0], cpos[1], scene.camera.height + 0.15))
+        # The other observers of a team scene: under /team, removed whole when another scene is loaded.
+        sc.remove_by_name("/team")
+        for other in scene.extra_cameras:
+            x, y = other.position
+            sc.add_cylinder(f"/team/cameras/{other.name}", radius=0.1, height=other.height, color=CAMERA,
+                            position=(x, y, other.height / 2.0))
+            sc.add_label(f"/team/cameras/{other.name}/label", other.name,
+                         position=(0.0, 0.0, other.height / 2.0 + 0.15))
+        self.team_frames: dict[str, Any] = {}
+        for spec in scene.extra_robots:
+            frame = sc.add_frame(f"/team/robots/{spec.name}", show_axes=False,
+                                 position=(spec.start[0], spec.start[1], 0.0), wxyz=_yaw_wxyz(spec.yaw))
+            self._add_robot_body(f"/team/robots/{spec.name}", spec, spec.name)
+            self.team_frames[spec.name] = frame
         r = scene.robot
         self.robot_frame = sc.add_frame("/robot", show_axes=False, position=(r.start[0], r.start[1], 0.0),
                                         wxyz=_yaw_wxyz(r.yaw))
-        length, width = r.footprint
-        sc.add_box("/robot/body", dimensions=(length, width, 0.25), color=ROBOT, position=(0.0, 0.0, 0.125))
-        sc.add_line_segments("/robot/heading", np.array([[[0.0, 0.0, 0.27], [length / 2 + 0.3, 0.0, 0.27]]]),
-                             (120, 50, 0), thickness=4.0, thickness_units="screen")
-        sc.add_line_segments("/robot/cspace", circle_segments((0.0, 0.0), r.radius, 0.01), ROBOT, thickness=1.5,
-                             thickness_units="screen")
+        self._add_robot_body("/robot", r, r.name if team else None)
         self.estimate_node = sc.add_icosphere("/target/estimate", radius=0.16, color=TARGET, position=(0, 0, 0.3),
                                               visible=False)
         self.truth_node = sc.add_line_segments(
@@ -357,6 +368,18 @@ class Console:
             for name, colour in (("robot", ROBOT), ("estimate", TARGET), ("truth", TRUTH))
         }
         self._redraw = True
+
+    def _add_robot_body(self, frame: str, spec: RobotSpec, label: str | None) -> None:
+        """A robot's body, heading and configuration-space disc under ``frame`` (and its name, in a team)."""
+        sc = self.server.scene
+        length, width = spec.footprint
+        sc.add_box(f"{frame}/body", dimensions=(length, width, 0.25), color=ROBOT, position=(0.0, 0.0, 0.125))
+        sc.add_line_segments(f"{frame}/heading", np.array([[[0.0, 0.0, 0.27], [length / 2 + 0.3, 0.0, 0.27]]]),
+                             (120, 50, 0), thickness=4.0, thickness_units="screen")
+        sc.add_line_segments(f"{frame}/cspace", circle_segments((0.0, 0.0), spec.radius, 0.01), ROBOT,
+                             thickness=1.5, thickness_units="screen")
+        if label is not None:
+            sc.add_label(f"{frame}/label", label, position=(0.0, 0.0, 0.5))
 
     # ---- client lifecycle (viser threads: queue only)
 
@@ -595,6 +618,11 @@ class Console:
         if snap.pose is not None:
             self.robot_frame.position = (snap.pose.x, snap.pose.y, 0.0)
             self.robot_frame.wxyz = _yaw_wxyz(snap.pose.yaw)
+        for robot in snap.robots[1:]:
+            frame = self.team_frames.get(robot.name)
+            if frame is not None and robot.pose is not None:
+                frame.position = (robot.pose.x, robot.pose.y, 0.0)
+                frame.wxyz = _yaw_wxyz(robot.pose.yaw)
         est = snap.estimate
         has_fix = est is not None and est.position is not None
         if has_fix:
@@ -605,15 +633,10 @@ class Console:
         if snap.truth_subject is not None:
             self.truth_node.position = (snap.truth_subject[0], snap.truth_subject[1], 0.0)
         self._add_trails(snap)
-        rays_shown = has_fix and est is not None and est.ok and snap.pose is not None
-        if rays_shown:
-            assert est is not None and est.position is not None and snap.pose is not None
-            tx, ty = est.position
-            cam = self.scene.camera.position
-            self.ray_node.points = np.array(
-                [[[cam[0], cam[1], 0.6], [tx, ty, 0.3]], [[snap.pose.x, snap.pose.y, 0.3], [tx, ty, 0.3]]], np.float32
-            )
-        self.ray_node.visible = rays_shown
+        rays = observer_rays(snap, self.scene) if est is not None and est.ok and est.position is not None else None
+        if rays is not None:
+            self.ray_node.points, self.ray_node.colors = rays
+        self.ray_node.visible = rays is not None
         # The tracking filter's 2-sigma position ellipse: how far to trust the estimate (it grows while coasting).
         ellipse_shown = est is not None and est.position is not None and est.covariance is not None
         if ellipse_shown:
@@ -631,6 +654,7 @@ class Console:
     def _push_status(self, snap: Snapshot) -> None:
         stats = self.source.stats()
         self.status.content = status_html(snap, stats, self.source.notes, scene_name=self.scene.name)
+        self.observers_view.content = observers_html(snap)
         recent = self.source.events.recent(EVENTS_SHOWN)
         key = tuple(e["t"] for e in recent)
         if key != self._events_shown:
@@ -736,6 +760,38 @@ class Console:
                 handle.image = img
         if self.camera_note.content:
             self.camera_note.content = ""
+
+
+#: A ray's colour stands for its observer's share: from this grey (none) to the observer's colour (the largest).
+RAY_NO_SHARE = np.array((200, 200, 205), dtype=np.float64)
+
+
+def observer_rays(snap: Snapshot, scene: Scene) -> tuple[np.ndarray, np.ndarray] | None:
+    """The bearing rays of ``snap``'s observers to its estimate: points float32 (n, 2, 3) and colours uint8 (n, 2, 3),
+    each observer's colour (``OBSERVER_COLOURS``) faded to grey as its share of the information falls below the
+    largest share; None when there is no estimate or no ray. A recording made before ``Snapshot.observers`` draws
+    the first camera's and the robot's, as it did live."""
+    est = snap.estimate
+    if est is None or est.position is None:
+        return None
+    tx, ty = est.position
+    if snap.observers:
+        drawn = [(o.position, o.kind, o.share) for o in snap.observers if o.bearing is not None and o.position]
+    else:
+        drawn = [(scene.camera.position, ObserverKind.CAMERA, None)]
+        drawn += [] if snap.pose is None else [((snap.pose.x, snap.pose.y), ObserverKind.ROBOT, None)]
+    if not drawn:
+        return None
+    top = max((share for _, _, share in drawn if share is not None), default=0.0)
+    points, colours = [], []
+    for (x, y), kind, share in drawn:
+        z = 0.6 if kind is ObserverKind.CAMERA else 0.3
+        points.append([[x, y, z], [tx, ty, 0.3]])
+        full = np.array(tuple(int(OBSERVER_COLOURS[kind][i:i + 2], 16) for i in (1, 3, 5)), dtype=np.float64)
+        weight = 1.0 if share is None or top <= 0.0 else share / top
+        colour = np.round(RAY_NO_SHARE + weight * (full - RAY_NO_SHARE)).astype(np.uint8)
+        colours.append([colour, colour])
+    return np.array(points, np.float32), np.array(colours, np.uint8)
 
 
 def _log10(value: float | None) -> float | None:

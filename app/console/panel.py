@@ -144,6 +144,9 @@ class ClientPanel:
 
         with tabs.add_tab("Drive", viser.Icon.STEERING_WHEEL):
             gui.add_markdown("Hold a button to drive; release (or 0.5 s without a refresh) stops. Ends tracking.")
+            robots = console.scene.robots
+            if len(robots) > 1:  # hand drive is for one robot: the first; the others decelerate to a stop
+                gui.add_markdown(f"Drives **{robots[0].name}**; the other robots stop while you drive.")
             for label, icon, v, w in (
                 ("Forward", viser.Icon.ARROW_UP, DRIVE_V, 0.0),
                 ("Turn left", viser.Icon.ROTATE, 0.0, DRIVE_OMEGA),

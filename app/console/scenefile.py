@@ -77,7 +77,7 @@ def _obstacle(ob: Obstacle) -> list[str]:
 
 def _camera_keys(cam: CameraSpec) -> list[tuple[str, str]]:
     return [("name", _str(cam.name)), ("position_m", _vec(cam.position)), ("yaw_rad", _num(cam.yaw)),
-            ("height_m", _num(cam.height))]
+            ("height_m", _num(cam.height)), ("heading_sigma_deg", _num(math.degrees(cam.heading_sigma)))]
 
 
 def _robot_keys(r: RobotSpec) -> list[tuple[str, str]]:
@@ -86,7 +86,7 @@ def _robot_keys(r: RobotSpec) -> list[tuple[str, str]]:
         ("footprint_m", _vec(r.footprint)), ("inflation_m", _num(r.inflation)),
         ("max_speed_mps", _num(r.max_speed)), ("max_turn_rate_radps", _num(r.max_turn_rate)),
         ("max_accel_mps2", _num(r.max_accel)), ("max_turn_accel_radps2", _num(r.max_turn_accel)),
-        ("camera_height_m", _num(r.camera_height)),
+        ("camera_height_m", _num(r.camera_height)), ("heading_sigma_deg", _num(math.degrees(r.heading_sigma))),
     ]
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import html
 import math
 
-from app.pipeline import Snapshot, why_still
+from app.pipeline import ObserverKind, Snapshot, why_still
 from app.runtime import LoopStats
 from core.health import Gauge, Health, Level
 
@@ -206,3 +206,41 @@ def events_html(entries: list[dict]) -> str:
             f'{html.escape(str(entry.get("message", ""))[:160])}</div>'
         )
     return f'<div style="font-size:11px;line-height:1.35;font-family:monospace">{"".join(lines)}</div>'
+
+
+#: The colour of each kind of observer, in the observers table and its rays (the 3-D view's camera and robot).
+OBSERVER_COLOURS: dict[ObserverKind, str] = {ObserverKind.CAMERA: "#2870dc", ObserverKind.ROBOT: "#e67800"}
+
+
+def observers_html(snap: Snapshot | None) -> str:
+    """Every observer of ``snap`` as a table: its name and kind, heading σ, this cycle's bearing and its share of
+    the fix's information as a bar (``Snapshot.observers``), and for a robot what it does (its leaf, its forward
+    command, or why the separation guard stopped it)."""
+    if snap is None or not snap.observers:
+        return '<div style="font-size:12px;color:#667">No observers recorded in this snapshot.</div>'
+    robots = {r.name: r for r in snap.robots}
+    rows = []
+    for o in snap.observers:
+        colour = OBSERVER_COLOURS[o.kind]
+        seen = "–" if o.bearing is None else f"{math.degrees(o.bearing):.1f}°"
+        if o.share is None:
+            share = '<span style="color:#889">no fix</span>'
+        else:
+            pct = 100.0 * o.share
+            share = (f'<span style="display:inline-block;width:60px;height:8px;background:#e3e6ea;'
+                     f'vertical-align:middle"><span style="display:block;height:8px;width:{pct:.0f}%;'
+                     f'background:{colour}"></span></span> {pct:.0f}%')
+        robot = robots.get(o.name)
+        doing = ""
+        if robot is not None:
+            doing = (f"guard: {html.escape(robot.guarded)}" if robot.guarded
+                     else f"{html.escape(robot.decision.leaf.value)} · {robot.command.v:+.2f} m/s")
+        rows.append(
+            f'<tr><td style="white-space:nowrap"><span style="color:{colour}">■</span> {html.escape(o.name)}</td>'
+            f'<td style="color:#667">{html.escape(o.kind.value)}</td><td>{math.degrees(o.sigma):.2g}°</td>'
+            f"<td>{seen}</td><td style=\"white-space:nowrap\">{share}</td>"
+            f'<td style="color:#667;white-space:nowrap">{doing}</td></tr>'
+        )
+    head = ("<tr style=\"color:#667\"><th align=left>observer</th><th align=left>kind</th><th align=left>σ</th>"
+            "<th align=left>bearing</th><th align=left>share of information</th><th align=left>leaf · v</th></tr>")
+    return f'<table style="font-size:12px;border-spacing:6px 1px">{head}{"".join(rows)}</table>'

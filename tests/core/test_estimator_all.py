@@ -6,9 +6,12 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from core.estimator import TrackerConfig, TrackingEstimator
-from core.geometry import bearing
+from core.estimator import TrackerConfig, TrackingEstimator, fix_covariance
+from core.fusion import bearing_information
+from core.geometry import NoFix, bearing
 from core.grid import GridSpec
 from core.messages import Bearing, TargetState
 
@@ -97,3 +100,35 @@ def test_non_finite_bearing_gives_no_fix_and_names_the_camera(bad):
     assert "a camera's bearing must be finite" in out.reason
     out = est.step_all([Bearing("a", (1.0, bad), 0.3, 0.0), Bearing("b", (6.0, 1.0), 2.0, 0.0)], 0.1, FREE)
     assert "a camera's origin must be finite" in out.reason
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    target=st.tuples(st.floats(1.0, 7.0), st.floats(1.5, 7.0)),
+    s1=st.floats(1e-4, 0.5), s2=st.floats(1e-4, 0.5),
+)
+def test_two_cameras_of_unequal_sigma_have_the_inverse_fisher_information_as_covariance(target, s1, s2):
+    # Reference: core.fusion's information I = Σ u⊥u⊥ᵀ/(r²σ²), an independent derivation from the Jacobian's.
+    c1, c2 = CAMERAS["stationary"], CAMERAS["mobile"]
+    try:
+        info = bearing_information([c1, c2], target, [s1, s2])
+    except NoFix:
+        return
+    R = fix_covariance(c1, c2, np.asarray(target), (s1, s2))
+    assert np.allclose(R, np.linalg.inv(info), rtol=1e-6, atol=0.0)
+    assert np.array_equal(fix_covariance(c1, c2, np.asarray(target), (s1, s1)),
+                          fix_covariance(c1, c2, np.asarray(target), s1))
+
+
+def test_step_all_weighs_each_camera_by_its_own_sigma():
+    # A camera ten times noisier barely moves the fix when the other three agree.
+    target = (4.0, 3.0)
+    names = ["stationary", "mobile", "north", "west"]
+    off = [0.0, 0.0, 0.0, 0.05]
+    fixes = {}
+    for label, sigmas in (("equal", [0.01] * 4), ("west noisy", [0.01, 0.01, 0.01, 0.1])):
+        est = TrackingEstimator(GRID, TrackerConfig())
+        e = est.step_all(seen(target, names, off), 0.0, FREE, sigmas)
+        assert e.position is not None
+        fixes[label] = math.dist(e.position, target)
+    assert fixes["west noisy"] < 0.2 * fixes["equal"]

@@ -25,6 +25,15 @@ def test_world_cell_round_trip():
     assert not g.contains_point((1.5, 3.0)) and g.contains_point((1.49, 3.99))
 
 
+@pytest.mark.parametrize("far", [1e307, -1e307, 1.7e308])
+def test_a_point_too_far_for_a_cell_index_is_outside_every_grid(far):
+    # (far - origin) / resolution overflows to inf; the cell is clamped, not an OverflowError in the planner.
+    g = GridSpec(shape=(8, 10), resolution=0.1, origin=(-1.0, 2.0))
+    ix, iy = g.world_to_cell((0.0, far))
+    assert ix == 10 and abs(iy) > 10**12 and not g.contains_cell(ix, iy)
+    assert not g.contains_cell(*g.world_to_cell((far, 3.0)))
+
+
 def point_to_square_distance(p, ix, iy, res):
     dx = max(ix * res - p[0], 0.0, p[0] - (ix + 1) * res)
     dy = max(iy * res - p[1], 0.0, p[1] - (iy + 1) * res)

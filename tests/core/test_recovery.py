@@ -51,6 +51,20 @@ def test_the_target_is_the_hidden_ray_point_nearest_the_estimate():
     assert hidden_ray_target(GRID, BLOCK, ray((1.5, 1.0)), (3.0, 1.0), None) is None
 
 
+def test_without_a_prior_the_target_is_the_hidden_point_nearest_the_middle_of_the_hidden_stretch():
+    # A LOST estimate gives no prior: the middle of the hidden stretch, computed independently here.
+    person = (3.0, 4.2)
+    robot = (4.5, 1.1)
+    target = hidden_ray_target(GRID, BLOCK, ray(person), robot, None)
+    points = [tuple(p) for p in ray_segment(GRID, BLOCK, CAMERA, bearing(CAMERA, person))]
+    hidden = [p for p in points if not line_of_sight(BLOCK, GRID, robot, p)]
+    assert target is not None and target in hidden
+    assert not line_of_sight(BLOCK, GRID, robot, target)
+    # Nearer the middle of the hidden points than either end of them.
+    middle = np.mean(hidden, axis=0)
+    assert math.dist(target, middle) < min(math.dist(hidden[0], middle), math.dist(hidden[-1], middle))
+
+
 def test_only_the_stationary_camera_plans_for_the_ray_and_neither_camera_searches():
     robot = (4.5, 1.1)  # a cell centre: the robot and its cell see the same
     person = (3.0, 4.2)

@@ -171,3 +171,33 @@ def test_saved_single_observer_scene_keeps_the_single_tables():
     again = parse_scene(text, source=scene.source)
     assert again.cameras == scene.cameras and again.robots == scene.robots
     assert np.array_equal(again.obstacle_mask(), scene.obstacle_mask())
+
+
+SIGMA_CAMERAS = """
+[[stationary_cameras]]
+name = "left"
+position_m = [0.75, 0.75]
+heading_sigma_deg = 0.5
+[[stationary_cameras]]
+position_m = [9.25, 0.75]
+"""
+
+
+def test_each_observer_has_its_heading_sigma_in_radians_defaulting_to_one_degree(tmp_path):
+    scene = load(HEAD + SIGMA_CAMERAS + ROBOTS.replace('name = "b"', 'name = "b"\nheading_sigma_deg = 2.0'),
+                 tmp_path)
+    assert [c.heading_sigma for c in scene.cameras] == [math.radians(0.5), math.radians(1.0)]
+    assert [r.heading_sigma for r in scene.robots] == [math.radians(1.0), math.radians(2.0)]
+    # The console's save writes it back: the saved scene loads to the same observers.
+    again = load(scene_to_toml(scene, scene.obstacle_mask()), tmp_path)
+    assert again.cameras == scene.cameras and again.robots == scene.robots
+
+
+@pytest.mark.parametrize("bad", ["nan", "inf", "-1.0", "0.0", "0.001", "46.0", "1e300", '"one"', "true", "[1.0]"])
+def test_a_heading_sigma_outside_its_bound_or_not_a_number_is_one_line_naming_it(tmp_path, bad):
+    for text in (HEAD + SIGMA_CAMERAS.replace("0.5", bad),
+                 HEAD + CAMERAS + ROBOTS.replace('name = "a"', f'name = "a"\nheading_sigma_deg = {bad}')):
+        with pytest.raises(SceneError) as err:
+            load(text, tmp_path)
+        message = str(err.value)
+        assert "heading_sigma_deg" in message and "\n" not in message
