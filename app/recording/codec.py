@@ -53,6 +53,13 @@ def _fields(cls: type, exclude: frozenset[str]) -> tuple[tuple[str, Any], ...]:
 
 
 @functools.cache
+def _defaulted(cls: type) -> frozenset[str]:
+    """The names of a dataclass's fields that have a default (or a default factory)."""
+    return frozenset(f.name for f in dataclasses.fields(cls)
+                     if f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING)
+
+
+@functools.cache
 def _options(hint: Any) -> tuple[Any, ...] | None:
     """The non-None members of a union hint, or None when ``hint`` is not a union."""
     if typing.get_origin(hint) not in (Union, types.UnionType):
@@ -158,7 +165,11 @@ def decode(data: Any, hint: Any, exclude: frozenset[str] = frozenset(), **extra:
     if dataclasses.is_dataclass(hint) and isinstance(hint, type):
         if not isinstance(data, dict):
             raise ValueError(f"expected an object for {hint.__name__}")
-        values = {name: decode(data[name], h) for name, h in _fields(hint, exclude)}
+        # A field added to a dataclass with a default after a file was written reads as that default (a Snapshot of
+        # before ``observers`` existed); a missing field without one is a KeyError.
+        optional = _defaulted(hint)
+        values = {name: decode(data[name], h) for name, h in _fields(hint, exclude)
+                  if name in data or name not in optional}
         return hint(**values, **extra)
     origin, args = typing.get_origin(hint), typing.get_args(hint)
     if origin is tuple:

@@ -4,6 +4,7 @@ writer is an Event the test releases)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import threading
@@ -56,6 +57,22 @@ def test_any_message_round_trips_exactly_through_strict_json_and_fits_its_schema
 def test_data_that_does_not_fit_is_refused(data, kind) -> None:
     with pytest.raises((ValueError, TypeError, KeyError)):
         codec.decode(data, kind)
+
+
+@settings(max_examples=50, deadline=None)
+@given(estimates)
+def test_a_field_with_a_default_missing_from_an_older_file_reads_as_its_default(value) -> None:
+    # A file written before a defaulted field existed (a Snapshot before ``observers``): it decodes to the default;
+    # a field without a default is still required.
+    data = codec.encode(value, TargetEstimate)
+    for f in dataclasses.fields(TargetEstimate):
+        older = {k: v for k, v in data.items() if k != f.name}
+        if f.default is dataclasses.MISSING:
+            with pytest.raises(KeyError):
+                codec.decode(older, TargetEstimate)
+        else:
+            back = codec.decode(older, TargetEstimate)
+            assert repr(back) == repr(dataclasses.replace(value, **{f.name: f.default}))
 
 
 def test_an_unsupported_type_fails_when_its_schema_is_built() -> None:
