@@ -112,6 +112,8 @@ def run_headless(
     directory = run_directory(record, scene.name) if record.enabled else None
     warmup()
     setup = build_setup(scene, options)
+    for note in setup.notes:
+        print(f"viewpoint: {note}", file=sys.stderr, flush=True)
     events = EventLog(directory / EVENTS_NAME if directory is not None else None)
     recorder = None
 

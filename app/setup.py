@@ -190,11 +190,13 @@ def build_setup(scene: Scene, options: SetupOptions | None = None) -> Setup:
         raise ViewpointError("observations: 'remote' bearings come from camera nodes: give --zenoh")
     if options.rig is not None:
         return _rig_setup(options)
-    team = len(scene.robots) > 1 or len(scene.cameras) > 1
-    if team and options.observations is Observations.VISION:
-        # The correspondence searches one robot's view along one stationary camera's ray (core.correspondence).
-        raise ViewpointError(f"{scene.name}: --observations vision runs one stationary camera and one robot; this "
-                             f"scene has {len(scene.cameras)} and {len(scene.robots)} (use simulated)")
+    notes: tuple[str, ...] = ()
+    if options.observations is Observations.VISION and len(scene.robots) + len(scene.cameras) > 2:
+        # The correspondence searches one robot's view along one stationary camera's ray (core.correspondence): a
+        # team runs on simulated bearings, and the operator is told.
+        notes = (f"vision runs one stationary camera and one robot: simulated bearings for the "
+                 f"{len(scene.cameras)} cameras and {len(scene.robots)} robots of {scene.name}",)
+        options = replace(options, observations=Observations.SIMULATED)
     world = make_world(options.robot, scene)
     worlds = [world] + [make_world(options.robot, replace(scene, robot=r)) for r in scene.extra_robots]
     robots: list[Robot] = []
@@ -208,7 +210,7 @@ def build_setup(scene: Scene, options: SetupOptions | None = None) -> Setup:
         rng = np.random.default_rng(options.seed)
         bearings = SimulatedBearings(world, scene.simulation.bearing_noise, rng, worlds[1:])
         return Setup(scene, options, base, BearingTap(bearings, len(scene.cameras)), world, Observations.SIMULATED,
-                     extra_robots=extra, extra_worlds=tuple(worlds[1:]))
+                     notes=notes, extra_robots=extra, extra_worlds=tuple(worlds[1:]))
     except BaseException:
         for robot in robots:
             robot.close()

@@ -11,7 +11,6 @@ from app.observations import Observations
 from app.pipeline import EStop, ObserverKind, Pipeline, ResetEStop, SetTracking, Teleop
 from app.setup import SetupOptions, build_setup
 from core.compose import Leaf
-from core.errors import ViewpointError
 from core.fusion import information_shares
 from core.messages import Command
 from core.scene import load_scene
@@ -120,10 +119,19 @@ def test_hand_drive_moves_the_first_robot_and_stops_the_others(rig):
     assert snap.robots[1].command.v == 0.0 and rig.setup.worlds[1].v == pytest.approx(0.0, abs=1e-9)
 
 
-def test_vision_on_a_team_scene_is_refused_in_one_line():
-    with pytest.raises(ViewpointError) as err:
-        build_setup(SCENE, SetupOptions(observations=Observations.VISION))
-    assert "two_teams" in str(err.value) and "\n" not in str(err.value)
+def test_vision_on_a_team_scene_runs_simulated_bearings_and_says_so():
+    # The CLI's default is vision: a team scene still runs (the console and headless show the note).
+    setup = build_setup(SCENE, SetupOptions(observations=Observations.VISION))
+    try:
+        assert setup.observations is Observations.SIMULATED and setup.vision is None and len(setup.robots) == 2
+        assert len(setup.notes) == 1 and "two_teams" in setup.notes[0] and "simulated" in setup.notes[0]
+    finally:
+        setup.close()
+    pair = build_setup(load_scene("paper_room"), SetupOptions(observations=Observations.SIMULATED))
+    try:
+        assert pair.notes == ()
+    finally:
+        pair.close()
 
 
 def test_the_single_pair_snapshot_has_two_observers_each_with_half_the_information():
