@@ -11,10 +11,10 @@ import math
 from pathlib import Path
 
 import pytest
+from support import CHROMIUM, CHROMIUM_ARGS, SCREENSHOTS
 from support import wait_for as _wait_for
 
 sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")
-CHROMIUM = "/usr/bin/chromium"
 if not Path(CHROMIUM).exists():
     pytest.skip(f"{CHROMIUM} is missing (apt-get install -y chromium)", allow_module_level=True)
 
@@ -22,11 +22,6 @@ from app.console import Console  # noqa: E402
 from app.setup import SetupOptions, build_setup  # noqa: E402
 from core.scene import load_scene  # noqa: E402
 
-OUTPUT = Path(__file__).resolve().parents[2] / "test-output"
-ARGS = [
-    "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-    "--disable-component-update", "--disable-sync", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-]
 SCENE = load_scene("two_teams")
 
 
@@ -48,8 +43,8 @@ def page(tmp_path_factory, console):
     sync_api.expect.set_options(timeout=30_000)
     with sync_api.sync_playwright() as p:
         context = p.chromium.launch_persistent_context(
-            str(tmp_path_factory.mktemp("chromium-profile")), executable_path=CHROMIUM, headless=True, args=ARGS,
-            viewport={"width": 1600, "height": 1000},
+            str(tmp_path_factory.mktemp("chromium-profile")), executable_path=CHROMIUM, headless=True,
+            args=CHROMIUM_ARGS, viewport={"width": 1600, "height": 1000},
         )
         page = context.new_page()
         page.goto(f"http://127.0.0.1:{console.port}/")
@@ -82,8 +77,8 @@ def test_start_drives_both_robots_and_estop_stops_both(page, console):
 
     assert wait_for(both_moved, 40.0), "both robots move"
     page.wait_for_timeout(1500)
-    OUTPUT.mkdir(exist_ok=True)
-    page.screenshot(path=str(OUTPUT / "console_team.png"))
+    SCREENSHOTS.mkdir(exist_ok=True)
+    page.screenshot(path=str(SCREENSHOTS / "console_team.png"))
     page.get_by_role("button", name="E-STOP", exact=True).click()
     assert wait_for(lambda: console.runtime.snapshot.estopped, 3.0)
     snap = console.runtime.snapshot
