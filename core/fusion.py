@@ -27,7 +27,8 @@ lines in the perpendicular-distance form: it minimises ``Σᵢ wᵢ dᵢ(p)²``,
 distance from ``p`` to line ``i`` (``n̂ᵢ`` its measured normal), with weights ``wᵢ = 1 / (rᵢ² σᵢ²)`` and ``rᵢ`` the
 range from ``cᵢ`` to the estimate. The ranges depend on the estimate, so the weights are iterated: start with
 ``wᵢ = 1/σᵢ²``, solve the (linear, 2x2) problem, recompute the ranges, repeat until the point moves less than
-``SETTLE_TOLERANCE`` of the scene's scale. Why these weights: ``dᵢ / rᵢ = sin(angular residual)``, so the weighted
+``SETTLE_TOLERANCE`` of the scene's scale (or less than the 2x2 solve's own rounding, which is coarser when the
+bearings are near parallel). Why these weights: ``dᵢ / rᵢ = sin(angular residual)``, so the weighted
 distance is the bearing error measured in σ, and at the fixed point the estimate is the pseudo-linear
 maximum-likelihood one (it differs from the exact angular ML point by O(σ²), second order in the noise). Exact
 bearings meet in one point whatever the weights, so the fix is then exact; for two bearings it is
@@ -58,6 +59,9 @@ from core.messages import Bearing
 PLANNING_SIGMA = 1.0
 #: The iterated fix has settled when a step moves it less than this fraction of the largest range (or of 1 m).
 SETTLE_TOLERANCE = 1e-12
+#: Rounding of the weighted 2x2 solve, in units of ε · cond(A): the settle test's floor (see ``_weighted_point``).
+NOISE_ULPS = 4.0
+EPSILON = float(np.finfo(np.float64).eps)
 #: The most reweighting steps; the iteration contracts by about the bearing noise per step, so 3-6 are usual.
 MAX_ITERATIONS = 100
 
@@ -320,7 +324,7 @@ def fuse(bearings: Sequence[Bearing], sigmas: float | Sequence[float] | np.ndarr
     offsets = np.einsum("ij,ij->i", normals, origins)  # n̂ᵢ · cᵢ: line i is {p : n̂ᵢ · p = offsetᵢ}
     scale = max(1.0, float(np.abs(origins).max()))
     weights = 1.0 / s**2
-    p = _weighted_point(rays, normals, offsets, weights)
+    p, _ = _weighted_point(rays, normals, offsets, weights)
     iterations = 1
     while True:
         ranges = np.hypot(*(p[None, :] - origins).T)
@@ -329,11 +333,13 @@ def fuse(bearings: Sequence[Bearing], sigmas: float | Sequence[float] | np.ndarr
             raise NoFix(f"the fix lies on the {bearings[int(close[0])].camera} camera: its bearing is undefined")
         with np.errstate(over="ignore"):  # as in _information_parts
             weights = 1.0 / (ranges * s) ** 2
-        nxt = _weighted_point(rays, normals, offsets, weights)
+        nxt, noise = _weighted_point(rays, normals, offsets, weights)
         iterations += 1
         step = float(np.hypot(*(nxt - p)))
         p = nxt
-        if step <= SETTLE_TOLERANCE * max(scale, float(ranges.max())):
+        # Settled once a step is within the tolerance, or within the solve's own rounding where bearings near
+        # parallel make it coarser than that (sin γ = 1e-3 rounds to ~1e-9 of the scene: the steps never shrink).
+        if step <= max(SETTLE_TOLERANCE, noise) * max(scale, float(ranges.max())):
             break
         if iterations >= MAX_ITERATIONS:
             raise NoFix(f"the weighted fix did not settle in {MAX_ITERATIONS} steps (last step {step:.3g} m)")
@@ -358,8 +364,10 @@ def fuse(bearings: Sequence[Bearing], sigmas: float | Sequence[float] | np.ndarr
     )
 
 
-def _weighted_point(rays: np.ndarray, normals: np.ndarray, offsets: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """The point minimising Σ wᵢ (n̂ᵢ·p − offsetᵢ)²: ``p = adj(A) y / det A`` with ``A = Σ wᵢ n̂ᵢn̂ᵢᵀ``.
+def _weighted_point(rays: np.ndarray, normals: np.ndarray, offsets: np.ndarray,
+                    weights: np.ndarray) -> tuple[np.ndarray, float]:
+    """The point minimising Σ wᵢ (n̂ᵢ·p − offsetᵢ)²: ``p = adj(A) y / det A`` with ``A = Σ wᵢ n̂ᵢn̂ᵢᵀ``, and the
+    relative rounding error of that solve, ``NOISE_ULPS · ε · cond(A)`` (``cond ≈ (tr A)² / det A``).
 
     ``adj(A) = Σ wᵢ rayᵢ rayᵢᵀ`` (the adjugate of a 2x2 sum of rank-one terms is the sum of the rotated terms) and
     ``det A`` comes from Cauchy-Binet, so neither cancels. NoFix if the weighted lines do not span the plane.
@@ -372,4 +380,4 @@ def _weighted_point(rays: np.ndarray, normals: np.ndarray, offsets: np.ndarray, 
     point: np.ndarray = adj @ y / det
     if not np.isfinite(point).all():
         raise NoFix("the weighted fix is not finite")
-    return point
+    return point, NOISE_ULPS * EPSILON * float(weights.sum()) ** 2 / det

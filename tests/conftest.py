@@ -21,8 +21,14 @@ import time
 from pathlib import Path
 
 import pytest
+from hypothesis import settings as hypothesis_settings
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+# Hypothesis's default 200 ms deadline per example is a timed test: on a loaded machine (or an example's first call,
+# which may load a numba kernel) it fails examples that pass, as "Flaky". Speed lives in `viewpoint bench`.
+hypothesis_settings.register_profile("viewpoint", deadline=None)
+hypothesis_settings.load_profile("viewpoint")
 
 _REAL_SLEEP = time.sleep
 TESTS_DIR = str(Path(__file__).resolve().parent)

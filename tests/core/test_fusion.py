@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from core.estimator import fix_covariance
@@ -137,6 +137,7 @@ def test_singular_direction_is_the_camera_target_line_for_one_camera_and_none_fo
 
 
 @given(point, point, point)
+@example((9.3125, 0.0), (-5.75, -8.8125), (-0.5, -5.75))  # sin γ ≈ 1e-3: the steps stalled at 4e-10 m, above 1e-12
 def test_fix_of_two_exact_bearings_is_triangulate(c1, c2, t):
     assume(spread([c1, c2], t, min_sin=1e-3))
     bs = bearings_to([c1, c2], t)
