@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 import subprocess
 import sys
 import textwrap
 import time
+import types
 from collections.abc import Callable
 from pathlib import Path
 
@@ -23,6 +25,18 @@ CHROMIUM_ARGS = [
     "--disable-component-update", "--disable-sync", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
 ]
 SCREENSHOTS = Path(__file__).resolve().parents[1] / "test-output"
+
+
+def console_browser_module() -> types.ModuleType:
+    """``tests/browser/test_console_browser.py`` loaded as a module of its own, for another browser test module to take
+    its fixtures and helpers from (``browser``, ``_serve``, ``_open``...). When Playwright or Chromium is missing,
+    loading it raises pytest's module-level skip, which skips the importing module too."""
+    spec = importlib.util.spec_from_file_location(
+        "_console_browser", Path(__file__).resolve().parent / "browser" / "test_console_browser.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def control_cycles(duration_s: float, control_rate_hz: float) -> int:

@@ -8,18 +8,15 @@ a plain click still edits a single cell. Screenshot: ``test-output/console_drag.
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 import viser.transforms as vtf
+from support import console_browser_module
 
-_spec = importlib.util.spec_from_file_location("_console_browser", Path(__file__).with_name("test_console_browser.py"))
-_base = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(_base)  # skips this module too when Playwright or Chromium is missing
+_base = console_browser_module()  # skips this module too when Playwright or Chromium is missing
 
 from app.console.layers import ray_to_ground, screen_ray  # noqa: E402 (after the base module's skips)
 

@@ -9,15 +9,11 @@ Chromium. WebGL renders in software here (2-7 FPS), so waits are generous.
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
+from support import console_browser_module
 
-_spec = importlib.util.spec_from_file_location("_console_browser", Path(__file__).with_name("test_console_browser.py"))
-_base = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(_base)  # skips this module too when Playwright or Chromium is missing
+_base = console_browser_module()  # skips this module too when Playwright or Chromium is missing
 
 from app.console import Console  # noqa: E402 (after the base module's skips)
 from app.console.layers import draw_camera_view  # noqa: E402
