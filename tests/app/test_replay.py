@@ -379,3 +379,30 @@ def test_the_replay_console_refuses_foreign_origins(replay_console):
         assert console.panels == {}
     finally:
         wc.close()
+
+
+def test_the_estimate_trail_keeps_only_ok_estimates(replay_console):
+    """Issue 10: "the trails drop rejected fixes". Every other cycle's estimate is made a far-off SUSPECT, PREDICTED
+    or LOST one (a rejected or coasting fix); a rewind over them, the live path's drawing of each cycle, keeps the
+    OK positions alone."""
+    from core.messages import TargetState
+
+    console, source, _ = replay_console
+    snaps = source.timeline.snapshots
+    states = [TargetState.SUSPECT, TargetState.PREDICTED, TargetState.LOST]
+    mixed, wild = [], set()
+    for i, snap in enumerate(snaps):
+        if snap.estimate is None or snap.estimate.position is None:
+            mixed.append(snap)
+        elif i % 2:
+            far = (snap.estimate.position[0] + 40.0 + i, snap.estimate.position[1] - 40.0)
+            wild.add(far)
+            mixed.append(replace(snap, estimate=replace(snap.estimate, state=states[i % 3], position=far)))
+        else:
+            mixed.append(replace(snap, estimate=replace(snap.estimate, state=TargetState.OK)))
+    assert wild, "the run had estimates to corrupt"
+    console.rewind(mixed)
+    trail = {tuple(p) for p in console.trails["estimate"].array().tolist()}
+    assert trail and not trail & wild
+    ok = {s.estimate.position for s in mixed if s.estimate is not None and s.estimate.ok}
+    assert trail <= ok
