@@ -159,3 +159,13 @@ def test_a_pipeline_given_the_wrong_number_of_robots_says_so():
             Pipeline(SCENE, setup.robot, setup.bearings)
     finally:
         setup.close()
+
+
+def test_headless_adds_the_team_figures_only_for_a_team_scene():
+    from app.headless import run_headless
+
+    team = run_headless(SCENE, duration=2.0, progress=False, observations=Observations.SIMULATED)
+    assert team["team"]["robots"] == [r.name for r in SCENE.robots] and team["team"]["collisions"] == 0
+    single = run_headless(load_scene("paper_room"), duration=2.0, progress=False,
+                          observations=Observations.SIMULATED)
+    assert "team" not in single and single.keys() == team.keys() - {"team"}
