@@ -12,6 +12,7 @@ import time
 import types
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -25,6 +26,15 @@ CHROMIUM_ARGS = [
     "--disable-component-update", "--disable-sync", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
 ]
 SCREENSHOTS = Path(__file__).resolve().parents[1] / "test-output"
+
+
+def chromium_context(playwright: Any, profile_dir: Path) -> Any:
+    """A headless Chromium (``CHROMIUM`` with ``CHROMIUM_ARGS``) on a fresh profile in ``profile_dir``, its pages
+    1600 x 1000 px: the browser every browser test drives (``playwright`` a started ``sync_playwright()``)."""
+    return playwright.chromium.launch_persistent_context(
+        str(profile_dir), executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS,
+        viewport={"width": 1600, "height": 1000},
+    )
 
 
 def console_browser_module() -> types.ModuleType:

@@ -6,7 +6,6 @@ import os
 import socket
 import subprocess
 import sys
-import time
 from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
@@ -126,11 +125,3 @@ def stop(process: subprocess.Popen[str]) -> str:
     return err
 
 
-def wait_until(predicate: Callable[[], object], timeout: float, step: float = 0.02) -> bool:
-    """Poll ``predicate`` until it is true or ``timeout`` (s) passes (wall clock: wallclock tests only)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(step)
-    return bool(predicate())

@@ -7,7 +7,8 @@ import threading
 import time
 
 import pytest
-from zenoh_support import free_port, node, options, stop, wait_until
+from support import wait_for
+from zenoh_support import free_port, node, options, stop
 
 from app.net.envelope import Message
 from app.net.keys import Kind, Topic, key
@@ -37,7 +38,7 @@ def test_a_robot_node_stops_its_base_when_its_commander_goes_silent(robot: str) 
     try:
         observer.subscribe(key("lab", Kind.ROBOT, "robot", Topic.STATUS), RobotReport, on_status)
         remote = RemoteRobot(commander, "robot")
-        assert wait_until(lambda: remote.status().link_ok, 30.0), stop(process)
+        assert wait_for(lambda: remote.status().link_ok, 30.0), stop(process)
         start = remote.pose()
         assert start is not None
         last_sent = 0.0
@@ -68,10 +69,10 @@ def test_a_node_of_another_site_on_the_same_ports_is_ignored() -> None:
     theirs = node("robot", "robot", free_port(), (port,), "--site", "elsewhere", "--sim-epoch", "0")
     try:
         remote = RemoteRobot(bus, "robot")
-        assert wait_until(lambda: remote.status().link_ok, 30.0)
+        assert wait_for(lambda: remote.status().link_ok, 30.0)
         heard: list[str] = []
         bus.subscribe("viewpoint/*/robot/*/status", RobotReport, lambda m: heard.append(m.key))
-        wait_until(lambda: bus.rejected["bad MAC"] >= 5, 10.0)
+        wait_for(lambda: bus.rejected["bad MAC"] >= 5, 10.0)
         assert bus.rejected["bad MAC"] >= 5  # the other site's traffic reached us and was refused
         assert heard and all(k.startswith("viewpoint/lab/") for k in heard)
     finally:

@@ -6,7 +6,8 @@ import subprocess
 import sys
 
 import pytest
-from zenoh_support import KEY, ROOT, free_port, node, options, stop, wait_until
+from support import wait_for
+from zenoh_support import KEY, ROOT, free_port, node, options, stop
 
 from app.net.envelope import KEY_ENV
 from app.setup import SetupOptions, build_setup
@@ -63,7 +64,7 @@ def test_set_ups_on_the_same_options_share_one_bus_until_the_last_closes() -> No
         second = build_setup(load_scene("paper_room"), opts)  # a second listener on the port would fail here
         assert first.robot.bus is second.robot.bus  # type: ignore[attr-defined]
         first.close()
-        assert wait_until(lambda: second.robot.status().link_ok and second.robot.pose() is not None, 5.0)
+        assert wait_for(lambda: second.robot.status().link_ok and second.robot.pose() is not None, 5.0)
         second.close()
         assert opts.net not in remote._buses
         third = build_setup(load_scene("paper_room"), opts)  # the endpoint is free again

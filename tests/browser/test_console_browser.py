@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import viser
-from support import CHROMIUM, CHROMIUM_ARGS, SCREENSHOTS
+from support import CHROMIUM, SCREENSHOTS, chromium_context
 from support import wait_for as _wait_for
 
 sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")
@@ -42,10 +42,7 @@ def wait_for(predicate, timeout: float = 10.0, step: float = 0.05) -> bool:
 def browser(tmp_path_factory):
     sync_api.expect.set_options(timeout=30_000)
     with sync_api.sync_playwright() as p:
-        context = p.chromium.launch_persistent_context(
-            str(tmp_path_factory.mktemp("chromium-profile")), executable_path=CHROMIUM, headless=True,
-            args=CHROMIUM_ARGS, viewport={"width": 1600, "height": 1000},
-        )
+        context = chromium_context(p, tmp_path_factory.mktemp("chromium-profile"))
         yield context
         context.close()
 

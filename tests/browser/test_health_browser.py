@@ -8,7 +8,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
-from support import CHROMIUM, CHROMIUM_ARGS, SCREENSHOTS, wait_for
+from support import CHROMIUM, SCREENSHOTS, chromium_context, wait_for
 
 sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")
 if not Path(CHROMIUM).exists():
@@ -36,10 +36,7 @@ def page(tmp_path_factory):
     console.start()
     try:
         with sync_api.sync_playwright() as p:
-            context = p.chromium.launch_persistent_context(
-                str(tmp_path_factory.mktemp("chromium-profile")), executable_path=CHROMIUM, headless=True,
-                args=CHROMIUM_ARGS, viewport={"width": 1600, "height": 1000},
-            )
+            context = chromium_context(p, tmp_path_factory.mktemp("chromium-profile"))
             tab = context.new_page()
             tab.goto(f"http://127.0.0.1:{console.port}/")
             tab.wait_for_function("() => document.body && !document.body.innerText.includes('Connecting')",

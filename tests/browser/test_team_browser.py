@@ -11,7 +11,7 @@ import math
 from pathlib import Path
 
 import pytest
-from support import CHROMIUM, CHROMIUM_ARGS, SCREENSHOTS
+from support import CHROMIUM, SCREENSHOTS, chromium_context
 from support import wait_for as _wait_for
 
 sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")
@@ -42,10 +42,7 @@ def console(tmp_path_factory):
 def page(tmp_path_factory, console):
     sync_api.expect.set_options(timeout=30_000)
     with sync_api.sync_playwright() as p:
-        context = p.chromium.launch_persistent_context(
-            str(tmp_path_factory.mktemp("chromium-profile")), executable_path=CHROMIUM, headless=True,
-            args=CHROMIUM_ARGS, viewport={"width": 1600, "height": 1000},
-        )
+        context = chromium_context(p, tmp_path_factory.mktemp("chromium-profile"))
         page = context.new_page()
         page.goto(f"http://127.0.0.1:{console.port}/")
         page.wait_for_function("() => window.__viserMutable && window.__viserMutable.nodeRefFromName['/ground']",
