@@ -76,6 +76,17 @@ def _pseudo_angle(dx: float, dy: float) -> float:
 
 
 @njit(cache=True, nogil=True)
+def _borders_free(occupied: np.ndarray, ox: int, oy: int) -> bool:
+    """Whether cell ``(ox, oy)`` has a free cell among its 8 neighbours inside the grid."""
+    ny, nx = occupied.shape
+    for jy in range(max(oy - 1, 0), min(oy + 2, ny)):
+        for jx in range(max(ox - 1, 0), min(ox + 2, nx)):
+            if not occupied[jy, jx]:
+                return True
+    return False
+
+
+@njit(cache=True, nogil=True)
 def _occluder_bounds(occupied: np.ndarray, px: float, py: float, bins: int) -> tuple[np.ndarray, np.ndarray]:
     """Per angular bin around ``p`` (cell units): how near an occluder may start, and how far one surely ends.
 
@@ -85,6 +96,11 @@ def _occluder_bounds(occupied: np.ndarray, px: float, py: float, bins: int) -> t
     corner of an occupied cell whose extent (narrowed by the margin) covers all of bin ``b``, so a segment in bin
     ``b`` longer than that passes through that cell's interior. Bins use :func:`_pseudo_angle`, ``bins / 4`` per
     unit; ``bins`` is a power of two.
+
+    Only occupied cells with a free 8-neighbour are binned (1010 of the office map's 5828). ``near`` stays a bound:
+    the first occupied cell a sight line from a free ``p`` enters follows a free cell of the 4-connected traversal,
+    and a cell that ``p`` touches neighbours ``p``'s own free cell. ``far`` only gets weaker without the others
+    (they lie behind binned cells), so more cells are traced, never decided otherwise.
     """
     ny, nx = occupied.shape
     near = np.full(bins, np.inf)
@@ -92,7 +108,7 @@ def _occluder_bounds(occupied: np.ndarray, px: float, py: float, bins: int) -> t
     per_unit = bins / 4.0
     for oy in range(ny):
         for ox in range(nx):
-            if not occupied[oy, ox]:
+            if not occupied[oy, ox] or not _borders_free(occupied, ox, oy):
                 continue
             x0, y0 = ox - px, oy - py
             x1, y1 = x0 + 1.0, y0 + 1.0
