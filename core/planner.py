@@ -232,13 +232,22 @@ def precision_admissible(cspace: np.ndarray, masks: TaskMasks) -> np.ndarray:
     return admissible
 
 
+#: The relative tolerance of the planner's solves (``harmonic.solve``'s ``tol``, 1e-8 by default there), unless
+#: ``solver_options`` set one. The controller reads directions from the fields, and an error of ~1e-7 of a cell's own
+#: value (the stopping bound runs ~10x above the true error) turns a direction only where the field's relative
+#: gradient per cell is that small, i.e. at a saddle. On the office trace of ``viewpoint bench pipeline`` (81 plans)
+#: tolerances 1e-8 / 1e-7 / 1e-6 took 40.6 / 35.8 / 31.2 multigrid cycles per plan (CPU p95 48 / 46 / 41 ms), the
+#: fields at 1e-6 within 9e-8 decades of those at 1e-8.
+PLAN_TOL = 1e-6
+
+
 class Planner:
     """Builds and solves the objectives for the scene's camera and robot; holds the caches (see the module doc)."""
 
     def __init__(self, scene: Scene, solver_options: dict[str, Any] | None = None):
         self.scene = scene
         self.grid: GridSpec = scene.grid
-        self.solver_options = dict(solver_options or {})
+        self.solver_options = {"tol": PLAN_TOL, **(solver_options or {})}
         self._solved: dict[str, _Solved] = {}
         self._map_key: bytes | None = None  # the packed map the cached masks were derived from
         self._cspace: np.ndarray | None = None

@@ -22,13 +22,15 @@ from core.objectives import (
     visibility_constraints,
     visibility_objective,
 )
-from core.planner import Plan, Planner, PlannerInputError, _goal_connected_box
+from core.planner import PLAN_TOL, Plan, Planner, PlannerInputError, _goal_connected_box
 from core.scene import Ordering, load_scene
 from core.visibility import visible_from
 
 SCENE = load_scene("paper_room")
-# Fields reused or warm-started agree with a fresh solve to the solver's relative tolerance (1e-8), with room.
-FIELD_RTOL = 1e-6
+# Fields reused or warm-started agree with a fresh solve to the planner's relative tolerance, with room.
+FIELD_RTOL = 100 * PLAN_TOL
+# Two solves at harmonic.solve's own default tolerance (1e-8) agree to this, with room.
+SOLVE_RTOL = 1e-6
 
 
 def assert_same_plan(a: Plan, b: Plan) -> None:
@@ -204,7 +206,7 @@ def test_solving_the_goal_connected_box_is_solving_the_map(seed, nx, ny, walls, 
     assert not whole.v[outside].any()  # nothing outside the box is reached from a goal
     assert (labels[box] == GOAL).sum() == (labels == GOAL).sum()
     inner = harmonic.solve(np.ascontiguousarray(labels[box]))
-    np.testing.assert_allclose(inner.v, whole.v[box], rtol=FIELD_RTOL, atol=0.0)
+    np.testing.assert_allclose(inner.v, whole.v[box], rtol=SOLVE_RTOL, atol=0.0)
 
 
 def test_a_box_is_tight_around_the_goals_component():
