@@ -123,19 +123,6 @@ def _cores() -> int:
     return len(os.sched_getaffinity(0))
 
 
-@pytest.hookimpl(tryfirst=True)
-def pytest_xdist_auto_num_workers(config: pytest.Config) -> int | None:
-    """``-n auto``: one worker more than there are cores (PYTEST_XDIST_AUTO_NUM_WORKERS still decides if set).
-
-    A wall-clock test (a pty, a served console, a browser, a process over loopback) spends most of its time waiting
-    on real time. With a worker per core, its core idled meanwhile: about a third of the suite's wall time on two
-    cores. The extra worker fills it; the timing tests' slack already covers sharing the cores with other work.
-    """
-    if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
-        return None
-    return _cores() + 1
-
-
 def pytest_sessionstart(session: pytest.Session) -> None:
     """In the xdist controller, before the workers start (xdist starts them in its own, later, sessionstart): fill
     numba's on-disk cache, one process per kernel module of ``app.warmup``, side by side.
