@@ -69,7 +69,8 @@ LONG_TESTS: dict[str, float] = {
     "tests/app/test_sim_rflex.py": 55.0,
     "tests/app/test_bench.py": 50.0,
     "tests/app/test_warmup.py": 25.0,
-    "tests/app/test_net_tracking.py::test_tracking_over_zenoh_survives_a_killed_camera_node": 50.0,
+    "tests/app/test_net_tracking.py::test_the_console_tracks_over_zenoh_and_survives_a_killed_camera_node": 40.0,
+    "tests/app/test_net_tracking.py::test_headless_tracks_over_zenoh_and_survives_a_killed_camera_node": 50.0,
     "tests/app/test_net_nodes.py": 60.0,
     "tests/app/test_net_setup.py::test_the_console_serves_on_a_site_s_nodes": 15.0,
 }

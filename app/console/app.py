@@ -799,8 +799,9 @@ def _log10(value: float | None) -> float | None:
     return math.log10(value) if value is not None and value > 0 and math.isfinite(value) else None
 
 
-def serve(args: Any) -> int:
-    """``viewpoint console``: serve the console for ``args.scene`` until interrupted."""
+def setup_factory(args: Any) -> tuple[Scene, Callable[[Scene], Setup]]:
+    """The scene ``viewpoint console`` opens with and the set-up factory of its flags (``--rig``, ``--robot``,
+    ``--observations``, ``--zenoh`` and the session flags): what every scene the operator loads is built with."""
     from app.net.nodes import zenoh_options
     from app.setup import SetupOptions, build_setup
     from core.rig import load_rig
@@ -813,6 +814,12 @@ def serve(args: Any) -> int:
     def make_setup(s: Scene) -> Setup:
         return build_setup(s, options)
 
+    return scene, make_setup
+
+
+def serve(args: Any) -> int:
+    """``viewpoint console``: serve the console for ``args.scene`` until interrupted."""
+    scene, make_setup = setup_factory(args)
     record = RecordSpec.from_args(args)
     console = Console(scene, make_setup, host=args.host, port=args.port, allowed_hosts=tuple(args.allow_host),
                       allowed_origins=tuple(args.allow_origin), record=record)
