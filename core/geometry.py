@@ -132,7 +132,7 @@ def kappa_field(
     ``valid == False`` and hold the largest finite kappa of the valid cells, so the array is finite everywhere and a
     log-scale display or an argsort needs no special case.
     """
-    xs, ys = grid.cell_centers()
+    xs, ys = grid.cell_center_axes()
     cx, cy = _as_xy(camera)
     tx, ty = _as_xy(target)
     r1 = math.hypot(tx - cx, ty - cy)

@@ -44,7 +44,7 @@ class Objective:
 
 def distances_from(grid: GridSpec, center: tuple[float, float] | np.ndarray) -> np.ndarray:
     """float64 (ny, nx): distance (m) from every cell centre to ``center`` (world m)."""
-    xs, ys = grid.cell_centers()
+    xs, ys = grid.cell_center_axes()
     distances: np.ndarray = np.hypot(xs - center[0], ys - center[1])
     return distances
 
@@ -62,7 +62,7 @@ def line_band_mask(
 
     The width is raised to at least half a cell diagonal, so the band has no diagonal gaps a path could slip through.
     """
-    xs, ys = grid.cell_centers()
+    xs, ys = grid.cell_center_axes()
     dx, dy = b[0] - a[0], b[1] - a[1]
     norm = math.hypot(dx, dy)
     if norm == 0.0:
@@ -368,7 +368,7 @@ class SideChoice:
 
 def line_side(grid: GridSpec, a: tuple[float, float], b: tuple[float, float]) -> np.ndarray:
     """bool (ny, nx): the cells whose centre lies left of (or on) the directed line from ``a`` to ``b`` (world m)."""
-    xs, ys = grid.cell_centers()
+    xs, ys = grid.cell_center_axes()
     left: np.ndarray = (b[0] - a[0]) * (ys - a[1]) - (b[1] - a[1]) * (xs - a[0]) >= 0.0
     return left
 
