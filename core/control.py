@@ -19,7 +19,9 @@ from core.grid import GOAL, GridSpec
 from core.messages import Command
 
 #: Relative gradient (per cell, relative to the largest v of the four samples) below which a point is a saddle.
-SADDLE_RELATIVE_GRADIENT = 1e-9
+#: Ten times the planner's field error (``core.planner.PLAN_TOL`` 1e-6 bounds each cell's relative error, ~1e-7 in
+#: fact): a smaller gradient's direction is rounding, so the previous command is reused instead of following it.
+SADDLE_RELATIVE_GRADIENT = 1e-6
 
 
 @dataclass(frozen=True, slots=True)
