@@ -52,7 +52,6 @@ def test_a_busy_port_is_an_error_not_a_silent_move(scene, tmp_path, make_setup):
     ("127.0.0.1", 99999, "must be in 0..65535"),
     ("127.0.0.1", -1, "must be in 0..65535"),
     ("10.99.99.99", 8080, "cannot bind"),  # an address of no interface here: bind fails at once, nothing is sent
-    ("no-such-host.invalid", 8080, "cannot resolve"),
 ])
 def test_bad_host_or_port_fails_fast_with_one_line(host, port, message):
     t0 = time.monotonic()
@@ -60,6 +59,21 @@ def test_bad_host_or_port_fails_fast_with_one_line(host, port, message):
         check_bindable(host, port)
     assert time.monotonic() - t0 < 4.0
     assert "\n" not in str(err.value)
+
+
+def test_a_host_that_does_not_resolve_is_one_line(monkeypatch):
+    """The resolver's answer is replayed, not asked for: a real lookup of a made-up name would send a DNS query off
+    this machine, and tests send traffic to loopback only."""
+    asked = []
+
+    def no_such_host(host, *args, **kwargs):
+        asked.append(host)
+        raise socket.gaierror(socket.EAI_NONAME, "Name or service not known")
+
+    monkeypatch.setattr(socket, "getaddrinfo", no_such_host)
+    with pytest.raises(ViewpointError, match="cannot resolve") as err:
+        check_bindable("no-such-host.invalid", 8080)
+    assert asked == ["no-such-host.invalid"] and "\n" not in str(err.value)
 
 
 @pytest.mark.wallclock  # a bound on real time, through a real process
