@@ -22,6 +22,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -39,6 +40,9 @@ from core.scene import Scene
 from drivers.robot import Robot
 from drivers.sim.observations import SimulatedBearings
 from drivers.sim.world import SimWorld
+
+if TYPE_CHECKING:
+    from app.net.views import RemoteViews
 
 #: Wraps a rendered camera (called with its name and the camera) before the vision stage sees it (tests).
 CameraWrap = Callable[[str, FrameSource], FrameSource]
@@ -118,7 +122,8 @@ class Setup:
     all of them, in the scene's order; each simulated robot has a world of its own, sharing the map and the
     person's walk, see ``app.metrics.TeamTally`` for contacts between robots). ``notes`` are one-line remarks for
     the operator; ``closers`` run after the robot is closed (a rig's cameras). ``health_limits`` grade the health
-    gauges (the rig's ``[health]`` table; the defaults in simulation).
+    gauges (the rig's ``[health]`` table; the defaults in simulation). ``remote_views`` holds the camera nodes'
+    latest views (``--zenoh`` only).
     """
 
     scene: Scene
@@ -133,6 +138,7 @@ class Setup:
     health_limits: HealthLimits = DEFAULT_HEALTH_LIMITS
     extra_robots: tuple[Robot, ...] = ()
     extra_worlds: tuple[SimWorld, ...] = ()
+    remote_views: RemoteViews | None = None
 
     @property
     def robots(self) -> tuple[Robot, ...]:

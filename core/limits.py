@@ -202,6 +202,8 @@ CLI_LIMITS: dict[str, Limit] = {
     "record_grid_hz": Limit(0.1, 10.0, "Hz"),
     # ``viewpoint node --sim-epoch``: the simulation's start, UNIX seconds (1970 to 2100).
     "sim_epoch": Limit(0.0, 4_102_444_800.0, "s"),
+    # ``viewpoint node camera --view-hz``: reduced JPEG views per second (0: none); each costs a render (ms of CPU).
+    "view_hz": Limit(0.0, 5.0, "Hz"),
     # ``--zenoh-wait``: how long a console or headless run waits for its robot node to be heard.
     "zenoh_wait": Limit(0.1, 60.0, "s"),
 }

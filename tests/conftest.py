@@ -73,6 +73,7 @@ LONG_TESTS: dict[str, float] = {
     "tests/app/test_net_tracking.py::test_headless_tracks_over_zenoh_and_survives_a_killed_camera_node": 50.0,
     "tests/app/test_net_nodes.py": 60.0,
     "tests/app/test_net_setup.py::test_the_console_serves_on_a_site_s_nodes": 15.0,
+    "tests/app/test_net_views.py::test_the_console_shows_a_camera_node_s_view_and_survives_hostile_ones": 15.0,
 }
 BROWSER_DEFAULT_S = 60.0
 

@@ -130,8 +130,10 @@ class Session:
         return self._runtime.setup.vision
 
     def camera_images(self, width: int) -> dict[str, np.ndarray] | None:
-        """The camera views as the view shows them (``app.console.layers.camera_images``)."""
-        return camera_images(self.vision, width)
+        """The camera views as the view shows them: the vision stage's with their overlays
+        (``app.console.layers.camera_images``), or the camera nodes' latest (``--zenoh``)."""
+        remote = self._runtime.setup.remote_views
+        return remote.images(width) if remote is not None else camera_images(self.vision, width)
 
     # ---- what panels do (any thread)
 

@@ -6,7 +6,9 @@ nobody, so silence always means the node is gone. In simulation the frame is the
 simulation time ``clock() - sim_epoch`` (every process walks the same person: ``drivers.sim.subject``), observed
 like ``drivers.sim.observations.SimulatedBearings`` (true bearing, the scene's noise, the live map's line of sight).
 A camera named after a robot of the scene is that robot's (mobile) camera: its origin is the robot's pose from the
-robot node's odometry at the frame's time (:class:`PoseHistory`); with no recent odometry it publishes None.
+robot node's odometry at the frame's time (:class:`PoseHistory`); with no recent odometry it publishes None. With a
+``ViewMaker`` it also publishes a reduced JPEG of the frame on ``camera/<name>/view`` at ``view_hz``
+(``app.net.views``).
 
 :class:`RemoteBearings` is the pipeline's ``BearingSource``: it keeps each camera's newest report and at each sense
 step hands over the stationary and the mobile camera's bearing, re-stamped on the pipeline's clock by their age
@@ -29,8 +31,9 @@ import numpy as np
 
 from app.net.envelope import Message
 from app.net.keys import Kind, Topic, every, key
-from app.net.messages import Alive, Odometry
+from app.net.messages import Alive, Odometry, View
 from app.net.robot import ALIVE_HZ, Every, Transport, plausible
+from app.net.views import ViewMaker
 from core.messages import Bearing, Pose2D
 from drivers.sim.observations import SimulatedBearings
 from drivers.sim.world import SimWorld
@@ -75,42 +78,57 @@ class PoseHistory:
 class CameraNode:
     """One camera on the bus, in simulation (see the module doc). Call :meth:`tick` at the frame rate (``run``).
 
-    ``origin`` is a stationary camera's position (world m); ``mount`` the robot name of a mobile camera (then
-    ``origin`` is None). ``clock`` is the wall clock (UNIX s).
+    ``origin`` is a stationary camera's position (world m) and ``yaw`` its mount yaw (rad); ``mount`` the robot name
+    of a mobile camera (then ``origin`` is None). ``clock`` is the wall clock (UNIX s). ``views`` renders a reduced
+    view every 1 / ``view_hz`` s (0: none).
     """
 
     def __init__(self, bus: Transport, name: str, world: SimWorld, *, origin: tuple[float, float] | None,
                  mount: str | None, sim_epoch: float, rng: np.random.Generator,
-                 clock: Callable[[], float] = time.time) -> None:
+                 clock: Callable[[], float] = time.time, yaw: float = 0.0, views: ViewMaker | None = None,
+                 view_hz: float = 0.0) -> None:
         self.bus = bus
         self.name = name
         self.world = world
         self.origin = origin
+        self.yaw = yaw
         self.sim_epoch = sim_epoch
         self._clock = clock
         self._observer = SimulatedBearings(world, world.scene.simulation.bearing_noise, rng)
         self._key = key(bus.site, Kind.CAMERA, name, Topic.BEARING)
         self._alive_key = key(bus.site, Kind.CAMERA, name, Topic.ALIVE)
+        self._view_key = key(bus.site, Kind.CAMERA, name, Topic.VIEW)
         self._alive = Every(ALIVE_HZ)
+        self._views = (views, Every(view_hz)) if views is not None and view_hz > 0.0 else None
         self.poses: PoseHistory | None = None
         if mount is not None:
             self.poses = PoseHistory()
             bus.subscribe(key(bus.site, Kind.ROBOT, mount, Topic.ODOMETRY), Odometry, self.poses.add)
 
+    def pose(self, now: float) -> Pose2D | None:
+        """The camera's pose (world m, rad: its heading zero) at ``now`` (UNIX s); None for a mobile camera without
+        recent odometry."""
+        if self.poses is not None:
+            return self.poses.at(now)
+        assert self.origin is not None
+        return Pose2D(self.origin[0], self.origin[1], self.yaw)
+
     def frame(self, now: float) -> Bearing | None:
         """The bearing seen at ``now`` (UNIX s), or None (nobody in sight, or no recent pose of the robot)."""
         self.world.t = now - self.sim_epoch
-        origin = self.origin
-        if self.poses is not None:
-            pose = self.poses.at(now)
-            origin = None if pose is None else (pose.x, pose.y)
-        if origin is None:
+        pose = self.pose(now)
+        if pose is None:
             return None
-        return self._observer.observe(self.name, origin, now)
+        return self._observer.observe(self.name, (pose.x, pose.y), now)
 
     def tick(self) -> None:
         now = self._clock()
         self.bus.publish(self._key, Bearing | None, self.frame(now), now)
+        # After the bearing, so rendering a view never delays it; the view shows the same instant.
+        if self._views is not None and self._views[1].due(now) and (pose := self.pose(now)) is not None:
+            world = self.world
+            view = self._views[0].view(pose, world.subject_position(), world.t, world.occupied, now)
+            self.bus.publish(self._view_key, View, view, now)
         if self._alive.due(now):
             self.bus.publish(self._alive_key, Alive, Alive(Kind.CAMERA.value, self.world.scene.name, self.sim_epoch),
                              now)

@@ -50,3 +50,12 @@ class Alive:
     kind: str
     scene: str
     sim_epoch: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class View:
+    """One reduced frame of a camera node (``app.net.views``): ``jpeg`` the JPEG's bytes in base64 (the codec is
+    JSON), ``stamp`` the frame's time (UNIX s)."""
+
+    jpeg: str
+    stamp: float

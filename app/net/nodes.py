@@ -27,6 +27,7 @@ from app.net.keys import Kind, Topic, check_name, every
 from app.net.messages import Alive
 from app.net.robot import RobotNode, Transport
 from app.net.session import Bus, NetOptions, endpoints
+from app.net.views import DEFAULT_VIEW_HZ, VIEW_WIDTH, ViewMaker
 from core.errors import ViewpointError
 from core.limits import Limit
 from core.scene import Scene, load_scene
@@ -173,17 +174,21 @@ def run_camera_node(args: argparse.Namespace) -> int:
     options = net_options(args)
     scene = load_scene(args.scene)
     name = check_name("--name", args.name)
-    cameras = {c.name: c.position for c in scene.cameras}
-    robots = {r.name for r in scene.robots}
+    cameras = {c.name: c for c in scene.cameras}
+    robots = {r.name: r for r in scene.robots}
     if name not in cameras and name not in robots:
         raise ViewpointError(f"--name {name}: neither a stationary camera nor a robot of {scene.name} "
                              f"(cameras: {', '.join(cameras)}; robots: {', '.join(sorted(robots))})")
+    camera = cameras.get(name)
+    height = camera.height if camera is not None else robots[name].camera_height
+    views = ViewMaker(scene, height, args.seed) if args.view_hz > 0 else None
     bus = Bus(options, name)
     try:
         epoch = _epoch(args, bus, scene)
         world = SimWorld(scene)
-        node = CameraNode(bus, name, world, origin=cameras.get(name), mount=name if name in robots else None,
-                          sim_epoch=epoch, rng=np.random.default_rng(args.seed))
+        node = CameraNode(bus, name, world, origin=None if camera is None else camera.position,
+                          yaw=0.0 if camera is None else camera.yaw, mount=name if camera is None else None,
+                          sim_epoch=epoch, rng=np.random.default_rng(args.seed), views=views, view_hz=args.view_hz)
     except BaseException:
         bus.close()
         raise
@@ -197,7 +202,7 @@ def add_node_parser(node: argparse.ArgumentParser, bounded: Callable[[Limit], Ca
 
     kinds = node.add_subparsers(dest="kind", required=True, metavar="KIND", parser_class=type(node))
     for kind, summary in (("robot", "drive a base for the pipeline over Zenoh (simulated, or the rig's rFLEX)"),
-                          ("camera", "publish one camera's bearings over Zenoh (simulated)")):
+                          ("camera", "publish one camera's bearings and reduced views over Zenoh (simulated)")):
         p = kinds.add_parser(kind, help=summary, description=f"{summary}.")
         p.add_argument("--name", required=kind == "camera", default=None,
                        help="a robot of the scene (default: its first)" if kind == "robot" else
@@ -210,6 +215,10 @@ def add_node_parser(node: argparse.ArgumentParser, bounded: Callable[[Limit], Ca
                            help="'sim' drives the simulated base directly; 'sim-rflex' through the rFLEX driver and "
                                 "protocol on a pseudo-terminal (default: %(default)s)")
             p.add_argument("--rig", type=Path, default=None, help="a rig file: drive its rFLEX base instead")
+        else:
+            p.add_argument("--view-hz", type=bounded(limits["view_hz"]), default=DEFAULT_VIEW_HZ, metavar="HZ",
+                           help=f"reduced JPEG views ({VIEW_WIDTH} px wide) published per second, "
+                                f"{limits['view_hz'].describe()}, 0 for none (default: %(default)s)")
         add_net_flags(p)
         p.add_argument("--sim-epoch", type=bounded(limits["sim_epoch"]), default=None,
                        metavar="UNIX_S", help="the simulation's start (UNIX s), the same on every node of a run "

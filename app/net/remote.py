@@ -1,7 +1,8 @@
 """The pipeline's set-up from the nodes of a site (``--zenoh``): a :class:`RemoteRobot` and :class:`RemoteBearings`.
 
 ``build_setup`` calls :func:`remote_setup` when ``SetupOptions.net`` is given. The pipeline is the one of every
-other way of running; only its robot and bearing source are twins over the bus. The scene says which nodes play
+other way of running; only its robot and bearing source are twins over the bus, and the camera views the console
+shows are the camera nodes' (``app.net.views.RemoteViews``). The scene says which nodes play
 which part: the robot node named like the scene's robot, the camera node named like its stationary camera, and the
 camera node named like the robot (the camera on it). The set-up waits up to ``SetupOptions.net_wait_s`` for the
 robot node (no pose, no pipeline); camera nodes may come and go (their gauges show it). In simulation the nodes
@@ -23,6 +24,7 @@ from typing import TYPE_CHECKING
 from app.net.camera import RemoteBearings
 from app.net.robot import RemoteRobot
 from app.net.session import Bus, NetOptions
+from app.net.views import RemoteViews
 from core.errors import ViewpointError
 from core.health import DEFAULT_HEALTH_LIMITS, Threshold
 from core.scene import Scene
@@ -49,6 +51,8 @@ def remote_setup(scene: Scene, options: SetupOptions) -> Setup:
     try:
         robot = RemoteRobot(bus, scene.robot.name)
         bearings = RemoteBearings(bus, scene.camera.name, scene.robot.name)
+        # Named as the in-process vision mode names its views (app.console.layers.camera_views).
+        views = RemoteViews(bus, {scene.camera.name: "stationary camera", scene.robot.name: "robot camera"})
         deadline = time.monotonic() + options.net_wait_s
         while not robot.status().link_ok and time.monotonic() < deadline:
             time.sleep(0.05)
@@ -64,7 +68,7 @@ def remote_setup(scene: Scene, options: SetupOptions) -> Setup:
     limits = replace(DEFAULT_HEALTH_LIMITS, stationary_camera_age_s=camera_age, mobile_camera_age_s=camera_age)
     note = f"zenoh site {bus.site}: robot node {scene.robot.name}; camera nodes {heard}"
     return Setup(scene, options, robot, BearingTap(bearings), None, Observations.REMOTE, notes=(note,),
-                 closers=(bearings.close, release), health_limits=limits)
+                 closers=(bearings.close, views.close, release), health_limits=limits, remote_views=views)
 
 
 #: The open bus of each session's options, with how many set-ups use it (guarded by ``_lock``).

@@ -84,7 +84,8 @@ class Every:
     def due(self, now: float) -> bool:
         if now < self._next:
             return False
-        self._next = max(self._next + self.period, now)
+        # On schedule; after a stall (or at the first call) the next one is a period from now, not due at once.
+        self._next = self._next + self.period if self._next + self.period > now else now + self.period
         return True
 
 
