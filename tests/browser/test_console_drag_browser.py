@@ -125,10 +125,13 @@ def test_a_shift_drag_adds_then_removes_the_cells_in_the_box(page, console):
     _shift_drag(page, near_left, far_right)
     assert wait_for(lambda: all(runtime.pipeline.occupied[iy, ix] for ix, iy in surely_in), 10.0)
     time.sleep(0.3)
+    edited_at = runtime.now()
     added = {(int(ix), int(iy)) for iy, ix in zip(*np.nonzero(runtime.pipeline.occupied & ~before_map), strict=True)}
     assert surely_in <= added <= maybe_in, (sorted(added), sorted(surely_in))
     assert panel.corner is None, "a drag is not taken as a rectangle's first corner"
-    assert wait_for(lambda: runtime.snapshot.plan.stamp > before_plan.stamp + 0.3, 10.0)
+    # A plan begun after the edit (its stamp is when it read the map): one under way during the drag, on a loaded
+    # machine, can land later with the old map.
+    assert wait_for(lambda: runtime.snapshot.plan.stamp > max(edited_at, before_plan.stamp + 0.3), 10.0)
     assert runtime.snapshot.plan.cspace.sum() > before_plan.cspace.sum(), "the plan is made on the edited map"
     time.sleep(1.5)  # let the new obstacle mesh and ground image reach the browser before the picture
     OUTPUT.mkdir(exist_ok=True)
