@@ -246,7 +246,7 @@ class Runtime:
         if self.recorder is not None and snapshot is not None:
             self.recorder.cycle(snapshot, self.setup.bearings.last)  # queues only: never waits for the disk
 
-    def _control_failed(self, now: float) -> None:
+    def _stop_robots(self, now: float) -> None:
         for robot in self.setup.robots:
             try:
                 robot.send(Command.stop(now))
@@ -273,7 +273,7 @@ class Runtime:
             StageThread("plan", spec.plan_rate_hz, self._plan, clock, phase=0.25, wait=wait),
             # Half a period after sensing, so control acts on a pose at most half a period old.
             StageThread("control", spec.control_rate_hz, self._control, clock, phase=0.5,
-                        on_error=self._control_failed, wait=wait),
+                        on_error=self._stop_robots, wait=wait),
         ]
         self.threads = threads
         for t in threads:
@@ -288,7 +288,7 @@ class Runtime:
             t.join()
         self.started = False
         try:
-            self._control_failed(self.now())
+            self._stop_robots(self.now())
         finally:
             try:
                 self.setup.close()

@@ -56,6 +56,8 @@ class PoseHistory:
 
     def add(self, message: Message) -> None:
         odometry: Odometry = message.body
+        if not plausible(odometry.pose.x, odometry.pose.y):  # as RemoteRobot refuses it: off any map
+            return
         if not self._samples or odometry.stamp > self._samples[-1].stamp:
             self._samples.append(odometry)
 

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from app.net.keys import Topic, check_name, parse
+from app.net.keys import Topic, check_name, is_name, parse
 from app.recording.codec import decode, encode
 from core.errors import ViewpointError
 
@@ -184,6 +184,11 @@ class Opener:
             self.rejected[reason] += 1
         return None
 
+    def counts(self) -> tuple[Counter[str], int]:
+        """(refusals by reason, accepted): a copy taken under the lock the receiving threads count under."""
+        with self._lock:
+            return Counter(self.rejected), self.accepted
+
     def _open(self, key_expr: str, payload: bytes, hint: Any) -> tuple[str | None, Message | None]:
         if not isinstance(payload, (bytes, bytearray)) or len(payload) > MAX_PAYLOAD_BYTES:
             return "oversized", None
@@ -201,7 +206,7 @@ class Opener:
             return "wrong site", None
         if envelope.get("key") != key_expr:
             return "wrong key", None
-        if not isinstance(sender, str) or isinstance(seq, bool) or not isinstance(seq, int):
+        if not is_name(sender) or isinstance(seq, bool) or not isinstance(seq, int):
             return "malformed", None
         if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t):
             return "malformed", None

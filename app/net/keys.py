@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import enum
 import re
+from typing import TypeGuard
 
 from core.errors import ViewpointError
 
@@ -43,9 +44,14 @@ class Topic(enum.StrEnum):
     ALIVE = "alive"  # every node: a heartbeat (discovery and liveness)
 
 
+def is_name(name: object) -> TypeGuard[str]:
+    """Whether ``name`` is a valid site or node name."""
+    return isinstance(name, str) and 0 < len(name) <= MAX_NAME_LENGTH and _NAME.fullmatch(name) is not None
+
+
 def check_name(what: str, name: object) -> str:
     """``name`` if it is a valid site or node name, else a one-line ViewpointError naming ``what``."""
-    if not isinstance(name, str) or not 0 < len(name) <= MAX_NAME_LENGTH or not _NAME.fullmatch(name):
+    if not is_name(name):
         shown = repr(name)[:40]
         raise ViewpointError(
             f"{what}: {shown} is not a name (1 to {MAX_NAME_LENGTH} letters, digits, '_' or '-'; "

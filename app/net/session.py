@@ -144,12 +144,12 @@ class Bus:
     @property
     def rejected(self) -> Counter[str]:
         """Messages refused by every subscription, by reason."""
-        return sum((o.rejected for o in list(self._openers)), Counter())
+        return sum((o.counts()[0] for o in list(self._openers)), Counter())
 
     @property
     def accepted(self) -> int:
         """Messages every subscription accepted."""
-        return sum(o.accepted for o in list(self._openers))
+        return sum(o.counts()[1] for o in list(self._openers))
 
     def close(self) -> None:
         with self._lock:
